@@ -1,0 +1,117 @@
+"""Gough-Stewart platform: six extensible struts between fixed base joints and platform joints.
+
+Symbols (first paper, eq. 1 and 3): ``b_i`` base joint (base frame), ``a_i`` platform joint
+(platform frame, origin at the tool point), ``A_i = p + R a_i``, strut length ``q_i = ‖A_i - b_i‖``.
+
+Layout of :meth:`GoughStewart.from_radii` (first paper, Table 1 and Fig. 1), seen from above::
+
+                 b2  b3                     base pairs centred at 0°, 120°, 240°,
+            a2          a1                  joints at centre ± α/2 on radius r1;
+         b4                b1               platform pairs centred at 60°, 180°, 300°,
+         b5       +        b0               joints at centre ± β/2 on radius r2;
+         a3 a4         a5 a0                strut 2k+1 joins b at 120°k + α/2 to a at
+                 ...                        120°k + 60° - β/2 (its neighbouring pair),
+                                            strut 2k joins b at 120°k - α/2 to a at
+                                            120°k - 60° + β/2.
+
+With α = β = 30°: base joints at -15°, 15°, 105°, 135°, 225°, 255° and platform joints at -45°,
+45°, 75°, 165°, 195°, 285°. Platform joints lie ``l_tool`` below the tool point.
+
+>>> d = GoughStewart.from_radii(50, 25, 30, 30, 50, 90, 45, 10)
+>>> [round(float(v), 4) for v in d.base_joints[1]]
+[48.2963, 12.941, 0.0]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._checks import as_scalar
+from .base import COINCIDENT_REL_TOL, LENGTH_RANGE, Design, coincident_groups, joints_array
+
+
+def paired_circle(radius: float, centres_deg, spread_deg: float, z: float = 0.0) -> np.ndarray:
+    """Six joints: for each centre angle, two joints at ``centre ∓ spread/2`` on a circle."""
+    ang = np.radians([c + s * spread_deg / 2 for c in centres_deg for s in (-1, 1)])
+    return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(6, z)], axis=1)
+
+
+def neighbour_platform_joints(radius: float, beta_deg: float, z: float) -> np.ndarray:
+    """Platform joints of Fig. 1: strut 2k+1 to 120°k + 60° - β/2, strut 2k to 120°k - 60° + β/2."""
+    ang = []
+    for k in range(3):
+        ang += [120 * k - 60 + beta_deg / 2, 120 * k + 60 - beta_deg / 2]
+    ang = np.radians(ang)
+    return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(6, z)], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class GoughStewart(Design):
+    """Extensible struts of length ``l_min ≤ q_i ≤ l_max`` from ``base_joints`` to ``platform_joints``."""
+
+    base_joints: np.ndarray
+    platform_joints: np.ndarray
+    l_min: float
+    l_max: float
+    joint_cone_deg: float | None = None
+    name: str = "gough-stewart"
+    home_position: np.ndarray | None = field(default=None)
+
+    actuator_kind = "length"
+
+    def __post_init__(self):
+        object.__setattr__(self, "base_joints", joints_array(self.base_joints, "base_joints"))
+        self._check_common()
+        lo = as_scalar(self.l_min, "l_min", positive=True)
+        hi = as_scalar(self.l_max, "l_max", positive=True)
+        if lo >= hi:
+            raise ValueError(f"l_min, l_max: expected l_min < l_max, got {lo} >= {hi}")
+        object.__setattr__(self, "l_min", lo)
+        object.__setattr__(self, "l_max", hi)
+        tol = COINCIDENT_REL_TOL * max(1.0, float(np.abs(self.base_joints).max()))
+        for g in coincident_groups(self.base_joints, tol):
+            if len(g) > 1:
+                raise ValueError(
+                    f"base_joints: joints {g[0]} and {g[1]} coincide; expected 6 distinct base joints")
+
+    @classmethod
+    def from_radii(cls, r_base, r_platform, alpha_deg, beta_deg, l_min, l_max,
+                   joint_cone_deg=None, l_tool=0.0, name="gough-stewart"):
+        """The first paper's Table 1 parameterisation (see the module docstring for the layout)."""
+        r1 = as_scalar(r_base, "r_base", positive=True)
+        r2 = as_scalar(r_platform, "r_platform", positive=True)
+        alpha = as_scalar(alpha_deg, "alpha_deg")
+        beta = as_scalar(beta_deg, "beta_deg")
+        if not 0 < alpha < 120:
+            raise ValueError(f"alpha_deg: expected an angle in (0, 120) degrees, got {alpha}")
+        if not 0 <= beta < 120:
+            raise ValueError(f"beta_deg: expected an angle in [0, 120) degrees, got {beta}")
+        tool = as_scalar(l_tool, "l_tool", nonnegative=True)
+        return cls(base_joints=paired_circle(r1, (0, 120, 240), alpha),
+                   platform_joints=neighbour_platform_joints(r2, beta, -tool),
+                   l_min=l_min, l_max=l_max, joint_cone_deg=joint_cone_deg, name=name)
+
+    # -- hooks for hexcert.kinematics ------------------------------------------------------------
+    def _base_points_for_size(self) -> np.ndarray:
+        return self.base_joints
+
+    def _actuator_range(self) -> tuple[float, float]:
+        return self.l_min, self.l_max
+
+    def _solve_legs(self, A: np.ndarray, branch=None):
+        """Base joints, actuators (strut lengths) and reason flags for platform joints ``A``."""
+        B = np.broadcast_to(self.base_joints, A.shape)
+        q = np.linalg.norm(A - B, axis=-1)
+        out = (q < self.l_min) | (q > self.l_max)
+        flags = np.where(out.any(axis=1), LENGTH_RANGE, 0)
+        return B, q, q, flags
+
+    def _base_from_actuators(self, actuators: np.ndarray):
+        """Base joints and strut lengths for given actuators (the lengths themselves)."""
+        return np.broadcast_to(self.base_joints, actuators.shape + (3,)), actuators
+
+    def _actuator_scale(self, w: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """``∂actuator_i / ∂(w_i·δA_i)``: 1 for a strut length."""
+        return np.ones(w.shape[:-1])
