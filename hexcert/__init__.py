@@ -2,12 +2,15 @@
 
 from . import designs
 from .designs import GoughStewart, Guideway
+from .bounds import BoxQP, Certificate, CertifyOptions, certify, presolve
+from .errors import Tolerances, error_problem
 from .kinematics import FKResult, IKResult, forward_kinematics, inverse_kinematics, jacobian
 from .rotations import euler_zyx, exp_so3, from_tool_axis, log_so3
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BoxQP", "Certificate", "CertifyOptions", "Tolerances", "certify", "error_problem", "presolve",
     "FKResult", "GoughStewart", "Guideway", "IKResult", "designs", "euler_zyx", "exp_so3",
     "forward_kinematics", "from_tool_axis", "inverse_kinematics", "jacobian", "log_so3",
 ]

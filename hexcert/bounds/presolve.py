@@ -1,0 +1,146 @@
+"""Exact presolve of a :class:`BoxQP`: drop zero columns, merge parallel columns.
+
+Columns ``g_j = α_j u`` along one direction ``u`` act through the single number
+``Σ α_j x_j ∈ [-Σ|α_j| t_j, Σ|α_j| t_j]``: they merge into one variable of half-width
+``T = Σ |α_j| t_j`` (the paper's pairing of δb with c and δa with d, 78 → 42, is a special
+case; all per-strut sources merge further into one per strut). A column that is parallel only
+to within ``parallel_rtol`` leaves a residual ``e_j = g_j - α_j u``; ``slack = Σ ‖e_j‖ t_j``
+bounds what merging changed, and every upper bound of the reduced problem plus ``slack`` is an
+upper bound of the original one.
+
+>>> import numpy as np
+>>> G = np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+>>> r = presolve(BoxQP(G, [1.0, 1.0, 5.0]))
+>>> r.problem.n, r.problem.t.tolist()
+(1, [3.0])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import BoxQP
+
+
+@dataclass(frozen=True)
+class PresolveOptions:
+    """``parallel_rtol``: largest ``‖e_j‖ / ‖g_j‖`` merged; ``zero_rtol``: columns with
+    ``‖g_j‖ t_j`` below this fraction of ``Σ ‖g_j‖ t_j`` are dropped (their share goes to slack)."""
+
+    parallel_rtol: float = 1e-10
+    zero_rtol: float = 1e-15
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A reduced problem and the map back: original ``j`` → reduced ``group[j]`` with sign."""
+
+    problem: BoxQP
+    group: np.ndarray  # (n,) reduced index of each original variable, -1 if dropped
+    sign: np.ndarray  # (n,) sign of α_j
+    slack: float
+    t: np.ndarray  # (n,) the original half-widths
+
+    @property
+    def n_before(self) -> int:
+        """Number of variables before presolve."""
+        return self.t.shape[0]
+
+    @property
+    def n_after(self) -> int:
+        """Number of variables after presolve."""
+        return self.problem.n
+
+    def expand(self, y) -> np.ndarray:
+        """The original corner for a reduced corner ``y``: ``x_j = sign_j · sign(y_group) · t_j``."""
+        y = np.asarray(y, dtype=float)
+        s = np.sign(y[np.maximum(self.group, 0)]) if y.size else np.ones(self.t.shape)
+        s = np.where((self.group < 0) | (s == 0), 1.0, s)
+        return s * self.sign * self.t
+
+
+def presolve(problem: BoxQP, options: PresolveOptions = PresolveOptions()) -> Reduction:
+    """Merge parallel columns and drop zero ones; the reduced problem has the same maximum
+    up to ``slack`` (zero for exactly parallel columns)."""
+    G, t = problem.G, problem.t
+    n = problem.n
+    norms = np.linalg.norm(G, axis=0)
+    weight = norms * t
+    total = float(weight.sum())
+    group = np.full(n, -1)
+    sign = np.ones(n)
+    slack = 0.0
+    dirs: list[np.ndarray] = []
+    widths: list[float] = []
+    labels: list[list[str]] = []
+    for j in np.argsort(-weight, kind="stable"):
+        if weight[j] <= options.zero_rtol * total or weight[j] == 0:
+            slack += float(weight[j])
+            continue
+        g = G[:, j]
+        if dirs:
+            U = np.array(dirs)
+            alpha = U @ g
+            resid = np.linalg.norm(g[None, :] - alpha[:, None] * U, axis=1)
+            k = int(np.argmin(resid))
+            if resid[k] <= options.parallel_rtol * norms[j]:
+                group[j], sign[j] = k, 1.0 if alpha[k] >= 0 else -1.0
+                widths[k] += abs(float(alpha[k])) * t[j]
+                slack += float(resid[k]) * t[j]
+                labels[k].append(problem.labels[j])
+                continue
+        dirs.append(g / norms[j])
+        widths.append(float(norms[j] * t[j]))
+        labels.append([problem.labels[j]])
+        group[j] = len(dirs) - 1
+    if dirs:
+        Gr = np.array(dirs).T
+    else:
+        Gr = np.zeros((G.shape[0], 0))
+    reduced = BoxQP(Gr, np.array(widths), tuple("+".join(ls) for ls in labels), cond=problem.cond)
+    return Reduction(reduced, group, sign, slack, t)
+
+
+@dataclass(frozen=True)
+class BatchReduction:
+    """Columns merged across a batch ``(N, r, m)``: ``Gh`` ``(N, r, m')``, the reduced index
+    ``group`` ``(m,)`` of each column, the sign ``(N, m)`` of each column on its merged one, and
+    ``slack`` ``(N,)`` (as in :class:`Reduction`)."""
+
+    Gh: np.ndarray
+    group: np.ndarray
+    sign: np.ndarray
+    slack: np.ndarray
+
+
+def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOptions()
+                         ) -> BatchReduction:
+    """Merge the columns of ``Gh`` (scaled, ``G diag(t)``) that are parallel in every problem of
+    the batch: the merged column is ``u Σ_j |ĝ_j·u|`` along the first column's direction u."""
+    N, r, m = Gh.shape
+    norms = np.linalg.norm(Gh, axis=1)  # (N, m)
+    U = Gh / np.where(norms > 0, norms, 1.0)[:, None, :]
+    group = np.full(m, -1)
+    refs: list[int] = []
+    for j in range(m):
+        for k, i in enumerate(refs):
+            alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
+            resid = np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
+            if np.all((resid <= options.parallel_rtol * norms[:, j]) & (norms[:, i] > 0)):
+                group[j] = k
+                break
+        else:
+            group[j] = len(refs)
+            refs.append(j)
+    out = np.zeros((N, r, len(refs)))
+    sign = np.ones((N, m))
+    slack = np.zeros(N)
+    for j in range(m):
+        i = refs[group[j]]
+        alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
+        slack += np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
+        sign[:, j] = np.where(alpha >= 0, 1.0, -1.0)
+        out[:, :, group[j]] += np.abs(alpha)[:, None] * U[:, :, i]
+    return BatchReduction(out, group, sign, slack)
