@@ -112,7 +112,7 @@ def from_tool_axis(axis, spin=0.0) -> np.ndarray:
     k = k / norm
     if np.any(k[..., 2] <= -1 + 1e-12):
         raise ValueError("axis: a tool axis pointing straight down (-z) has no unique tilt")
-    tilt = np.arccos(np.clip(k[..., 2], -1.0, 1.0))
+    tilt = np.arctan2(np.hypot(k[..., 0], k[..., 1]), k[..., 2])
     rot_axis = np.stack([-k[..., 1], k[..., 0], np.zeros_like(k[..., 0])], axis=-1)
     n = np.linalg.norm(rot_axis, axis=-1, keepdims=True)
     rot_axis = np.where(n > 0, rot_axis / np.where(n > 0, n, 1.0), 0.0)
