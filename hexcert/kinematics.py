@@ -61,15 +61,19 @@ def legs(design, p: np.ndarray, R: np.ndarray, branch=None) -> Legs:
 
 
 def joint_cone_flags(design, w: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Flags of poses where a strut leaves its joint cone γ (base z, platform z axes)."""
+    """Flags of poses where a strut leaves its joint cone γ about the joint axes
+    (``design.joint_axis_vectors``: base axes in the base frame, platform axes in the platform
+    frame)."""
     from .designs.base import BASE_JOINT_CONE, PLATFORM_JOINT_CONE
 
     if design.joint_cone_deg is None:
         return np.zeros(w.shape[0], dtype=int)
     cos_g = np.cos(np.radians(design.joint_cone_deg))
+    base_axes, plat_axes = design.joint_axis_vectors
     with np.errstate(invalid="ignore"):
-        base = ~(w[..., 2] >= cos_g - 1e-12)
-        plat = ~(np.einsum("nki,ni->nk", w, R[:, :, 2]) >= cos_g - 1e-12)
+        base = ~(np.einsum("nki,ki->nk", w, base_axes) >= cos_g - 1e-12)
+        plat_world = np.einsum("nij,kj->nki", R, plat_axes)
+        plat = ~(np.einsum("nki,nki->nk", w, plat_world) >= cos_g - 1e-12)
     return (np.where(base.any(axis=1), BASE_JOINT_CONE, 0)
             | np.where(plat.any(axis=1), PLATFORM_JOINT_CONE, 0))
 

@@ -9,6 +9,7 @@ responds to a motion of ``A_i`` along the strut (``_actuator_scale``); the batch
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -30,6 +31,9 @@ REASONS = {
     BASE_JOINT_CONE: "base joint cone",
     PLATFORM_JOINT_CONE: "platform joint cone",
 }
+
+
+JOINT_AXES = ("vertical", "home")
 
 
 def joints_array(value, name: str) -> np.ndarray:
@@ -58,8 +62,9 @@ class Design:
 
     Platform joints that coincide are one physical joint (a 6-3 design); ``platform_joint_groups``
     lists them. ``joint_cone_deg`` is the joint cone γ: the largest angle between a strut and its
-    joint's axis (base z at the base joints, platform z at the platform joints); ``None`` is
-    unlimited. ``home_position`` is the tool point of the nominal pose (rotation I); ``None``
+    joint's axis; ``None`` is unlimited. ``joint_axes`` says where the axes point:
+    ``"vertical"`` (base z at the base joints, platform z at the platform joints) or ``"home"``
+    (along each strut at the home pose, as joints mounted to be centred at mid-stroke). ``home_position`` is the tool point of the nominal pose (rotation I); ``None``
     places it on the z axis where the actuators are mid-range.
     """
 
@@ -76,6 +81,8 @@ class Design:
             hp = as_array(self.home_position, "home_position", (3,)).copy()
             hp.setflags(write=False)
             object.__setattr__(self, "home_position", hp)
+        if self.joint_axes not in JOINT_AXES:
+            raise ValueError(f"joint_axes: expected one of {JOINT_AXES}, got {self.joint_axes!r}")
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
 
@@ -90,6 +97,19 @@ class Design:
         """Struts sharing a physical platform joint, e.g. ``[[0, 1], [2, 3], [4, 5]]`` for 6-3."""
         return coincident_groups(self.platform_joints, COINCIDENT_REL_TOL * self.size)
 
+    @cached_property
+    def joint_axis_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Unit joint axes: base joints in the base frame, platform joints in the platform frame,
+        each ``(6, 3)``, both pointing from the base side towards the platform."""
+        if self.joint_axes == "vertical":
+            z = np.tile([0.0, 0.0, 1.0], (6, 1))
+            return z, z.copy()
+        p, R = self.nominal_pose()
+        A = (p + self.platform_joints @ R.T)[None]
+        B = self._solve_legs(A)[0][0]
+        w = (A[0] - B) / np.linalg.norm(A[0] - B, axis=1, keepdims=True)
+        return w, w @ R
+
     def nominal_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The home pose ``(p, I)``: ``home_position``, or the mid-range height on the z axis."""
         if self.home_position is not None:
@@ -97,11 +117,12 @@ class Design:
         z = np.linspace(1e-3, 3.0, 3001) * self.size
         p = np.zeros((z.size, 3))
         p[:, 2] = z
-        ik = self.inverse_kinematics(p, np.eye(3))
+        A = p[:, None, :] + self.platform_joints[None]
+        _, _, actuators, _ = self._solve_legs(A)  # actuators only: no joint cones here
         lo, hi = self._actuator_range()
         mid = 0.5 * (lo + hi)
         with np.errstate(invalid="ignore"):
-            miss = np.abs(ik.actuators - mid).max(axis=1)
+            miss = np.abs(actuators - mid).max(axis=1)
         miss = np.where(np.isfinite(miss), miss, np.inf)
         if not np.any(np.isfinite(miss)):
             raise ValueError(f"design {self.name!r}: no pose on the z axis can be assembled")

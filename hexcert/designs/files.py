@@ -29,15 +29,15 @@ from .guideway import Guideway
 TYPES = {"gough-stewart": GoughStewart, "guideway": Guideway}
 EXPLICIT = {
     "gough-stewart": (("base_joints", "platform_joints", "l_min", "l_max"),
-                      ("joint_cone_deg", "home_position")),
+                      ("joint_cone_deg", "home_position", "joint_axes")),
     "guideway": (("rail_start", "rail_end", "strut_length", "platform_joints"),
-                 ("joint_cone_deg", "home_position", "branch")),
+                 ("joint_cone_deg", "home_position", "branch", "joint_axes")),
 }
 CONSTRUCTORS = {
     "gough-stewart": ("from_radii", ("r_base", "r_platform", "alpha_deg", "beta_deg", "l_min",
-                                     "l_max"), ("joint_cone_deg", "l_tool")),
+                                     "l_max"), ("joint_cone_deg", "l_tool", "joint_axes")),
     "guideway": ("from_params", ("r11", "r12", "h", "d", "r_platform", "strut_length",
-                                 "beta_deg"), ("joint_cone_deg", "l_tool")),
+                                 "beta_deg"), ("joint_cone_deg", "l_tool", "joint_axes")),
 }
 COMMON = ("type", "name", "description")
 

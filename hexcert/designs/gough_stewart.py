@@ -58,6 +58,7 @@ class GoughStewart(Design):
     joint_cone_deg: float | None = None
     name: str = "gough-stewart"
     home_position: np.ndarray | None = field(default=None)
+    joint_axes: str = "vertical"
 
     actuator_kind = "length"
 
@@ -78,7 +79,7 @@ class GoughStewart(Design):
 
     @classmethod
     def from_radii(cls, r_base, r_platform, alpha_deg, beta_deg, l_min, l_max,
-                   joint_cone_deg=None, l_tool=0.0, name="gough-stewart"):
+                   joint_cone_deg=None, l_tool=0.0, name="gough-stewart", joint_axes="vertical"):
         """The first paper's Table 1 parameterisation (see the module docstring for the layout)."""
         r1 = as_scalar(r_base, "r_base", positive=True)
         r2 = as_scalar(r_platform, "r_platform", positive=True)
@@ -91,7 +92,8 @@ class GoughStewart(Design):
         tool = as_scalar(l_tool, "l_tool", nonnegative=True)
         return cls(base_joints=paired_circle(r1, (0, 120, 240), alpha),
                    platform_joints=neighbour_platform_joints(r2, beta, -tool),
-                   l_min=l_min, l_max=l_max, joint_cone_deg=joint_cone_deg, name=name)
+                   l_min=l_min, l_max=l_max, joint_cone_deg=joint_cone_deg, name=name,
+                   joint_axes=joint_axes)
 
     # -- hooks for hexcert.kinematics ------------------------------------------------------------
     def _base_points_for_size(self) -> np.ndarray:

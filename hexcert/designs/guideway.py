@@ -62,6 +62,7 @@ class Guideway(Design):
     joint_cone_deg: float | None = None
     name: str = "guideway"
     home_position: np.ndarray | None = field(default=None)
+    joint_axes: str = "vertical"
     branch: str = "low"
 
     actuator_kind = "slider"
@@ -82,7 +83,7 @@ class Guideway(Design):
 
     @classmethod
     def from_params(cls, r11, r12, h, d, r_platform, strut_length, beta_deg,
-                    joint_cone_deg=None, l_tool=0.0, name="guideway"):
+                    joint_cone_deg=None, l_tool=0.0, name="guideway", joint_axes="vertical"):
         """The first paper's Table 3 parameterisation (see the module docstring)."""
         r11 = as_scalar(r11, "r11", positive=True)
         r12 = as_scalar(r12, "r12", positive=True)
@@ -97,7 +98,7 @@ class Guideway(Design):
                    rail_end=parallel_rail_pairs(r12, d / 2, h),
                    strut_length=strut_length,
                    platform_joints=neighbour_platform_joints(r2, beta, -tool),
-                   joint_cone_deg=joint_cone_deg, name=name)
+                   joint_cone_deg=joint_cone_deg, name=name, joint_axes=joint_axes)
 
     @property
     def rails(self) -> np.ndarray:
