@@ -1,8 +1,8 @@
 """hexcert: certified worst-case error bounds for hexapods over their workspace."""
 
 from . import designs
-from .designs import GoughStewart, Guideway
 from .bounds import BoxQP, Certificate, CertifyOptions, certify, presolve
+from .designs import GoughStewart, Guideway
 from .errors import Tolerances, error_problem
 from .kinematics import FKResult, IKResult, forward_kinematics, inverse_kinematics, jacobian
 from .rotations import euler_zyx, exp_so3, from_tool_axis, log_so3

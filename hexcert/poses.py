@@ -16,8 +16,8 @@ import numpy as np
 
 from ._checks import as_poses
 from .bounds import exact
-from .bounds.presolve import merge_parallel_batch
 from .bounds.certify import METHODS, CertifyOptions, certify
+from .bounds.presolve import merge_parallel_batch
 from .errors import (
     error_matrices,
     error_problem,

@@ -313,7 +313,10 @@ def _fine_pass(design, ax, orients, order, spins, opts):
             rflags.append(fl[~keep])
             rorient.append(order[ff[~keep]])
     rejected = {REASONS[b]: c for b, c in counts.items() if c}
-    cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
+
+    def cat(xs, shape):
+        return np.concatenate(xs) if xs else np.zeros(shape)
+
     return (cat(pts, (0, 3)), cat(used, (0, orients.shape[0])), rejected,
             cat(removed, (0, 3)) if opts.keep_removed else None,
             cat(rflags, (0,)).astype(int) if opts.keep_removed else None,

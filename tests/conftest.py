@@ -1,6 +1,5 @@
 """Shared fixtures; hypothesis runs derandomised so every run checks the same cases."""
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 

@@ -64,8 +64,9 @@ class Design:
     lists them. ``joint_cone_deg`` is the joint cone γ: the largest angle between a strut and its
     joint's axis; ``None`` is unlimited. ``joint_axes`` says where the axes point:
     ``"vertical"`` (base z at the base joints, platform z at the platform joints) or ``"home"``
-    (along each strut at the home pose, as joints mounted to be centred at mid-stroke). ``home_position`` is the tool point of the nominal pose (rotation I); ``None``
-    places it on the z axis where the actuators are mid-range.
+    (along each strut at the home pose, as joints mounted to be centred at mid-stroke).
+    ``home_position`` is the tool point of the nominal pose (rotation I); ``None`` places it on
+    the z axis where the actuators are mid-range.
     """
 
     def _check_common(self) -> None:

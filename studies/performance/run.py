@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import hexcert as hc  # noqa: E402
 from _common import command_line, md_table, parse_args, write  # noqa: E402
+
+import hexcert as hc  # noqa: E402
 from hexcert.bounds.relaxation import naive_shor, sdp_bound  # noqa: E402
 from hexcert.poses import certify_poses  # noqa: E402
 
@@ -108,8 +109,8 @@ def main():
             reps.append(time.perf_counter() - t0)
         t_batch = float(np.median(reps))
         k = 50
-        t_single = median_time(lambda i: hc.certify(hc.error_problem(d, p[i], R[i], TOL)),
-                               range(k))
+        t_single = median_time(
+            lambda i, d=d, p=p, R=R: hc.certify(hc.error_problem(d, p[i], R[i], TOL)), range(k))
         rows.append([name, p.shape[0], f"{p.shape[0] / t_batch:,.0f}",
                      f"{1 / t_single:,.0f}", f"{t_single * p.shape[0] / t_batch:.0f}×"])
         print(rows[-1], file=sys.stderr)

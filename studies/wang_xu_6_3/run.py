@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import hexcert as hc  # noqa: E402
 from _common import command_line, md_table, parse_args, write  # noqa: E402
+
+import hexcert as hc  # noqa: E402
 
 PAPER_R = np.array([[0.35355, -0.57322, 0.73920], [0.61237, 0.73920, 0.28033],
                     [-0.70711, 0.35355, 0.61237]])
