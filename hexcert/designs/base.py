@@ -131,7 +131,7 @@ class Design:
 
     # -- kinematics (batched; see hexcert.kinematics) ----------------------------------------
     def inverse_kinematics(self, positions, rotations):
-        """Actuators for poses ``(N, 3)``, ``(N, 3, 3)``; see :func:`hexcert.kinematics.inverse_kinematics`."""
+        """Actuators for poses ``(N, 3)``, ``(N, 3, 3)``; see :func:`hexcert.inverse_kinematics`."""
         from ..kinematics import inverse_kinematics
 
         return inverse_kinematics(self, positions, rotations)
