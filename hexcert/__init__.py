@@ -5,7 +5,10 @@ from .bounds import BoxQP, Certificate, CertifyOptions, certify, presolve
 from .designs import GoughStewart, Guideway
 from .errors import Tolerances, error_problem
 from .kinematics import FKResult, IKResult, forward_kinematics, inverse_kinematics, jacobian
+from .poses import PoseCertificates, certify_poses
 from .rotations import euler_zyx, exp_so3, from_tool_axis, log_so3
+from .tables import certify_workspace, compare, per_point, summarize
+from .workspace import Workspace, WorkspaceOptions, workspace
 
 __version__ = "0.1.0"
 
@@ -13,4 +16,6 @@ __all__ = [
     "BoxQP", "Certificate", "CertifyOptions", "Tolerances", "certify", "error_problem", "presolve",
     "FKResult", "GoughStewart", "Guideway", "IKResult", "designs", "euler_zyx", "exp_so3",
     "forward_kinematics", "from_tool_axis", "inverse_kinematics", "jacobian", "log_so3",
+    "PoseCertificates", "Workspace", "WorkspaceOptions", "certify_poses", "certify_workspace",
+    "compare", "per_point", "summarize", "workspace",
 ]

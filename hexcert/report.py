@@ -1,0 +1,164 @@
+"""A self-contained HTML report of a certified error map (figures embedded as PNG).
+
+It shows the design and tolerances, the summary table (the paper's Tables 2 / 4, for the
+witnessed lower and the certified upper bound), cross-sections at x = 0 of the per-point error
+(the paper's Figs. 6 and 7) for both bounds and for the gap, a histogram, the worst pose with
+its witness (which error sources, at which signs), and what is certified under which
+assumptions.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+try:  # Python 3.11+
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib
+
+from .tables import per_point, read_table, summarize
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def _section_figure(pts, spacing, columns, titles):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sec = pts[np.abs(pts["x"]) < 0.5 * spacing]
+    fig, axes = plt.subplots(1, len(columns), figsize=(5.2 * len(columns), 4.2), squeeze=False)
+    for ax, col, title in zip(axes[0], columns, titles):
+        if len(sec):
+            sc = ax.scatter(sec["y"], sec["z"], c=sec[col], s=max(4.0, 14 * spacing / 2),
+                            marker="s", cmap="viridis_r")
+            fig.colorbar(sc, ax=ax, label=col)
+        ax.set_xlabel("y"), ax.set_ylabel("z"), ax.set_title(title)
+        ax.set_aspect("equal")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _histogram(pts):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    ax.hist(pts["upper_mean"], bins=40, color="#3b6ea8")
+    ax.set_xlabel("certified error (mean over orientations)"), ax.set_ylabel("points")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _worst(table, meta):
+    """The worst pose, re-certified from the stored configuration, with its full witness."""
+    from . import designs
+    from .bounds.certify import certify
+    from .errors import Tolerances, error_problem
+    from .rotations import tilt_azimuth
+
+    row = table.loc[table["upper"].idxmax()]
+    design = designs.from_dict(tomllib.loads(meta["design_toml"]), meta["design"])
+    tol = Tolerances(**{k: np.array(v) for k, v in meta["tolerances"].items()})
+    R = tilt_azimuth(np.radians(row["tilt_deg"]), np.radians(row["azimuth_deg"]),
+                     np.radians(row["spin_deg"]))
+    p = np.array([row["x"], row["y"], row["z"]])
+    prob = error_problem(design, p, R, tol, meta["target"])
+    cert = certify(prob, meta["method"])
+    rows = []
+    if cert.witness is not None:
+        c = cert.contributions(prob)
+        for j in np.argsort(-c)[:12]:
+            rows.append((prob.labels[j], cert.witness[j], c[j]))
+    return row, cert, rows
+
+
+def _table_html(df, fmt="{:.4f}") -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in [""] + list(df.columns))
+    body = ""
+    for idx, r in df.iterrows():
+        cells = "".join(f"<td>{fmt.format(v) if isinstance(v, float) else html.escape(str(v))}"
+                        "</td>" for v in r)
+        body += f"<tr><th>{html.escape(str(idx))}</th>{cells}</tr>"
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def write_report(result_path, out_path) -> None:
+    """Write the HTML report of the result table at ``result_path`` (and its ``.json``)."""
+    result_path = Path(result_path)
+    meta_path = result_path.with_name(result_path.name + ".json")
+    if not meta_path.exists():
+        raise ValueError(f"{result_path}: its configuration file {meta_path.name} is missing")
+    meta = json.loads(meta_path.read_text())
+    table = read_table(result_path)
+    if not len(table):
+        raise ValueError(f"{result_path}: the table is empty (empty workspace)")
+    pts = per_point(table)
+    summary = summarize(table)
+    spacing = float(meta["spacing"])
+    sections = _section_figure(pts, spacing, ["lower_mean", "upper_mean"],
+                               ["lower bound (witnessed)", "upper bound (certified)"])
+    gap = _section_figure(pts, spacing, ["gap_max"], ["largest gap upper − lower"])
+    hist = _histogram(pts)
+    row, cert, witness = _worst(table, meta)
+    unit = "rad" if meta["target"] == "orientation" else "length units"
+    tol_rows = "".join(
+        f"<tr><th>{html.escape(k)}</th><td>±{np.max(v):g}"
+        f"{'' if np.min(v) == np.max(v) else f' (min ±{np.min(v):g})'}</td></tr>"
+        for k, v in meta["tolerances"].items())
+    status = table["status"].value_counts().to_dict()
+    wit_rows = "".join(f"<tr><td>{html.escape(lab)}</td><td>{'+' if x >= 0 else '−'}"
+                       f"{abs(x):g}</td><td>{c:.4g}</td></tr>" for lab, x, c in witness)
+    doc = f"""<!doctype html><html><head><meta charset="utf-8">
+<title>hexcert report: {html.escape(meta['design'])}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}}
+table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:4px 8px;
+text-align:right}}th{{background:#f3f3f3}}img{{max-width:100%}}.note{{background:#f7f7e8;
+padding:1em;border-left:4px solid #c9c36a}}</style></head><body>
+<h1>Certified {html.escape(meta['target'])} error: {html.escape(meta['design'])}</h1>
+<p>Workspace volume {meta['volume']:g} at grid spacing {spacing:g}, orientation cone
+{meta['cone_deg']:g}° ({table['orientation'].nunique()} orientations),
+{table['point'].nunique()} points, {len(table)} poses. Method <code>{html.escape(meta['method'])}
+</code>; status: {html.escape(', '.join(f'{k} {v}' for k, v in status.items()))}; largest
+relative gap {table['relative_gap'].max():.2e}.</p>
+<h2>Tolerances (half-widths of the box)</h2><table>{tol_rows}</table>
+<h2>Summary over points (error of a point = mean over its orientations)</h2>
+{_table_html(summary)}
+<p>Units: {unit}. <b>lower</b> is reached by an explicit corner of the tolerance box;
+<b>upper</b> is proved.</p>
+<h2>Cross-section x = 0</h2><img src="{sections}" alt="cross-sections of the error at x = 0">
+<h2>Gap between the bounds</h2><img src="{gap}" alt="gap at x = 0">
+<h2>Distribution</h2><img src="{hist}" alt="histogram of the certified error">
+<h2>Worst pose</h2>
+<p>Tool point ({row['x']:g}, {row['y']:g}, {row['z']:g}), tool axis tilted
+{row['tilt_deg']:.1f}° towards azimuth {row['azimuth_deg']:.1f}°, spin {row['spin_deg']:.1f}°;
+cond(J) = {row['cond_J']:.3g}. Certified interval [{cert.lower:.6g}, {cert.upper:.6g}]
+({html.escape(cert.status)}). The witness corner: each error source at the sign below reaches
+the lower bound; its largest contributions along the error direction:</p>
+<table><tr><th>source</th><th>value</th><th>contribution</th></tr>{wit_rows}</table>
+<h2>What is certified</h2><div class="note">
+<p>For every pose listed, no combination of errors inside the tolerance box gives a first-order
+tool {html.escape(meta['target'])} error above <b>upper</b>, and the witness corner gives
+<b>lower</b>. "exact" means the two agree to rounding (1e-9 relative): the worst case is known.
+</p><p>Assumptions: the first-order model δΠ = J⁻¹ K x of Jelenkovic &amp; Budin (eq. 7 and 16),
+valid for tolerances small against the design (see studies/nonlinear_validation for where it
+stops being trustworthy); every error source independent and anywhere in its box; the
+controller commands the nominal actuators; the workspace is the grid of points reachable for
+every orientation of the cone, and points between grid nodes are not certified.</p></div>
+<p><small>hexcert {html.escape(meta['hexcert'])}</small></p></body></html>"""
+    tmp = Path(str(out_path) + ".tmp")
+    tmp.write_text(doc, encoding="utf-8")
+    tmp.replace(out_path)
