@@ -84,8 +84,16 @@ def _check_writable(path: Path, suffixes) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise BadInput(f"{path}: the folder {parent} does not exist")
-    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise BadInput(f"{path}: cannot write there")
+    if path.is_dir():
+        raise BadInput(f"{path}: is a folder; expected a file name")
+    probe = parent / f".{path.name}.{os.getpid()}.probe"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise BadInput(f"{path}: cannot write there ({exc.strerror})") from exc
+    if path.exists() and not os.access(path, os.W_OK):
+        raise BadInput(f"{path}: cannot write there (the file is read-only)")
 
 
 def _ws_options(args) -> WorkspaceOptions:

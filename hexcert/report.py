@@ -115,9 +115,12 @@ def write_report(result_path, out_path) -> None:
     hist = _histogram(pts)
     row, cert, witness = _worst(table, meta)
     unit = "rad" if meta["target"] == "orientation" else "length units"
+    guideway = 'type = "guideway"' in meta["design_toml"]
+    not_a_source = "base_joint" if guideway else "slider"
     tol_rows = "".join(
         f"<tr><th>{html.escape(k)}</th><td>±{np.max(v):g}"
-        f"{'' if np.min(v) == np.max(v) else f' (min ±{np.min(v):g})'}</td></tr>"
+        f"{'' if np.min(v) == np.max(v) else f' (min ±{np.min(v):g})'}"
+        f"{' (not a source of this design)' if k == not_a_source else ''}</td></tr>"
         for k, v in meta["tolerances"].items())
     status = table["status"].value_counts().to_dict()
     wit_rows = "".join(f"<tr><td>{html.escape(lab)}</td><td>{'+' if x >= 0 else '−'}"

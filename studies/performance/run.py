@@ -151,7 +151,84 @@ def main():
                  f"{t_fk * 1e3:.0f} ms", f"{fk.converged.mean():.1%} converged, median "
                  f"{np.median(fk.iterations):.0f} iterations", ""],
             ]), ""]
+    out += workspace_section(args.quick)
+    out += end_to_end_section(args.quick)
     write(args.out / "results.md", "\n".join(out))
+
+
+def workspace_section(quick):
+    """Workspace of Table 1 at spacing 1 with the default orientation set, against a plain loop
+    over the orientations that tests every grid point of the same box at every orientation."""
+    from hexcert.workspace import WorkspaceOptions, pose_flags, workspace
+    from hexcert.rotations import cone_orientations, tilt_azimuth
+
+    d = hc.designs.load("jelenkovic2004-table1")
+    h = 2.0 if quick else 1.0
+    reps = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        ws = workspace(d, h, 20.0)
+        reps.append(time.perf_counter() - t0)
+    t_ws = float(np.median(reps))
+    lo, hi = ws.box
+    axes = [np.arange(lo[i], hi[i] + h / 2, h) for i in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    t0 = time.perf_counter()
+    keep = np.ones(pts.shape[0], dtype=bool)
+    for tilt, az in cone_orientations(20.0):
+        R = tilt_azimuth(tilt, az)
+        for a in range(0, pts.shape[0], 400_000):
+            keep[a:a + 400_000] &= pose_flags(d, pts[a:a + 400_000], R, WorkspaceOptions()) == 0
+    t_loop = time.perf_counter() - t0
+    assert keep.sum() == ws.points.shape[0]
+    return ["## Workspace (Table 1 design, cone 20°, 17 orientations)", "",
+            md_table(["spacing", "grid points in the box", "workspace points", "volume",
+                      "hexcert (s)", "plain loop over orientations (s)", "ratio"],
+                     [[h, f"{ws.grid_points:,}", f"{ws.points.shape[0]:,}", f"{ws.volume:g}",
+                       f"{t_ws:.2f}", f"{t_loop:.2f}", f"{t_loop / t_ws:.1f}×"]]), "",
+            "hexcert finds the box with a coarse pass, tests the cone's boundary orientations "
+            "first and each further orientation only on the points still alive. The plain loop "
+            "tests all orientations on every point of the same (already tight) box and gives "
+            "the same points.", ""]
+
+
+def end_to_end_section(quick):
+    """The main job from the command line, and where its time goes."""
+    import json
+    import subprocess
+    import tempfile
+
+    h = "4" if quick else "2"
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "t.parquet"
+        cmd = [sys.executable, "-m", "hexcert.cli", "certify", "jelenkovic2004-table1",
+               "--tolerance", "0.01", "--spacing", h, "--out", str(out), "--quiet"]
+        reps, metas = [], []
+        for jobs in ("1", "2"):
+            ts = []
+            for _ in range(1 if quick else 3):
+                t0 = time.perf_counter()
+                subprocess.run(cmd + ["--jobs", jobs], check=True, capture_output=True)
+                ts.append(time.perf_counter() - t0)
+                metas.append(json.loads(Path(str(out) + ".json").read_text()))
+            reps.append(float(np.median(ts)))
+        tm = metas[0]["timings"]
+    d = hc.designs.load("jelenkovic2004-table1")
+    p, R = poses(d, 200, seed=3)
+    t_single = median_time(lambda i: hc.certify(hc.error_problem(d, p[i], R[i], TOL)),
+                           range(200))
+    rest = reps[0] - tm["workspace"] - tm["bounds"] - tm["io"]
+    return ["## The main job end to end", "",
+            f"`hexcert certify jelenkovic2004-table1 --tolerance 0.01 --spacing {h} --out "
+            f"t.parquet` ({tm['poses']:,} poses), wall time of the whole command:", "",
+            md_table(["--jobs", "wall time (s)"], [["1", f"{reps[0]:.2f}"],
+                                                   ["2", f"{reps[1]:.2f}"]]), "",
+            "Where the time goes (--jobs 1): " + ", ".join([
+                f"workspace {tm['workspace']:.2f} s", f"bounds {tm['bounds']:.2f} s",
+                f"I/O {tm['io']:.2f} s", f"start-up and imports {rest:.2f} s"]) +
+            f". Certifying the same poses one by one would take about "
+            f"{t_single * tm['poses']:.0f} s ({t_single * tm['poses'] / reps[0]:.0f}× the "
+            "command).", ""]
 
 
 if __name__ == "__main__":
