@@ -1,0 +1,123 @@
+"""Design comparison: workspace volume against certified worst-case error.
+
+    python studies/design_comparison/run.py [--quick] [--out DIR]
+
+Sweeps α, β, r2/r1 and l_tool of the first model (one at a time around Table 1, then a seeded
+random sample of all four together) and h, d of the second, certifies each candidate's
+workspace (all errors ±0.01, cone 20°), and names the candidates no other beats on both volume
+and error (the Pareto front). Writes ``results.md`` and ``tradeoff.png``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import hexcert as hc  # noqa: E402
+from _common import command_line, md_table, parse_args, write  # noqa: E402
+from hexcert.designs import GoughStewart, Guideway  # noqa: E402
+
+TOL = hc.Tolerances.uniform(0.01)
+T1 = dict(r_base=50.0, r_platform=25.0, alpha_deg=30.0, beta_deg=30.0, l_min=50.0,
+          l_max=90.0, joint_cone_deg=45.0, l_tool=10.0, joint_axes="home")
+T3 = dict(r11=75.0, r12=10.0, h=45.0, d=10.0, r_platform=10.0, strut_length=70.0,
+          beta_deg=30.0, joint_cone_deg=45.0, l_tool=10.0, joint_axes="home")
+
+
+def gs(**kw):
+    p = dict(T1, **kw)
+    name = (f"GS a{p['alpha_deg']:.0f} b{p['beta_deg']:.0f} r{p['r_platform'] / p['r_base']:.2f} "
+            f"lt{p['l_tool']:.0f}")
+    return GoughStewart.from_radii(**p, name=name)
+
+
+def gw(**kw):
+    p = dict(T3, **kw)
+    return Guideway.from_params(**p, name=f"GW h{p['h']:g} d{p['d']:g}")
+
+
+def pareto(df):
+    """Rows no other row beats on both volume (larger) and worst error (smaller)."""
+    keep = []
+    for i, r in df.iterrows():
+        dominated = ((df["volume"] >= r["volume"]) & (df["upper_max"] <= r["upper_max"])
+                     & ((df["volume"] > r["volume"]) | (df["upper_max"] < r["upper_max"])))
+        keep.append(not dominated.any())
+    return df[np.array(keep) & (df["volume"] > 0)]
+
+
+def main():
+    args = parse_args(__doc__, Path(__file__).parent)
+    q = args.quick
+    h = 6.0 if q else 3.0
+    cands = [gs()]
+    sweeps = {"alpha_deg": [10, 20, 40, 50], "beta_deg": [10, 20, 40, 50],
+              "r_platform": [15.0, 20.0, 30.0, 35.0], "l_tool": [0.0, 5.0, 20.0, 30.0]}
+    if q:
+        sweeps = {k: v[::3] for k, v in sweeps.items()}
+    for key, vals in sweeps.items():
+        cands += [gs(**{key: v}) for v in vals]
+    rng = np.random.default_rng(7)
+    for _ in range(4 if q else 24):
+        cands.append(gs(alpha_deg=float(rng.uniform(10, 50)), beta_deg=float(rng.uniform(10, 50)),
+                        r_platform=float(50 * rng.uniform(0.3, 0.7)),
+                        l_tool=float(rng.uniform(0, 30))))
+    guide = [gw()] + [gw(h=v) for v in ([35, 55] if q else [25, 35, 55, 65])] + \
+        [gw(d=v) for v in ([5, 15] if q else [5, 15, 18])]
+    df1 = hc.compare(cands, TOL, spacing=h, cone_deg=20.0)
+    df2 = hc.compare(guide, TOL, spacing=h, cone_deg=20.0)
+    cols = ["design", "volume", "upper_avg", "upper_max", "max_relative_gap"]
+
+    def fmt(df):
+        return [[r.design, f"{r.volume:g}", f"{r.upper_avg:.4f}", f"{r.upper_max:.4f}",
+                 f"{r.max_relative_gap:.0e}"] for r in df.itertuples()]
+
+    best1, best2 = pareto(df1), pareto(df2)
+    out = ["# Design comparison: workspace volume against certified worst error", "",
+           f"Produced by `{command_line('design_comparison/run.py', q)}`. All errors ±0.01, "
+           f"orientation cone 20° (17 axes), grid spacing {h:g}; `upper_avg` is the mean over "
+           "points of the per-point mean certified error (the paper's δr_avg), `upper_max` the "
+           "largest certified error at any pose. Every value is exact (relative gap shown).",
+           "", "## First model (Gough-Stewart): α, β, r2/r1, l_tool", "",
+           "One parameter at a time around Table 1 (first row), then a seeded random sample.",
+           "", md_table(cols, fmt(df1)), "",
+           "### Pareto front (no candidate has both a larger volume and a smaller worst error)",
+           "", md_table(cols, fmt(best1.sort_values("volume"))), "",
+           "## Second model (guideway): h, d", "", md_table(cols, fmt(df2)), "",
+           "### Pareto front", "", md_table(cols, fmt(best2.sort_values("volume"))), ""]
+    base = df1.iloc[0]
+    bigger = df1[(df1.volume > base.volume) & (df1.upper_max < base.upper_max)]
+    out += [f"Against Table 1 itself (volume {base.volume:g}, worst error "
+            f"{base.upper_max:.4f}), {len(bigger)} candidates are better on both counts"
+            + (": " + ", ".join(bigger.design) if len(bigger) else "") + ".", ""]
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+        for ax, df, best, title in ((axes[0], df1, best1, "Gough-Stewart (α, β, r2/r1, l_tool)"),
+                                    (axes[1], df2, best2, "guideway (h, d)")):
+            ok = df[df.volume > 0]
+            ax.scatter(ok.volume, ok.upper_max, c="#9bb", label="candidates")
+            ax.scatter(best.volume, best.upper_max, c="#c33", label="Pareto front")
+            ax.scatter([df.iloc[0].volume], [df.iloc[0].upper_max], marker="*", s=160,
+                       c="k", label="the paper's design")
+            ax.set_xlabel("workspace volume"), ax.set_ylabel("certified worst error")
+            ax.set_title(title, fontsize=10)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.out / "tradeoff.png", dpi=110)
+        plt.close(fig)
+        out += ["![trade-off](tradeoff.png)", ""]
+    except ImportError:
+        out += ["(matplotlib is not installed: no figure)", ""]
+    write(args.out / "results.md", "\n".join(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,295 @@
+"""Jelenkovic & Budin reproduced: workspace volumes (Tables 1, 3), error statistics (Tables 2,
+4), cross-sections at x = 0 (Figs. 6, 7), and the search spaces.
+
+    python studies/jelenkovic2004/run.py [--quick] [--out DIR]
+
+Writes ``results.md`` and the figures ``fig6_table1.png``, ``fig7_table3.png``. The paper states
+neither the orientation cone, nor its sampling, nor the grid, nor where the joint cones point;
+every one of them is swept here and the reading used is named.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import hexcert as hc  # noqa: E402
+from _common import command_line, md_table, parse_args, write  # noqa: E402
+from hexcert.bounds.corners import coordinate_search  # noqa: E402
+from hexcert.designs import Guideway  # noqa: E402
+from hexcert.designs.guideway import parallel_rail_pairs  # noqa: E402
+
+PAPER_VOLUME = {"jelenkovic2004-table1": 31858.0, "jelenkovic2004-table3": 108060.0}
+PAPER_STATS = {"jelenkovic2004-table1": (0.2382, 0.1867, 0.2733, 0.0167),
+               "jelenkovic2004-table3": (0.3189, 0.1357, 0.9315, 0.1444)}
+TOL = hc.Tolerances.uniform(0.01)
+
+
+def volume(design, h, cone, **kw):
+    return hc.workspace(design, h, cone, **kw).volume
+
+
+def pct(v, ref):
+    return f"{100 * (v - ref) / ref:+.1f}%"
+
+
+def _stats_comment(tables, n1, n3) -> str:
+    """What the statistics say, from the numbers themselves."""
+    def rel(name):
+        s = hc.summarize(tables[name]).loc["upper"]
+        return {k: (s[k] - PAPER_STATS[name][i]) / PAPER_STATS[name][i]
+                for i, k in enumerate(("avg", "min", "max", "stdev"))}
+
+    r1, r3 = rel(n1), rel(n3)
+    above = [k for k in ("avg", "min", "max") if r1[k] > 0]
+    text = (f"Table 1: the exact worst case is above the paper's {', '.join(above)} "
+            f"(by {', '.join(f'{100 * r1[k]:.1f}%' for k in above)}); the stdev differs by "
+            f"{100 * r1['stdev']:+.1f}%. A heuristic search that stops short of the maximum "
+            "under-reports the error; the paper's numbers sitting below the exact ones is "
+            "consistent with that (its workspace and ours also differ a little, see the "
+            "volumes). ")
+    below = [k for k in ("avg", "max") if r3[k] < 0]
+    if below:
+        text += (f"Table 4 is not reproduced: our guideway model's {' and '.join(below)} are "
+                 f"below the paper's (by {', '.join(f'{-100 * r3[k]:.0f}%' for k in below)}), "
+                 "which no search shortfall can explain (a lower bound cannot exceed the "
+                 "maximum of the same model), so the models differ: the reading of Fig. 2 "
+                 "(see the volumes above) and the error sources (the paper counts 60 for this "
+                 "model, we have 66: δs and δq both, per strut).")
+    return text
+
+
+def _trend(pts) -> str:
+    """Mean error in the top and bottom thirds of the section's height."""
+    z = pts["z"]
+    lo, hi = z.quantile(1 / 3), z.quantile(2 / 3)
+    top, bottom = pts[z >= hi]["upper_mean"].mean(), pts[z <= lo]["upper_mean"].mean()
+    return f"mean error {bottom:.4f} in the lowest third of the heights, {top:.4f} in the top third"
+
+
+def main():
+    args = parse_args(__doc__, Path(__file__).parent)
+    q = args.quick
+    h_sweep = 4.0 if q else 2.0
+    h_final = 2.0 if q else 1.0
+    cones = [0, 10, 20, 30] if q else [0, 5, 10, 15, 17.5, 20, 22.5, 25, 30]
+    d1 = hc.designs.load("jelenkovic2004-table1")
+    d3 = hc.designs.load("jelenkovic2004-table3")
+    start = time.perf_counter()
+    out = ["# Jelenkovic & Budin, Error Analysis of a Stewart Platform: reproduced", "",
+           f"Produced by `{command_line('jelenkovic2004/run.py', q)}`. Tolerances: all errors "
+           "±0.01 (the paper's Tables 1 and 3). Lengths have no unit, as in the paper.", ""]
+
+    # ---- volumes --------------------------------------------------------------------------
+    out += ["## Workspace volume (Tables 1 and 3)", "",
+            "The working area is the set of tool points reachable for *every* orientation of a "
+            "cone of tool axes (the paper's Fig. 5). Unknowns: the cone's half-angle, its "
+            "sampling, the spin policy, the grid, and the axes of the joint cones γ = 45°: "
+            "`vertical` (base z and platform z) or `home` (each joint centred on its strut at "
+            "the home pose, the usual way of mounting a joint).", "",
+            f"### Cone half-angle × joint axes (default sampling: 17 axes, spin 0, spacing "
+            f"{h_sweep:g})", ""]
+    rows = []
+    home_curve = {1: [], 3: []}
+    for axes in ("vertical", "home"):
+        for cone in cones:
+            v1 = volume(dataclasses.replace(d1, joint_axes=axes), h_sweep, cone)
+            v3 = volume(dataclasses.replace(d3, joint_axes=axes), h_sweep, cone)
+            rows.append([axes, cone, f"{v1:g}", pct(v1, 31858), f"{v3:g}", pct(v3, 108060)])
+            if axes == "home":
+                home_curve[1].append(v1)
+                home_curve[3].append(v3)
+    # cone at which each volume crosses the paper's (linear interpolation in the sweep)
+    cross = {k: float(np.interp(-PAPER_VOLUME[n], -np.array(home_curve[k]), cones))
+             for k, n in ((1, d1.name), (3, d3.name))}
+    out += [md_table(["joint axes", "cone (°)", "Table 1 volume", "vs 31858",
+                      "Table 3 volume", "vs 108060"], rows), ""]
+
+    samplings = [(1, 4), (1, 8), (2, 8), (3, 12)] + ([] if q else [(4, 16), (6, 24)])
+    rows = []
+    for rings, az in samplings:
+        rows.append([f"{rings} × {az} (+ axis) = {1 + rings * az}",
+                     f"{volume(d1, h_sweep, 20, rings=rings, azimuths=az):g}",
+                     f"{volume(d3, h_sweep, 20, rings=rings, azimuths=az):g}"])
+    rows.append(["2 × 8, spin first-feasible",
+                 f"{volume(d1, h_sweep, 20, spin_policy='first-feasible'):g}",
+                 f"{volume(d3, h_sweep, 20, spin_policy='first-feasible'):g}"])
+    out += ["### Orientation sampling and spin policy (home axes, cone 20°)", "",
+            md_table(["rings × azimuths", "Table 1", "Table 3"], rows), "",
+            "Denser sampling removes points that slip between the sampled axes, so the volume "
+            "falls slowly towards the continuous-cone volume; allowing other spins when spin 0 "
+            "fails adds a few points.", ""]
+
+    spacings = [4.0, 2.0] if q else [4.0, 2.0, 1.0, 0.5]
+    rows = []
+    for h in spacings:
+        rows.append([h, f"{volume(d1, h, 20):g}", f"{volume(d3, h, 20):g}"])
+    out += ["### Grid spacing (home axes, cone 20°, 17 axes)", "",
+            md_table(["spacing", "Table 1", "Table 3"], rows), ""]
+
+    # Table 3: other readings of Fig. 2
+    base = dict(strut_length=70.0, platform_joints=d3.platform_joints, joint_cone_deg=45.0,
+                joint_axes="home")
+    low, high = parallel_rail_pairs(75, 5, 0.0), parallel_rail_pairs(10, 5, 45.0)
+    readings = {
+        "outer circle low, inner high; low root (ours)": d3,
+        "same rails, high root": dataclasses.replace(d3, branch="high"),
+        "outer circle high (z = h), inner low": Guideway(parallel_rail_pairs(75, 5, 45.0),
+                                                         parallel_rail_pairs(10, 5, 0.0), **base),
+        "outer high, inner low; high root": Guideway(parallel_rail_pairs(75, 5, 45.0),
+                                                     parallel_rail_pairs(10, 5, 0.0),
+                                                     branch="high", **base),
+        "ours, vertical joint axes": dataclasses.replace(d3, joint_axes="vertical"),
+    }
+    del low, high
+    rows = []
+    for name, g in readings.items():
+        vs = [volume(g, h_sweep, c) for c in (10, 15, 20)]
+        rows.append([name] + [f"{v:g}" for v in vs])
+    out += ["### Table 3: other readings of Fig. 2 (spacing "
+            f"{h_sweep:g}, 17 axes)", "",
+            md_table(["reading", "cone 10°", "cone 15°", "cone 20°"], rows), ""]
+
+    v1 = hc.workspace(d1, h_final, 20.0)
+    v3 = hc.workspace(d3, h_final, 20.0)
+    out += ["### The reading used", "",
+            md_table(["", "paper", f"hexcert (cone 20°, home axes, 17 axes, spacing {h_final:g})",
+                      "difference"],
+                     [["Table 1 volume", "31858", f"{v1.volume:g}", pct(v1.volume, 31858)],
+                      ["Table 3 volume", "108060", f"{v3.volume:g}", pct(v3.volume, 108060)]]),
+            "",
+            "One reading — a 20° orientation cone sampled by 17 axes with spin 0, joint cones "
+            f"centred on the home struts — gives Table 1's volume to {pct(v1.volume, 31858)}. No "
+            "single cone reproduces both: with the same axes the sweep crosses Table 1's volume "
+            f"at a cone of {cross[1]:.1f}° and Table 3's at {cross[3]:.1f}°. Fig. 2 is not in "
+            "the text, and the readings above (which end of the "
+            "rails is high, which root) move its volume by far more than the cone does, so we "
+            "keep the reading that the text supports best (rails from the outer base circle "
+            "up to the inner one, struts leaning inwards) and one cone for both models, and "
+            "say that Table 3's volume is not reproduced.", ""]
+
+    # ---- error statistics ------------------------------------------------------------------
+    out += ["## Error statistics (Tables 2 and 4)", "",
+            "Per point, the error is the mean over the orientations of the worst-case position "
+            "error (the paper's section IV); avg / min / max / stdev are over the points. The "
+            "paper's values come from a coordinate search, so they are lower bounds of its "
+            "model's worst case. hexcert's lower and upper bounds are equal here (status "
+            "exact): each number is the worst case itself.", ""]
+    stats_rows, tables = [], {}
+    for d in (d1, d3):
+        t = hc.certify_workspace(d, TOL, spacing=h_final, cone_deg=20.0)
+        tables[d.name] = t
+        s = hc.summarize(t)
+        paper = PAPER_STATS[d.name]
+        for k, stat in enumerate(("avg", "min", "max", "stdev")):
+            stats_rows.append([d.name, stat, f"{paper[k]:.4f}", f"{s.loc['lower', stat]:.4f}",
+                               f"{s.loc['upper', stat]:.4f}",
+                               pct(s.loc["upper", stat], paper[k])])
+        stats_rows.append([d.name, "status", "", "", ", ".join(
+            f"{k} {v}" for k, v in t["status"].value_counts().items()),
+            f"max rel. gap {t['relative_gap'].max():.1e}"])
+    out += [md_table(["model", "statistic", "paper", "hexcert lower", "hexcert upper",
+                      "exact vs paper"], stats_rows), "",
+            _stats_comment(tables, d1.name, d3.name), ""]
+
+    # ---- the paper's search against the exact maximum ------------------------------------
+    rng = np.random.default_rng(0)
+    t = tables[d1.name]
+    idx = rng.choice(len(t), size=100 if q else 400, replace=False)
+    ratios = []
+    for i in idx:
+        row = t.iloc[i]
+        R = hc.rotations.tilt_azimuth(np.radians(row.tilt_deg), np.radians(row.azimuth_deg),
+                                      np.radians(row.spin_deg))
+        P = hc.error_problem(d1, [row.x, row.y, row.z], R, TOL)
+        val, _ = coordinate_search(P.G * P.t)
+        ratios.append(np.sqrt(val) / row.upper)
+    ratios = np.array(ratios)
+    out += ["### The paper's coordinate search on the same poses (Table 1 model)", "",
+            f"On {idx.size} random poses of the workspace, a coordinate search over all 78 "
+            "error sources from the corner x = +t (our reading of the paper's method) "
+            f"reaches the exact maximum at {np.mean(ratios > 1 - 1e-9):.0%} of them; "
+            f"on average it finds {ratios.mean():.1%} of it, at worst {ratios.min():.1%}. "
+            "That shortfall matches the paper's own explanation of its \"abnormality … of "
+            "numeric algorithm who didn't find maximum in all points\", and is a likely reason "
+            "its table sits below ours.", ""]
+
+    # ---- search spaces ----------------------------------------------------------------------
+    d63 = hc.designs.load("wang-xu-6-3")
+    red = {}
+    for d in (d1, d3, d63):
+        p, R = d.nominal_pose()
+        pp = p + np.array([0.013, -0.021, 0.007]) * d.size
+        P = hc.error_problem(d, pp, hc.euler_zyx(0.1, 0.05, -0.08), TOL)
+        red[d.name] = (P.n, hc.presolve(P).n_after)
+    out += ["## Search spaces", "",
+            md_table(["model", "paper: variables → corners after pairing",
+                      "hexcert: variables", "after presolve", "corners examined"],
+                     [[d1.name, "78 → 2⁷⁷ → 2⁴¹", red[d1.name][0], red[d1.name][1],
+                       f"2^{red[d1.name][1] - 1} = {2 ** (red[d1.name][1] - 1)}"],
+                      [d3.name, "60 → 2⁵⁹ → 2⁴¹", red[d3.name][0], red[d3.name][1],
+                       f"2^{red[d3.name][1] - 1} = {2 ** (red[d3.name][1] - 1)}"],
+                      [d63.name, "—", red[d63.name][0], red[d63.name][1],
+                       f"≤ 4·C({red[d63.name][1]}, 2) = "
+                       f"{4 * red[d63.name][1] * (red[d63.name][1] - 1) // 2} (zonotope)"]]),
+            "",
+            "The paper merges δb with c and δa with d (a factor 2³ per pair). Every per-strut "
+            "source enters only through column i of J⁻¹, so all of them merge: six variables, "
+            "32 sign patterns up to symmetry, and the maximum is exact. For the 6-3 design "
+            "the shared platform joints keep one variable per coordinate; with rank G = 3 the "
+            "zonotope vertices give the exact maximum in O(m²).", ""]
+
+    # ---- figures -------------------------------------------------------------------------
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        for d, fname, fig_no in ((d1, "fig6_table1.png", 6), (d3, "fig7_table3.png", 7)):
+            pts = hc.per_point(tables[d.name])
+            sec = pts[np.abs(pts["x"]) < h_final / 2]
+            fig, ax = plt.subplots(figsize=(6.5, 4.5))
+            lo, hi = pts["upper_mean"].min(), pts["upper_mean"].max()
+            sc = ax.scatter(sec["y"], sec["z"], c=sec["upper_mean"], cmap="Greys", marker="s",
+                            s=12 if h_final < 2 else 30, vmin=lo - 0.15 * (hi - lo), vmax=hi)
+            fig.colorbar(sc, ax=ax, label="exact worst-case position error (mean over axes)")
+            ax.set_aspect("equal"), ax.set_xlabel("y"), ax.set_ylabel("z")
+            ax.set_title(f"{d.name}: cross-section x = 0 (paper Fig. {fig_no})")
+            fig.tight_layout()
+            fig.savefig(args.out / fname, dpi=110)
+            plt.close(fig)
+            out += [f"![Fig. {fig_no}]({fname})", "",
+                    f"{d.name}: {_trend(pts)} of the whole workspace.", ""]
+        out += ["Darker is larger, as in the paper, which reports errors growing towards the "
+                "upper boundary of the working area and falling towards the base; the numbers "
+                "above say whether the exact maps agree. They are computed exactly at every "
+                "point, so they carry no search \"abnormality\".", ""]
+    except ImportError:
+        out += ["(matplotlib is not installed: no figures)", ""]
+
+    out += ["## Assumptions", "",
+            "- Table 1 layout: base pairs at 0°, 120°, 240° with spread α, platform pairs at "
+            "60°, 180°, 300° with spread β, each strut joining neighbouring pairs "
+            "(`hexcert/designs/gough_stewart.py`).",
+            "- Table 3 layout: rails in parallel pairs d apart, from the circle r11 in the base "
+            "plane to the circle r12 at height h; platform as Table 1 "
+            "(`hexcert/designs/guideway.py`).",
+            "- Joint cones γ = 45° about the strut direction at the home pose (mid-stroke, on "
+            "the z axis, no rotation), at the base and at the platform.",
+            "- Orientation cone 20°, sampled by the tool axis along z and two rings of eight "
+            "axes (the last ring on the cone), spin 0; platform joints above the base plane; "
+            "no strut-collision or singularity limit.",
+            "- Error sources: every coordinate of δb, c, δa, d and the actuator errors, each "
+            "±0.01, independent (the paper's \"all errors 0.01\").",
+            "", f"Run time: {time.perf_counter() - start:.0f} s."]
+    write(args.out / "results.md", "\n".join(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,163 @@
+"""First-order bounds against the nonlinear truth.
+
+    python studies/nonlinear_validation/run.py [--quick] [--out DIR]
+
+For each design and pose: certify the worst case, apply the witness corner to the real geometry
+(joints moved, struts longer or shorter), solve the exact forward kinematics of the perturbed
+robot with the nominal actuator commands, and compare its true tool error with the certified
+first-order value, for tolerances from 1e-4 to 1e-1 of the design's size. Then random corners
+and random interior points of the box (Monte Carlo) show how far typical errors sit below the
+worst case. Writes ``results.md`` and ``residual.png``, ``monte_carlo.png``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import hexcert as hc  # noqa: E402
+from _common import command_line, md_table, parse_args, write  # noqa: E402
+from hexcert.perturb import true_error  # noqa: E402
+
+DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
+
+
+def test_poses(design, k, rng):
+    """The nominal pose and ``k - 1`` reachable poses tilted inside a 20° cone."""
+    p0, R0 = design.nominal_pose()
+    out = [(p0, R0)]
+    while len(out) < k:
+        p = p0 + rng.normal(size=3) * 0.05 * design.size
+        R = hc.rotations.tilt_azimuth(np.radians(rng.uniform(0, 20)), rng.uniform(0, 2 * np.pi))
+        if design.inverse_kinematics(p, R).reachable:
+            out.append((p, R))
+    return out
+
+
+def main():
+    args = parse_args(__doc__, Path(__file__).parent)
+    q = args.quick
+    rng = np.random.default_rng(2024)
+    fractions = np.geomspace(1e-4, 1e-1, 4 if q else 7)
+    n_mc = 60 if q else 400
+    out = ["# First-order bounds against the nonlinear truth", "",
+           f"Produced by `{command_line('nonlinear_validation/run.py', q)}`.", "",
+           "The certified interval bounds the *first-order* error `G x`. Here the witness "
+           "corner x* is applied to the real geometry and the perturbed robot's exact pose is "
+           "solved (Newton FK with the nominal actuator commands). The relative difference "
+           "`(‖true error‖ − ‖G x*‖) / ‖G x*‖` is the second-order residual; where it is small "
+           "the certificate speaks for the real robot.", ""]
+    rows, curves = [], {}
+    for name in DESIGNS:
+        d = hc.designs.load(name)
+        poses = test_poses(d, 2 if q else 3, rng)
+        curves[name] = []
+        for frac in fractions:
+            t = frac * d.size
+            tol = hc.Tolerances.uniform(t)
+            res = []
+            for p, R in poses:
+                P = hc.error_problem(d, p, R, tol)
+                c = hc.certify(P)
+                e = np.linalg.norm(true_error(d, p, R, c.witness))
+                res.append((e - c.upper) / c.upper)
+            res = np.array(res)
+            failed = int(np.sum(~np.isfinite(res)))
+            worst = float(np.nanmax(np.abs(res))) if failed < res.size else np.nan
+            curves[name].append(worst)
+            note = f" ({failed} of {res.size}: FK of the perturbed robot has no solution)" \
+                if failed else ""
+            rows.append([name, f"{frac:.0e}", f"{t:.3g}", f"{c.upper:.4g}",
+                         f"{e:.4g}" if np.isfinite(e) else "no pose", f"{worst:.1e}{note}"])
+    out += ["## Tolerance sweep", "",
+            md_table(["design", "t / size", "t", "certified (last pose)",
+                      "true error at the witness (last pose)",
+                      "largest |relative residual| over the poses"], rows), ""]
+    limits, ks = [], {}
+    for name in DESIGNS:
+        r = np.array(curves[name])
+        # residual grows linearly with t: fit r ≈ k·(t/size) on the finite points
+        k = float(np.nanmedian(r / fractions))
+        ks[name] = k
+        limits.append([name, f"{k:.2f}", f"{0.01 / k:.1e}", f"{0.1 / k:.1e}"])
+    out += ["The residual grows in proportion to the tolerance (second order): "
+            "`|residual| ≈ k · t / size`. First order is trustworthy to 1% below "
+            "`t / size = 0.01 / k` and to 10% below `0.1 / k`:", "",
+            md_table(["design", "k (median over the sweep)", "1% up to t / size",
+                      "10% up to t / size"], limits), "",
+            "For the papers' tolerance (0.01 on the Table 1 design, t / size = 2e-4) the "
+            f"residual is about {100 * ks[DESIGNS[0]] * 2e-4:.2f}%: the first-order certificate "
+            "speaks for the real robot. At t / size = 0.1 the perturbed robot can have no "
+            "pose at all with the nominal commands: far outside first order.", ""]
+
+    # Monte Carlo at the papers' tolerance
+    mc_rows, hists = [], {}
+    for name in DESIGNS:
+        d = hc.designs.load(name)
+        t = 0.01 * d.size / 50  # the paper's 0.01 on the 50-sized Table 1 design, scaled
+        tol = hc.Tolerances.uniform(t)
+        p, R = test_poses(d, 2, rng)[1]
+        P = hc.error_problem(d, p, R, tol)
+        c = hc.certify(P)
+        corners = P.t * rng.choice([-1.0, 1.0], size=(n_mc, P.n))
+        interior = P.t * rng.uniform(-1, 1, size=(n_mc, P.n))
+        lin_c = np.linalg.norm(corners @ P.G.T, axis=1) / c.upper
+        lin_i = np.linalg.norm(interior @ P.G.T, axis=1) / c.upper
+        k_true = min(n_mc, 40 if q else 100)
+        true_c = np.array([np.linalg.norm(true_error(d, p, R, x)) for x in corners[:k_true]])
+        gap_true = np.max(np.abs(true_c / c.upper - lin_c[:k_true]))
+        hists[name] = (lin_c, lin_i)
+        mc_rows.append([name, f"{t:.3g}", f"{c.upper:.4g}",
+                        f"{np.median(lin_c):.2f} / {np.quantile(lin_c, 0.95):.2f} / "
+                        f"{lin_c.max():.2f}",
+                        f"{np.median(lin_i):.2f} / {np.quantile(lin_i, 0.95):.2f} / "
+                        f"{lin_i.max():.2f}", f"{gap_true:.1e}"])
+    out += ["## How far typical errors sit below the worst case", "",
+            f"{n_mc} random corners and {n_mc} random interior points of the tolerance box "
+            "(all errors ±t, the paper's 0.01 scaled by size / 50) at one tilted pose per "
+            "design; errors as fractions of the certified worst case "
+            "(median / 95th percentile / largest seen).", "",
+            md_table(["design", "t", "certified worst case", "random corners",
+                      "random interior points",
+                      "true vs first-order, corners (largest difference)"], mc_rows), "",
+            "A Monte Carlo run of this size never gets near the worst case: its largest "
+            "sample is a fraction of the certified value, and it says nothing about the "
+            "corners it did not draw. The certificate does.", ""]
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for name in DESIGNS:
+            ax.loglog(fractions, curves[name], "o-", label=name)
+        ax.axhline(0.01, color="grey", ls=":", lw=1)
+        ax.set_xlabel("tolerance t / design size"), ax.set_ylabel("|relative residual|")
+        ax.set_title("true error at the witness vs first order")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.out / "residual.png", dpi=110)
+        plt.close(fig)
+        fig, axes = plt.subplots(1, len(DESIGNS), figsize=(12, 3.4), sharey=True)
+        for ax, name in zip(axes, DESIGNS):
+            lin_c, lin_i = hists[name]
+            ax.hist(lin_i, bins=30, range=(0, 1), alpha=0.6, label="interior")
+            ax.hist(lin_c, bins=30, range=(0, 1), alpha=0.6, label="corners")
+            ax.axvline(1.0, color="k")
+            ax.set_title(name, fontsize=9), ax.set_xlabel("error / certified worst case")
+        axes[0].legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.out / "monte_carlo.png", dpi=110)
+        plt.close(fig)
+        out += ["![residual](residual.png)", "", "![Monte Carlo](monte_carlo.png)", ""]
+    except ImportError:
+        out += ["(matplotlib is not installed: no figures)", ""]
+    write(args.out / "results.md", "\n".join(out))
+
+
+if __name__ == "__main__":
+    main()

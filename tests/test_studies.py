@@ -1,0 +1,25 @@
+"""The studies' quick runs (slow: `python -m pytest -m slow`)."""
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ["wang_xu_6_3", "jelenkovic2004", "nonlinear_validation", "design_comparison",
+         "relaxation_gap"]
+
+
+@pytest.mark.slow
+def test_quick_studies_run_and_write_results(tmp_path):
+    start = time.perf_counter()
+    for name in QUICK:
+        out = tmp_path / name
+        subprocess.run([sys.executable, str(ROOT / "studies" / name / "run.py"), "--quick",
+                        "--out", str(out)], check=True, capture_output=True)
+        text = (out / "results.md").read_text()
+        assert "Produced by `python studies/" in text and "nan" not in text.split("|")[0]
+    # the four studies of the paper reproduction together, as promised in the README
+    assert time.perf_counter() - start < 240
