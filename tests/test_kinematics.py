@@ -171,12 +171,19 @@ def test_bad_fk_input():
         d.forward_kinematics(np.full(6, 70.0), initial=np.zeros(3))
 
 
-@given(st.floats(-5, 5), st.floats(-5, 5), st.floats(60, 85),
-       st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))
-def test_round_trip_property_table1(x, y, z, a, b, c):
-    d = hc.designs.load("jelenkovic2004-table1")
-    R = hc.euler_zyx(a, b, c)
-    q = d.inverse_kinematics([x, y, z], R).actuators
-    fk = d.forward_kinematics(q, initial=([x + 1, y - 1, z + 1], hc.euler_zyx(a + 0.05, b, c)))
+@pytest.mark.parametrize("name", DESIGNS)
+@given(offset=st.tuples(*[st.floats(-0.06, 0.06)] * 3),
+       angles=st.tuples(*[st.floats(-0.25, 0.25)] * 3))
+def test_round_trip_property(name, offset, angles):
+    """FK∘IK is the identity for every reachable pose near the design's nominal pose."""
+    d = hc.designs.load(name)
+    p0, _ = d.nominal_pose()
+    p = p0 + np.array(offset) * d.size
+    R = hc.euler_zyx(*angles)
+    ik = d.inverse_kinematics(p, R)
+    if not ik.reachable:
+        return
+    fk = d.forward_kinematics(ik.actuators)
     assert fk.converged
-    assert np.allclose(fk.position, [x, y, z], atol=1e-9)
+    assert np.allclose(fk.position, p, atol=1e-9 * d.size)
+    assert np.allclose(fk.rotation, R, atol=1e-9)

@@ -86,6 +86,30 @@ def test_resume_after_interruption_loses_nothing(table, monkeypatch, tmp_path):
     pd.testing.assert_frame_equal(out, table, check_dtype=False)
 
 
+def test_killed_worker_loses_no_finished_chunk(table, monkeypatch, tmp_path):
+    import multiprocessing
+    from concurrent.futures.process import BrokenProcessPool
+
+    if multiprocessing.get_start_method() != "fork":
+        pytest.skip("the patched worker reaches the pool only with the fork start method")
+    from ._workers import dying_chunk
+
+    monkeypatch.setattr(tables, "CHUNK_ROWS", 400)
+    flag = tmp_path / "kill"
+    flag.write_text("")
+    monkeypatch.setenv("HEXCERT_TEST_KILL_FLAG", str(flag))
+    monkeypatch.setattr(tables, "_chunk_table", dying_chunk)
+    parts = tmp_path / "parts"
+    with pytest.raises(BrokenProcessPool):
+        hc.certify_workspace(D1, TOL, spacing=6.0, cone_deg=20.0, parts=parts, jobs=2)
+    kept = len(list(parts.glob("chunk-*")))
+    assert kept >= 1  # chunks finished before the kill are on disk
+    flag.unlink()
+    out = hc.certify_workspace(D1, TOL, spacing=6.0, cone_deg=20.0, parts=parts, resume=True,
+                               jobs=2)
+    pd.testing.assert_frame_equal(out, table, check_dtype=False)
+
+
 def test_resume_with_other_settings_is_refused(monkeypatch, tmp_path):
     monkeypatch.setattr(tables, "CHUNK_ROWS", 400)
     parts = tmp_path / "parts"

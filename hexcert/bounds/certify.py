@@ -17,7 +17,7 @@ presolved, with ``CertifyOptions(presolve_relaxation=True)``).
 >>> import numpy as np
 >>> c = certify(BoxQP(np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 1.0]]), [1.0, 1.0, 1.0]))
 >>> round(c.lower, 12), c.status
-(3.16227766017, 'exact')
+(2.828427124746, 'exact')
 """
 
 from __future__ import annotations

@@ -3,19 +3,34 @@
 Symbols (first paper, eq. 1 and 3): ``b_i`` base joint (base frame), ``a_i`` platform joint
 (platform frame, origin at the tool point), ``A_i = p + R a_i``, strut length ``q_i = ‖A_i - b_i‖``.
 
-Layout of :meth:`GoughStewart.from_radii` (first paper, Table 1 and Fig. 1), seen from above::
+Layout of :meth:`GoughStewart.from_radii` (first paper, Table 1 and Fig. 1): base joints in
+three pairs centred at 0°, 120°, 240° on radius r1, α apart within a pair; platform joints in
+three pairs centred half-way between, at 60°, 180°, 300° on radius r2, β apart; each strut joins
+a base joint to the nearest joint of the neighbouring platform pair. Azimuths of strut *i*::
 
-                 b2  b3                     base pairs centred at 0°, 120°, 240°,
-            a2          a1                  joints at centre ± α/2 on radius r1;
-         b4                b1               platform pairs centred at 60°, 180°, 300°,
-         b5       +        b0               joints at centre ± β/2 on radius r2;
-         a3 a4         a5 a0                strut 2k+1 joins b at 120°k + α/2 to a at
-                 ...                        120°k + 60° - β/2 (its neighbouring pair),
-                                            strut 2k joins b at 120°k - α/2 to a at
-                                            120°k - 60° + β/2.
+    strut i       0          1          2           3           4           5
+    base b_i     -α/2       +α/2      120-α/2     120+α/2     240-α/2     240+α/2
+    platform a_i -60+β/2    60-β/2     60+β/2     180-β/2     180+β/2     300-β/2
 
-With α = β = 30°: base joints at -15°, 15°, 105°, 135°, 225°, 255° and platform joints at -45°,
-45°, 75°, 165°, 195°, 285°. Platform joints lie ``l_tool`` below the tool point.
+Top view for α = β = 30° (base radius 50, platform radius 25, to scale; x to the right)::
+
+                         b2
+              b3
+                                   a2
+                                        a1
+                                                        b1
+                   a3
+                                +
+                   a4
+                                                        b0
+                                        a0
+                                   a5
+              b4
+                         b5
+
+Strut i joins b_i to a_i: b0-a0 and b1-a1 leave the base pair at 0° for the platform pairs at
+-60° and +60°. Platform
+joints lie ``l_tool`` below the tool point (platform frame z = -l_tool).
 
 >>> d = GoughStewart.from_radii(50, 25, 30, 30, 50, 90, 45, 10)
 >>> [round(float(v), 4) for v in d.base_joints[1]]

@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import hexcert as hc  # noqa: E402
 from _common import command_line, md_table, parse_args, write  # noqa: E402
+
+import hexcert as hc  # noqa: E402
 from hexcert.designs import GoughStewart, Guideway  # noqa: E402
 
 TOL = hc.Tolerances.uniform(0.01)
@@ -42,7 +43,7 @@ def gw(**kw):
 def pareto(df):
     """Rows no other row beats on both volume (larger) and worst error (smaller)."""
     keep = []
-    for i, r in df.iterrows():
+    for _, r in df.iterrows():
         dominated = ((df["volume"] >= r["volume"]) & (df["upper_max"] <= r["upper_max"])
                      & ((df["volume"] > r["volume"]) | (df["upper_max"] < r["upper_max"])))
         keep.append(not dominated.any())

@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import hexcert as hc  # noqa: E402
 from _common import command_line, md_table, parse_args, write  # noqa: E402
+
+import hexcert as hc  # noqa: E402
 from hexcert.perturb import true_error  # noqa: E402
 
 DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]

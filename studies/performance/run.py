@@ -159,8 +159,8 @@ def main():
 def workspace_section(quick):
     """Workspace of Table 1 at spacing 1 with the default orientation set, against a plain loop
     over the orientations that tests every grid point of the same box at every orientation."""
-    from hexcert.workspace import WorkspaceOptions, pose_flags, workspace
     from hexcert.rotations import cone_orientations, tilt_azimuth
+    from hexcert.workspace import WorkspaceOptions, pose_flags, workspace
 
     d = hc.designs.load("jelenkovic2004-table1")
     h = 2.0 if quick else 1.0

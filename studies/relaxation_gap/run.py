@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import hexcert as hc  # noqa: E402
 from _common import command_line, md_table, parse_args, write  # noqa: E402
+
+import hexcert as hc  # noqa: E402
 from hexcert.bounds import CertifyOptions  # noqa: E402
 from hexcert.bounds.corners import coordinate_search  # noqa: E402
 

@@ -1,0 +1,15 @@
+"""Module-level chunk functions for process-pool tests (a pool pickles them by name)."""
+
+import os
+
+from hexcert import tables
+
+REAL_CHUNK = tables._chunk_table
+
+
+def dying_chunk(*args):
+    """Kill the worker process on chunks from point 40 on while the flag file exists."""
+    flag = os.environ.get("HEXCERT_TEST_KILL_FLAG", "")
+    if flag and os.path.exists(flag) and int(args[6][0]) >= 40:
+        os._exit(1)
+    return REAL_CHUNK(*args)
