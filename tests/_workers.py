@@ -13,3 +13,17 @@ def dying_chunk(*args):
     if flag and os.path.exists(flag) and int(args[6][0]) >= 40:
         os._exit(1)
     return REAL_CHUNK(*args)
+
+
+def interrupt_on_call(n):
+    """A chunk function raising KeyboardInterrupt (Ctrl-C) on its n-th call, and a switch to
+    stop interrupting: ``chunk, calls = interrupt_on_call(3)``; ``calls["off"] = True``."""
+    calls = {"n": 0, "off": False}
+
+    def chunk(*args):
+        calls["n"] += 1
+        if calls["n"] == n and not calls["off"]:
+            raise KeyboardInterrupt
+        return REAL_CHUNK(*args)
+
+    return chunk, calls

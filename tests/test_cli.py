@@ -114,24 +114,18 @@ def test_unwritable_output_fails_before_computing(capsys, tmp_path, monkeypatch)
 
 
 def test_interrupt_exits_130_and_keeps_chunks(capsys, tmp_path, monkeypatch):
+    from ._workers import interrupt_on_call
+
     monkeypatch.setattr(tables, "CHUNK_ROWS", 300)
-    calls = {"n": 0}
-    real = tables._chunk_table
-
-    def flaky(*args):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise KeyboardInterrupt
-        return real(*args)
-
-    monkeypatch.setattr(tables, "_chunk_table", flaky)
+    chunk, calls = interrupt_on_call(3)
+    monkeypatch.setattr(tables, "_chunk_table", chunk)
     out_file = tmp_path / "r.csv"
     argv = ["certify", "jelenkovic2004-table1", "--spacing", "6", "--out", str(out_file),
             "--quiet"]
     code, _, err = run(capsys, *argv)
     assert code == 130 and "--resume" in err
     assert len(list((tmp_path / "r.csv.parts").glob("chunk-*"))) == 2
-    calls["n"] = -10**6
+    calls["off"] = True
     code, out, err = run(capsys, *argv, "--resume")
     assert code == 0, err
     assert len(pd.read_csv(out_file)) > 0
@@ -141,3 +135,17 @@ def test_compare_command(capsys):
     code, out, _ = run(capsys, "compare", "jelenkovic2004-table1", "jelenkovic2004-table3",
                        "--spacing", "10")
     assert code == 0 and "jelenkovic2004-table3" in out and "upper_avg" in out
+
+
+def test_certify_on_a_dask_scheduler(capsys, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        code, out, err = run(capsys, "certify", "jelenkovic2004-table1", "--spacing", "8",
+                             "--scheduler", cluster.scheduler_address, "--quiet",
+                             "--out", str(tmp_path / "d.csv"))
+    assert code == 0, err
+    local = tmp_path / "l.csv"
+    assert main(["certify", "jelenkovic2004-table1", "--spacing", "8", "--quiet",
+                 "--out", str(local)]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "d.csv"), pd.read_csv(local))

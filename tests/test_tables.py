@@ -63,26 +63,20 @@ def test_dask_local_cluster_gives_the_same_table(table, monkeypatch):
 
 
 def test_resume_after_interruption_loses_nothing(table, monkeypatch, tmp_path):
+    from ._workers import interrupt_on_call
+
     monkeypatch.setattr(tables, "CHUNK_ROWS", 400)
-    calls = {"n": 0}
-    real = tables._chunk_table
-
-    def flaky(*args):
-        calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
-        return real(*args)
-
-    monkeypatch.setattr(tables, "_chunk_table", flaky)
+    chunk, calls = interrupt_on_call(4)
+    monkeypatch.setattr(tables, "_chunk_table", chunk)
     parts = tmp_path / "parts"
     with pytest.raises(KeyboardInterrupt):
         hc.certify_workspace(D1, TOL, spacing=6.0, cone_deg=20.0, parts=parts)
     saved = sorted(parts.glob("chunk-*"))
     assert len(saved) == 3
-    calls["n"] = -10**6  # no more interruptions
+    calls["off"], calls["n"] = True, 0
     n_chunks = -(-len(table) // 400)
     out = hc.certify_workspace(D1, TOL, spacing=6.0, cone_deg=20.0, parts=parts, resume=True)
-    assert calls["n"] == -10**6 + n_chunks - 3  # finished chunks were not recomputed
+    assert calls["n"] == n_chunks - 3  # finished chunks were not recomputed
     pd.testing.assert_frame_equal(out, table, check_dtype=False)
 
 

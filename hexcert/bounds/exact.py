@@ -121,38 +121,50 @@ def zonotope_candidates(Gh: np.ndarray) -> tuple[np.ndarray, float]:
     if rank > 3:
         raise ValueError(f"zonotope enumeration needs rank(G) <= 3, got {rank}")
     norms = np.linalg.norm(H, axis=0)
-    cands = []
     pairs = np.array(list(combinations(range(m), 2)))
     C = np.cross(H[:, pairs[:, 0]].T, H[:, pairs[:, 1]].T)  # (P, 3)
     cn = np.linalg.norm(C, axis=1)
     rel = cn / np.maximum(norms[pairs[:, 0]] * norms[pairs[:, 1]], np.finfo(float).tiny)
     ok = rel > 1e-14
-    for (i, j), u, c, sin in zip(pairs[ok], C[ok], cn[ok], rel[ok]):
-        u = u / c
-        s = H.T @ u
-        tie_tol = max(TIE_RTOL, 16 * EPS / sin)
-        tied = np.abs(s) <= tie_tol * norms
-        tied[[i, j]] = True
-        base = np.where(s >= 0, 1.0, -1.0)
-        idx = np.flatnonzero(tied)
-        if idx.size == 2:
-            for a, b in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-                v = base.copy()
-                v[i], v[j] = a, b
-                cands.append(v)
+    pairs, U, sin = pairs[ok], C[ok] / cn[ok, None], rel[ok]
+    if pairs.shape[0] == 0:  # every pair parallel: rank 1 after all
+        return np.where(H[0] >= 0, 1.0, -1.0)[None], pad
+    S = U @ H  # (P, m): ĝ_kᵀu₀ for every corner u₀ of the arrangement
+    tie_tol = np.maximum(TIE_RTOL, 16 * EPS / sin)[:, None]
+    tied = np.abs(S) <= tie_tol * norms[None, :]
+    P = pairs.shape[0]
+    tied[np.arange(P), pairs[:, 0]] = True
+    tied[np.arange(P), pairs[:, 1]] = True
+    base = np.where(S >= 0, 1.0, -1.0)
+    simple = tied.sum(axis=1) == 2
+    # Two circles through u₀: the four cells around it.
+    combos = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+    V = np.repeat(base[simple], 4, axis=0)
+    ij = np.repeat(pairs[simple], 4, axis=0)
+    cc = np.tile(combos, (int(simple.sum()), 1))
+    V[np.arange(V.shape[0]), ij[:, 0]] = cc[:, 0]
+    V[np.arange(V.shape[0]), ij[:, 1]] = cc[:, 1]
+    cands = [V]
+    # Several circles through u₀: the cells around it are those of the tied columns projected
+    # onto the plane orthogonal to u₀ (each distinct corner once).
+    seen = set()
+    for k in np.flatnonzero(~simple):
+        idx = np.flatnonzero(tied[k])
+        fixed = np.where(tied[k], 0.0, base[k])  # -u₀ gives the negated cells: same values
+        first = fixed[np.flatnonzero(fixed)[0]] if fixed.any() else 1.0
+        key = (tuple(idx), tuple(fixed * first))
+        if key in seen:
             continue
-        # Several circles through u₀: the cells around it are those of the tied columns
-        # projected onto the plane orthogonal to u₀.
+        seen.add(key)
+        u = U[k]
         e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(u, e1)
-        for sub in planar_cells(np.stack([e1 @ H[:, idx], e2 @ H[:, idx]])):
-            v = base.copy()
-            v[idx] = sub
-            cands.append(v)
-    if not cands:  # every pair parallel: rank 1 after all
-        return np.where(H[0] >= 0, 1.0, -1.0)[None], pad
-    return np.unique(np.array(cands), axis=0), pad
+        sub = planar_cells(np.stack([e1 @ H[:, idx], e2 @ H[:, idx]]))
+        v = np.repeat(base[k][None], sub.shape[0], axis=0)
+        v[:, idx] = sub
+        cands.append(v)
+    return np.unique(np.concatenate(cands), axis=0), pad
 
 
 def zonotope_max(Gh: np.ndarray) -> tuple[float, np.ndarray, float]:
