@@ -29,6 +29,7 @@ import numpy as np
 
 from ._checks import as_array, as_poses
 from .bounds.problem import BoxQP
+from .designs.base import NO_REAL_ROOT
 from .kinematics import SINGULAR_COND, legs
 
 TARGETS = {"position": slice(0, 3), "orientation": slice(3, 6)}
@@ -156,6 +157,7 @@ class ErrorMatrices:
     labels: tuple
     cond: np.ndarray  # (N,)
     singular: np.ndarray  # (N,)
+    unassembled: np.ndarray  # (N,) poses the robot cannot be assembled in (no slider root)
 
 
 def _check_target(target: str) -> slice:
@@ -186,14 +188,24 @@ def error_matrices(design, positions, rotations, tolerances, target="position") 
     K = loop_matrix(design, lg.w, R)
     G = np.einsum("nij,njk->nik", Jinv[:, rows], K)
     labels = tuple(s[0] for s in error_sources(design))
-    return ErrorMatrices(G, source_widths(design, tolerances), labels, cond, singular)
+    return ErrorMatrices(G, source_widths(design, tolerances), labels, cond, singular,
+                         (lg.flags & NO_REAL_ROOT) != 0)
 
 
 def error_problem(design, position, rotation, tolerances, target="position") -> BoxQP:
-    """The worst-case problem ``max ‖G x‖ s.t. |x| ≤ t`` at one pose (eq. 21-22)."""
+    """The worst-case problem ``max ‖G x‖ s.t. |x| ≤ t`` at one pose (eq. 21-22).
+
+    ``G`` is computed to about ``cond(J)·eps`` relative accuracy; ``.cond`` reports cond(J).
+    At a singular pose the problem says so (``singular``); a pose in which the robot cannot be
+    assembled at all (a slider with no real root) raises ``ValueError``. Actuator ranges and
+    joint cones are not checked here: the first-order model holds at any assembled pose.
+    """
     p = as_array(position, "position", (3,))
     R = as_array(rotation, "rotation", (3, 3))
     em = error_matrices(design, p, R, tolerances, target)
+    if em.unassembled[0]:
+        raise ValueError("position, rotation: the robot cannot be assembled at this pose "
+                         "(a slider has no real root)")
     if em.singular[0]:
         return BoxQP.singular_pose(em.t, em.labels, float(em.cond[0]), em.G.shape[1])
     return BoxQP(em.G[0], em.t, em.labels, cond=float(em.cond[0]))
@@ -211,6 +223,7 @@ class ReducedErrors:
     t: np.ndarray
     cond: np.ndarray
     singular: np.ndarray
+    unassembled: np.ndarray
     n_variables: int
 
 
@@ -251,7 +264,8 @@ def reduced_error_matrices(design, positions, rotations, tolerances,
             widths.append(np.full((p.shape[0], 1), tj[k]))
     G = np.concatenate(cols, axis=-1)
     t = np.concatenate(widths, axis=-1)
-    return ReducedErrors(G, t, cond, singular, len(error_sources(design)))
+    return ReducedErrors(G, t, cond, singular | ((lg.flags & NO_REAL_ROOT) != 0),
+                         (lg.flags & NO_REAL_ROOT) != 0, len(error_sources(design)))
 
 
 def _base_widths(design, tol: Tolerances) -> np.ndarray:

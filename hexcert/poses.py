@@ -31,7 +31,11 @@ CHUNK = 4096
 
 @dataclass(frozen=True)
 class PoseCertificates:
-    """Certified intervals for N poses: arrays ``(N,)`` unless noted."""
+    """Certified intervals for N poses: arrays ``(N,)`` unless noted.
+
+    ``status`` is ``"exact"``, ``"certified"``, ``"singular"`` (``upper = inf``) or
+    ``"unreachable"`` (the robot cannot be assembled there; ``upper = inf``).
+    """
 
     lower: np.ndarray
     upper: np.ndarray
@@ -132,6 +136,7 @@ def certify_poses(design, positions, rotations, tolerances, target="position", m
         red = reduced_error_matrices(design, p[sl], R[sl], tolerances, target)
         n_red = red.G.shape[2]
         cond[sl] = red.cond
+        status[np.arange(N)[sl][red.unassembled]] = "unreachable"
         ok = ~red.singular
         if not ok.any():
             continue
@@ -163,7 +168,12 @@ def _pose_by_pose(design, p, R, tolerances, target, method, options) -> PoseCert
                witness=np.zeros((N, len(labels))), top=np.full((N, 3), "", dtype=object))
     n_red = 0
     for k in range(N):
-        prob = error_problem(design, p[k], R[k], tolerances, target)
+        try:
+            prob = error_problem(design, p[k], R[k], tolerances, target)
+        except ValueError:  # cannot be assembled: nothing to certify
+            out["upper"][k], out["cond"][k] = np.inf, np.inf
+            out["status"][k] = out["method"][k] = "unreachable"
+            continue
         c = certify(prob, method, options)
         out["lower"][k], out["upper"][k], out["cond"][k] = c.lower, c.upper, c.cond
         out["status"][k], out["method"][k], n_red = c.status, c.method, c.n_reduced

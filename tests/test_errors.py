@@ -167,3 +167,13 @@ def test_error_sources_order():
     assert not any(lab.startswith("db") for lab in labels)
     em = error_matrices(d, *d.nominal_pose(), TOL)
     assert em.G.shape == (1, 3, 66)
+
+
+def test_unassembled_pose_is_refused_or_marked():
+    g = hc.designs.load("jelenkovic2004-table3")
+    with pytest.raises(ValueError, match="cannot be assembled"):
+        hc.error_problem(g, [0, 0, 400.0], np.eye(3), TOL)
+    pc = certify_poses(g, [[0, 0, 400.0], list(g.nominal_pose()[0])], np.eye(3), TOL)
+    assert pc.status.tolist() == ["unreachable", "exact"] and pc.upper[0] == np.inf
+    rel = certify_poses(g, [[0, 0, 400.0]], np.eye(3), TOL, method="relaxation")
+    assert rel.status.tolist() == ["unreachable"]
