@@ -239,7 +239,13 @@ def reduced_error_matrices(design, positions, rotations, tolerances,
     rows = _check_target(target)
     p, R, _ = as_poses(positions, rotations)
     lg = legs(design, p, R)
-    Jinv, cond, singular = _inverse_jacobian(lg.J)
+    return reduced_from_legs(design, lg, R, _inverse_jacobian(lg.J), tolerances, rows)
+
+
+def reduced_from_legs(design, lg, R, inverse, tolerances, rows) -> ReducedErrors:
+    """:func:`reduced_error_matrices` from legs already computed, with ``inverse`` the result
+    of ``_inverse_jacobian(lg.J)``."""
+    Jinv, cond, singular = inverse
     w = lg.w
     wh = np.einsum("nji,nkj->nki", R, w)  # ŵ_i = Rᵀ w_i
     tol = tolerances
@@ -261,7 +267,7 @@ def reduced_error_matrices(design, positions, rotations, tolerances,
         for k in range(3):
             col = -np.einsum("nrs,ns->nr", Jinv[:, rows][:, :, g], wh[:, g, k])
             cols.append(col[..., None])
-            widths.append(np.full((p.shape[0], 1), tj[k]))
+            widths.append(np.full((w.shape[0], 1), tj[k]))
     G = np.concatenate(cols, axis=-1)
     t = np.concatenate(widths, axis=-1)
     return ReducedErrors(G, t, cond, singular | ((lg.flags & NO_REAL_ROOT) != 0),

@@ -19,10 +19,13 @@ from .bounds import exact
 from .bounds.certify import METHODS, CertifyOptions, certify
 from .bounds.presolve import merge_parallel_batch
 from .errors import (
-    error_matrices,
+    _check_target,
+    _inverse_jacobian,
     error_problem,
     error_sources,
-    reduced_error_matrices,
+    loop_matrix,
+    reduced_from_legs,
+    source_widths,
 )
 from .kinematics import legs
 
@@ -61,14 +64,12 @@ class PoseCertificates:
         return np.where(np.isfinite(self.upper), rg, 1.0)
 
 
-def _coefficient_signs(design, p, R) -> np.ndarray:
+def _coefficient_signs(design, w, R) -> np.ndarray:
     """Sign of each original source's coefficient on its merged variable, ``(N, n)``."""
-    lg = legs(design, p, R)
-    w = lg.w
     wh = np.einsum("nji,nkj->nki", R, w)
     groups = design.platform_joint_groups
     sources = error_sources(design)
-    out = np.ones((p.shape[0], len(sources)))
+    out = np.ones((w.shape[0], len(sources)))
     if design.actuator_kind == "slider":
         rails = design.rails / np.linalg.norm(design.rails, axis=1, keepdims=True)
     for col, (_, field, i, k) in enumerate(sources):
@@ -101,15 +102,17 @@ def _planes(design) -> list[list[int]]:
             if len(g) == 2]
 
 
-def _top3(G: np.ndarray, x: np.ndarray, labels: tuple) -> np.ndarray:
-    v = np.einsum("nrk,nk->nr", G, x)
+def _witness_value(Jinv_rows, K, x, labels):
+    """``‖G x‖`` with ``G = J⁻¹[rows] K`` (never formed), and the three largest contributions
+    ``(g_j x_j)·e`` along the error direction ``e = Gx/‖Gx‖`` with their signs."""
+    v = np.einsum("nri,ni->nr", Jinv_rows, np.einsum("nik,nk->ni", K, x))
     nv = np.linalg.norm(v, axis=1, keepdims=True)
     e = v / np.where(nv > 0, nv, 1.0)
-    contrib = np.einsum("nrk,nk,nr->nk", G, x, e)
+    contrib = x * np.einsum("nik,ni->nk", K, np.einsum("nri,nr->ni", Jinv_rows, e))
     order = np.argsort(-contrib, axis=1)[:, :3]
     lab = np.array(labels, dtype=object)
     sign = np.where(np.take_along_axis(x, order, axis=1) >= 0, "+", "-").astype(object)
-    return sign + lab[order]
+    return nv[:, 0], sign + lab[order]
 
 
 def certify_poses(design, positions, rotations, tolerances, target="position", method="auto",
@@ -129,11 +132,15 @@ def certify_poses(design, positions, rotations, tolerances, target="position", m
     witness = np.zeros((N, n))
     top = np.full((N, 3), "", dtype=object)
     merged = _merged_index(design)
+    rows = _check_target(target)
+    t_src = source_widths(design, tolerances)
     n_red = 0
     rtol = (options or CertifyOptions()).exact_rtol
     for a in range(0, N, CHUNK):
         sl = slice(a, a + CHUNK)
-        red = reduced_error_matrices(design, p[sl], R[sl], tolerances, target)
+        lg = legs(design, p[sl], R[sl])
+        inverse = _inverse_jacobian(lg.J)
+        red = reduced_from_legs(design, lg, R[sl], inverse, tolerances, rows)
         n_red = red.G.shape[2]
         cond[sl] = red.cond
         status[np.arange(N)[sl][red.unassembled]] = "unreachable"
@@ -146,17 +153,18 @@ def certify_poses(design, positions, rotations, tolerances, target="position", m
         val, sig_m, pad = exact.exact_max(merged_cols.Gh, [g for g in planes if len(g) > 2])
         sig = sig_m[:, merged_cols.group] * merged_cols.sign
         pad = pad + merged_cols.slack
-        signs = _coefficient_signs(design, p[sl][ok], R[sl][ok])
-        em = error_matrices(design, p[sl][ok], R[sl][ok], tolerances, target)
-        x = sig[:, merged] * signs * em.t
-        lo = np.linalg.norm(np.einsum("nrk,nk->nr", em.G, x), axis=1)
+        w, Rk = lg.w[ok], R[sl][ok]
+        x = sig[:, merged] * _coefficient_signs(design, w, Rk) * t_src
+        # the witness re-evaluated in the original sources: ‖J⁻¹[rows] K x‖
+        lo, top3 = _witness_value(inverse[0][ok][:, rows], loop_matrix(design, w, Rk), x,
+                                  labels)
         up = np.sqrt(val) + pad
         idx = np.arange(N)[sl][ok]
         lower[idx], upper[idx], witness[idx] = lo, up, x
         status[idx] = np.where(up - lo <= rtol * np.maximum(up, 1e-300), "exact", "certified")
         n_red = merged_cols.Gh.shape[2]
         path[idx] = "exact-enumeration" if n_red <= 10 else "exact-zonotope"
-        top[idx] = _top3(em.G, x, labels)
+        top[idx] = top3
     return PoseCertificates(lower, upper, status, path, cond, witness, top, labels, n, n_red)
 
 

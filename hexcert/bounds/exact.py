@@ -57,8 +57,8 @@ def enumerate_max(Gh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     arg = np.empty(N, dtype=int)
     per = max(1, CHUNK * 64 // S.shape[0])
     for a in range(0, N, per):
-        V = np.einsum("nrk,pk->npr", Gh[a:a + per], S)
-        val = np.einsum("npr,npr->np", V, V)
+        V = Gh[a:a + per] @ S.T  # (n, r, P)
+        val = np.einsum("nrp,nrp->np", V, V)
         arg[a:a + per] = np.argmax(val, axis=1)
         best[a:a + per] = val[np.arange(val.shape[0]), arg[a:a + per]]
     return best, S[arg]
