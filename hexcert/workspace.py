@@ -12,6 +12,11 @@ platform at a pose that satisfies every constraint:
   least ``strut_diameter`` apart;
 - singularity (off by default): cond(J) at most ``max_cond``.
 
+The grid box comes from a coarse pass over the ball the design can reach (refined down to the
+requested grid when it finds nothing) and grows until no reachable point lies on its boundary
+layer; a separate piece of workspace that the coarse grid misses entirely, away from the rest,
+would be missed too.
+
 The orientation set is :func:`hexcert.rotations.cone_orientations` (the tool axis along z,
 then ``rings`` rings of ``azimuths`` axes, the last on the cone). ``spin_policy="zero"`` uses
 spin 0 only (the paper: "no rotation angle was used whenever such orientation was feasible");
@@ -37,6 +42,8 @@ SINGULAR = 128
 REASONS = {**IK_REASONS, BELOW_BASE: "platform joint below the base plane",
            COLLISION: "strut collision", SINGULAR: "singular (cond(J) too large)"}
 SPIN_POLICIES = ("zero", "first-feasible")
+#: Largest coarse grid evaluated at once when looking for the workspace.
+COARSE_MAX_POINTS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -196,7 +203,7 @@ def _spins(opts: WorkspaceOptions) -> np.ndarray:
     return np.concatenate([[0.0], extra])
 
 
-def _evaluate(design, pts, orients, spins, opts, keep_removed):
+def _evaluate(design, pts, orients, spins, opts):
     """Survivors of every orientation (with the spin used) among grid points ``pts``."""
     M, K = pts.shape[0], orients.shape[0]
     alive = np.arange(M)
@@ -254,15 +261,34 @@ def workspace(design, spacing, cone_deg, options: WorkspaceOptions | None = None
     spins = _spins(opts)
 
     reach = _reach(design)
-    coarse = 2 * reach / opts.coarse_cells
-    lo, hi = np.array([-reach, -reach, -reach]), np.array([reach, reach, reach])
-    ax = _grid(lo, hi, coarse)
-    cpts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
-    ckeep, _, _, _ = _evaluate(design, cpts, orients[order], spins, opts, False)
-    if not ckeep.any():
-        return _empty(design, h, cone, opts, orients)
-    lo = cpts[ckeep].min(axis=0) - coarse
-    hi = cpts[ckeep].max(axis=0) + coarse
+    ball = (np.full(3, -reach), np.full(3, reach))
+    cells = opts.coarse_cells
+    found = None
+    while found is None:
+        # Coarse pass over the reach ball: a first box. A workspace too thin for this grid is
+        # looked for on finer ones, and at last on the requested grid itself, so that an empty
+        # result always means that the requested grid has no reachable point.
+        coarse = 2 * reach / cells
+        if coarse <= h or (cells + 1) ** 3 > COARSE_MAX_POINTS:
+            coarse = h
+            ax = _grid(*ball, h)
+            n = int(np.prod([a.size for a in ax]))
+            if n > opts.max_points:
+                raise ValueError(f"spacing: no reachable point found on coarse grids; the grid "
+                                 f"of spacing {h:g} over the reach of the design needs {n:,} "
+                                 f"points, more than max_points = {opts.max_points:,}")
+            found = _fine_pass(design, ax, orients, order, spins, opts)[0]
+            if found.shape[0] == 0:
+                return _empty(design, h, cone, opts, orients, n)
+            break
+        ax = _grid(*ball, coarse)
+        cpts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
+        ckeep, _, _, _ = _evaluate(design, cpts, orients[order], spins, opts)
+        if ckeep.any():
+            found = cpts[ckeep]
+        cells *= 2
+    lo = found.min(axis=0) - coarse
+    hi = found.max(axis=0) + coarse
 
     for _ in range(8):
         ax = _grid(lo, hi, h)
@@ -301,7 +327,7 @@ def _fine_pass(design, ax, orients, order, spins, opts):
         z = zs[a:a + per]
         slab = np.concatenate([np.column_stack([plane, np.full(plane.shape[0], zz)])
                                for zz in z])
-        keep, u, ff, fl = _evaluate(design, slab, orients[order], spins, opts, opts.keep_removed)
+        keep, u, ff, fl = _evaluate(design, slab, orients[order], spins, opts)
         pts.append(slab[keep])
         inv = np.empty_like(order)
         inv[order] = np.arange(order.size)
