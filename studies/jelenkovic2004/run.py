@@ -65,6 +65,16 @@ def _stats_comment(tables, n1, n3) -> str:
     return text
 
 
+def _between(stats, paper) -> str:
+    """Which of the paper's statistics lie between those of the two readings."""
+    keys = ("avg", "min", "max", "stdev")
+    inside = [k for i, k in enumerate(keys)
+              if min(s[k] for s in stats) <= paper[i] <= max(s[k] for s in stats)]
+    outside = [k for k in keys if k not in inside]
+    text = f"The paper's {', '.join(inside) or 'statistics'} lie between the two readings"
+    return text + (f"; its {', '.join(outside)} outside both." if outside else ".")
+
+
 def _trend(pts) -> str:
     """Mean error in the top and bottom thirds of the section's height."""
     z = pts["z"]
@@ -96,18 +106,18 @@ def main():
             f"### Cone half-angle × joint axes (default sampling: 17 axes, spin 0, spacing "
             f"{h_sweep:g})", ""]
     rows = []
-    home_curve = {1: [], 3: []}
+    curve = {(axes, k): [] for axes in ("vertical", "home") for k in (1, 3)}
     for axes in ("vertical", "home"):
         for cone in cones:
             v1 = volume(dataclasses.replace(d1, joint_axes=axes), h_sweep, cone)
             v3 = volume(dataclasses.replace(d3, joint_axes=axes), h_sweep, cone)
             rows.append([axes, cone, f"{v1:g}", pct(v1, 31858), f"{v3:g}", pct(v3, 108060)])
-            if axes == "home":
-                home_curve[1].append(v1)
-                home_curve[3].append(v3)
+            curve[axes, 1].append(v1)
+            curve[axes, 3].append(v3)
     # cone at which each volume crosses the paper's (linear interpolation in the sweep)
-    cross = {k: float(np.interp(-PAPER_VOLUME[n], -np.array(home_curve[k]), cones))
-             for k, n in ((1, d1.name), (3, d3.name))}
+    crossing = {(axes, k): float(np.interp(-PAPER_VOLUME[n], -np.array(curve[axes, k]), cones))
+                for axes in ("vertical", "home") for k, n in ((1, d1.name), (3, d3.name))}
+    cross = {k: crossing["home", k] for k in (1, 3)}
     out += [md_table(["joint axes", "cone (°)", "Table 1 volume", "vs 31858",
                       "Table 3 volume", "vs 108060"], rows), ""]
 
@@ -197,6 +207,22 @@ def main():
     out += [md_table(["model", "statistic", "paper", "hexcert lower", "hexcert upper",
                       "exact vs paper"], stats_rows), "",
             _stats_comment(tables, d1.name, d3.name), ""]
+    rows, stats = [], []
+    for axes in ("home", "vertical"):
+        cone = crossing[axes, 3]
+        t3 = hc.certify_workspace(dataclasses.replace(d3, joint_axes=axes), TOL,
+                                  spacing=h_sweep, cone_deg=cone)
+        s3 = hc.summarize(t3).loc["upper"]
+        stats.append(s3)
+        rows.append([f"{axes} axes, cone {cone:.1f}°", f"{t3.attrs['volume']:g}"]
+                    + [f"{s3[k]:.4f}" for k in ("avg", "min", "max", "stdev")])
+    rows.append(["paper (Tables 3, 4)", "108060"] + [f"{v:.4f}" for v in PAPER_STATS[d3.name]])
+    out += ["### Table 4 under readings that match Table 3's volume", "",
+            f"The cone that gives Table 3's volume, for each reading of the joint axes (spacing "
+            f"{h_sweep:g}), and the exact statistics there:", "",
+            md_table(["reading", "volume", "avg", "min", "max", "stdev"], rows), "",
+            _between(stats, PAPER_STATS[d3.name]) + " Table 4 depends on the unknowns as strongly as the volume does; without Fig. 2 "
+            "and the paper's cone it cannot be pinned down.", ""]
 
     # ---- the paper's search against the exact maximum ------------------------------------
     rng = np.random.default_rng(0)

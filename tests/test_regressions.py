@@ -1,0 +1,47 @@
+"""Named regression tests, one per bug found."""
+
+import dataclasses
+
+import numpy as np
+
+import hexcert as hc
+from hexcert.rotations import tilt_azimuth
+
+
+def test_tiny_tilt_keeps_the_tool_axis():
+    # arccos(k_z) lost a 2.5e-9 tilt entirely (k_z rounds to 1); atan2 keeps it.
+    R = tilt_azimuth(2.5e-9, 0.0)
+    assert abs(R[0, 2] - 2.5e-9) < 1e-20
+
+
+def test_home_joint_axes_do_not_recurse():
+    # the joint axes at the home pose were computed through IK, which checks the joint cones,
+    # which need the joint axes: infinite recursion.
+    d = dataclasses.replace(hc.designs.load("jelenkovic2004-table1"), joint_axes="home")
+    assert d.inverse_kinematics(*d.nominal_pose()).reachable
+
+
+def test_relaxation_not_reported_as_fallback_when_the_cheap_bound_wins():
+    # on a rank-1 problem the triangle bound is exact and beats the SDP certificate; that is
+    # still a certified bound, not a solver failure.
+    P = hc.BoxQP(np.outer([1.0, 2.0, 0.5], [1.0, -2.0, 3.0, 0.5]), [1.0, 1.0, 1.0, 1.0])
+    c = hc.certify(P, "relaxation")
+    assert c.status in ("exact", "certified")
+
+
+def test_empty_coarse_pass_is_not_an_empty_workspace():
+    # a workspace the first coarse grid misses must be looked for on finer grids, never
+    # reported as volume 0 without checking the requested grid.
+    d = hc.GoughStewart.from_radii(10, 5, 30, 30, 11.0, 11.6, None, 0.0)
+    ws = hc.workspace(d, 0.25, 0.0, coarse_cells=8)
+    assert ws.volume > 0
+
+
+def test_witness_of_shared_joint_design_is_a_corner_of_the_original_box():
+    # merged z columns of the 6-3 design (parallel at the tool point) must expand back to
+    # corners of the original 60 sources.
+    d = hc.designs.load("wang-xu-6-3")
+    pc = hc.certify_poses(d, [[0.01, 0.02, 2.0]], np.eye(3), hc.Tolerances.uniform(0.01))
+    P = hc.error_problem(d, [0.01, 0.02, 2.0], np.eye(3), hc.Tolerances.uniform(0.01))
+    assert P.is_corner(pc.witness[0])
+    assert abs(P.value(pc.witness[0]) - pc.lower[0]) < 1e-14
