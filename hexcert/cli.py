@@ -229,9 +229,16 @@ def cmd_compare(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr with exit code 2 (no usage dump)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="hexcert", description="Certified worst-case error bounds "
-                                 "for hexapods over their workspace.")
+    ap = _Parser(prog="hexcert", description="Certified worst-case error bounds "
+                 "for hexapods over their workspace.")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("designs", help="list the built-in designs").set_defaults(func=cmd_designs)
 

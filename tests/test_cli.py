@@ -66,6 +66,11 @@ def test_certify_with_tolerance_file(capsys, tmp_path):
     (["certify", "jelenkovic2004-table1", "--spacing", "0", "--out", "x.csv"], "spacing"),
     (["certify", "jelenkovic2004-table1", "--cone-deg", "95", "--out", "x.csv"], "cone_deg"),
     (["report", "missing.parquet", "-o", "r.html"], "no such result file"),
+    (["certify", "jelenkovic2004-table1"], "the following arguments are required: --out"),
+    (["certify", "jelenkovic2004-table1", "--spacing", "wide", "--out", "x.csv"],
+     "invalid float value"),
+    (["ik", "wang-xu-6-3", "--position", "nan", "0", "2"], "positions: expected finite"),
+    (["frobnicate"], "invalid choice"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, tmp_path, monkeypatch, argv, match):
     monkeypatch.chdir(tmp_path)
