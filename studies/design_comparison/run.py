@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import command_line, md_table, parse_args, write  # noqa: E402
+from _common import NO_FIGURES, command_line, md_table, parse_args, pyplot, save_figure, write  # noqa: E402, I001
 
 import hexcert as hc  # noqa: E402
 from hexcert.designs import GoughStewart, Guideway  # noqa: E402
@@ -94,12 +94,8 @@ def main():
     out += [f"Against Table 1 itself (volume {base.volume:g}, worst error "
             f"{base.upper_max:.4f}), {len(bigger)} candidates are better on both counts"
             + (": " + ", ".join(bigger.design) if len(bigger) else "") + ".", ""]
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is not None:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
         for ax, df, best, title in ((axes[0], df1, best1, "Gough-Stewart (α, β, r2/r1, l_tool)"),
                                     (axes[1], df2, best2, "guideway (h, d)")):
@@ -111,12 +107,10 @@ def main():
             ax.set_xlabel("workspace volume"), ax.set_ylabel("certified worst error")
             ax.set_title(title, fontsize=10)
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.out / "tradeoff.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, args.out / "tradeoff.png")
         out += ["![trade-off](tradeoff.png)", ""]
-    except ImportError:
-        out += ["(matplotlib is not installed: no figure)", ""]
+    else:
+        out += [NO_FIGURES, ""]
     write(args.out / "results.md", "\n".join(out))
 
 

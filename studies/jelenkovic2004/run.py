@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import command_line, md_table, parse_args, write  # noqa: E402
+from _common import NO_FIGURES, command_line, md_table, parse_args, pyplot, save_figure, write  # noqa: E402, I001
 
 import hexcert as hc  # noqa: E402
 from hexcert.bounds.corners import coordinate_search  # noqa: E402
@@ -221,8 +221,9 @@ def main():
             f"The cone that gives Table 3's volume, for each reading of the joint axes (spacing "
             f"{h_sweep:g}), and the exact statistics there:", "",
             md_table(["reading", "volume", "avg", "min", "max", "stdev"], rows), "",
-            _between(stats, PAPER_STATS[d3.name]) + " Table 4 depends on the unknowns as strongly as the volume does; without Fig. 2 "
-            "and the paper's cone it cannot be pinned down.", ""]
+            _between(stats, PAPER_STATS[d3.name]) + " Table 4 depends on the unknowns as "
+            "strongly as the volume does; without Fig. 2 and the paper's cone it cannot be "
+            "pinned down.", ""]
 
     # ---- the paper's search against the exact maximum ------------------------------------
     rng = np.random.default_rng(0)
@@ -272,12 +273,8 @@ def main():
             "zonotope vertices give the exact maximum in O(m²).", ""]
 
     # ---- figures -------------------------------------------------------------------------
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is not None:
         for d, fname, fig_no in ((d1, "fig6_table1.png", 6), (d3, "fig7_table3.png", 7)):
             pts = hc.per_point(tables[d.name])
             sec = pts[np.abs(pts["x"]) < h_final / 2]
@@ -288,17 +285,15 @@ def main():
             fig.colorbar(sc, ax=ax, label="exact worst-case position error (mean over axes)")
             ax.set_aspect("equal"), ax.set_xlabel("y"), ax.set_ylabel("z")
             ax.set_title(f"{d.name}: cross-section x = 0 (paper Fig. {fig_no})")
-            fig.tight_layout()
-            fig.savefig(args.out / fname, dpi=110)
-            plt.close(fig)
+            save_figure(fig, args.out / fname)
             out += [f"![Fig. {fig_no}]({fname})", "",
                     f"{d.name}: {_trend(pts)} of the whole workspace.", ""]
         out += ["Darker is larger, as in the paper, which reports errors growing towards the "
                 "upper boundary of the working area and falling towards the base; the numbers "
                 "above say whether the exact maps agree. They are computed exactly at every "
                 "point, so they carry no search \"abnormality\".", ""]
-    except ImportError:
-        out += ["(matplotlib is not installed: no figures)", ""]
+    else:
+        out += [NO_FIGURES, ""]
 
     out += ["## Assumptions", "",
             "- Table 1 layout: base pairs at 0°, 120°, 240° with spread α, platform pairs at "

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import command_line, md_table, parse_args, write  # noqa: E402
+from _common import NO_FIGURES, command_line, md_table, parse_args, pyplot, save_figure, write  # noqa: E402, I001
 
 import hexcert as hc  # noqa: E402
 from hexcert.perturb import true_error  # noqa: E402
@@ -127,12 +127,8 @@ def main():
             "A Monte Carlo run of this size never gets near the worst case: its largest "
             "sample is a fraction of the certified value, and it says nothing about the "
             "corners it did not draw. The certificate does.", ""]
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is not None:
         fig, ax = plt.subplots(figsize=(6, 4))
         for name in DESIGNS:
             ax.loglog(fractions, curves[name], "o-", label=name)
@@ -140,9 +136,7 @@ def main():
         ax.set_xlabel("tolerance t / design size"), ax.set_ylabel("|relative residual|")
         ax.set_title("true error at the witness vs first order")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.out / "residual.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, args.out / "residual.png")
         fig, axes = plt.subplots(1, len(DESIGNS), figsize=(12, 3.4), sharey=True)
         for ax, name in zip(axes, DESIGNS):
             lin_c, lin_i = hists[name]
@@ -151,12 +145,10 @@ def main():
             ax.axvline(1.0, color="k")
             ax.set_title(name, fontsize=9), ax.set_xlabel("error / certified worst case")
         axes[0].legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.out / "monte_carlo.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, args.out / "monte_carlo.png")
         out += ["![residual](residual.png)", "", "![Monte Carlo](monte_carlo.png)", ""]
-    except ImportError:
-        out += ["(matplotlib is not installed: no figures)", ""]
+    else:
+        out += [NO_FIGURES, ""]
     write(args.out / "results.md", "\n".join(out))
 
 

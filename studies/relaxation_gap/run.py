@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import command_line, md_table, parse_args, write  # noqa: E402
+from _common import NO_FIGURES, command_line, md_table, parse_args, pyplot, save_figure, write  # noqa: E402, I001
 
 import hexcert as hc  # noqa: E402
 from hexcert.bounds import CertifyOptions  # noqa: E402
@@ -104,12 +104,8 @@ def main():
            "## Time per pose (median, ms)", "",
            md_table(["design", "exact (auto)", "SDP + corner search", "same, presolved",
                      "coordinate search"], trows), ""]
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is not None:
         fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
         for name in DESIGNS:
             s, sp, c = ratios[name]
@@ -120,12 +116,10 @@ def main():
         for ax in axes:
             ax.set_ylabel("poses")
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.out / "ratios.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, args.out / "ratios.png")
         out += ["![ratios](ratios.png)", ""]
-    except ImportError:
-        out += ["(matplotlib is not installed: no figure)", ""]
+    else:
+        out += [NO_FIGURES, ""]
     write(args.out / "results.md", "\n".join(out))
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import command_line, md_table, parse_args, write  # noqa: E402
+from _common import NO_FIGURES, command_line, md_table, parse_args, pyplot, save_figure, write  # noqa: E402, I001
 
 import hexcert as hc  # noqa: E402
 
@@ -148,12 +148,8 @@ def main():
             "Newton reaches machine precision in "
             f"{int(fk.iterations)} linear solves; the rod-increment scheme needs "
             f"{inc[-1][1]} solves for an error of {inc[-1][2]:.1e}.", ""]
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is not None:
         fig, ax = plt.subplots(1, 2, figsize=(10, 4))
         t, n, e, _ = zip(*inc)
         ax[0].loglog(t, e, "o-", label="rod increments")
@@ -165,11 +161,10 @@ def main():
         ax[1].set_xlabel("iterations (linear solves)"), ax[1].set_ylabel("largest pose error")
         ax[1].set_title("accuracy against iterations (paper Fig. 5)")
         ax[1].legend()
-        fig.tight_layout()
-        fig.savefig(args.out / "accuracy.png", dpi=110)
+        save_figure(fig, args.out / "accuracy.png")
         out += ["![accuracy](accuracy.png)", ""]
-    except ImportError:
-        out += ["(matplotlib is not installed: no figure)", ""]
+    else:
+        out += [NO_FIGURES, ""]
     write(args.out / "results.md", "\n".join(out))
 
 
