@@ -239,6 +239,9 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="hexcert", description="Certified worst-case error bounds "
                  "for hexapods over their workspace.")
+    from . import __version__
+
+    ap.add_argument("--version", action="version", version=f"hexcert {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("designs", help="list the built-in designs").set_defaults(func=cmd_designs)
 
