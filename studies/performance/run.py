@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _common import command_line, md_table, parse_args, write  # noqa: E402
 
 import hexcert as hc  # noqa: E402
+from hexcert.bounds.corners import coordinate_search, corner_search  # noqa: E402
 from hexcert.bounds.relaxation import naive_shor, sdp_bound  # noqa: E402
 from hexcert.poses import certify_poses  # noqa: E402
 
@@ -83,18 +84,23 @@ def main():
         t_sdp = median_time(lambda P: sdp_bound(P.G * P.t), probs[1:k_sdp + 1])
         t_relax = median_time(lambda P: hc.certify(P, "relaxation"), probs[1:k_sdp + 1])
         t_exact = median_time(lambda P: hc.certify(P, "auto"), probs[1:k_sdp + 1])
+        t_corner = median_time(lambda P: corner_search(P.G * P.t), probs[1:k_sdp + 1])
+        t_coord = median_time(lambda P: coordinate_search(P.G * P.t), probs[1:k_sdp + 1])
         t_naive = median_time(lambda P: naive_shor(P.A, P.t), probs[k_sdp + 1:])
         rows.append([m, f"{t_naive * 1e3:.0f}", f"{t_sdp * 1e3:.2f}", f"{t_naive / t_sdp:.0f}×",
-                     f"{t_relax * 1e3:.2f}", f"{t_exact * 1e3:.2f}",
-                     f"{t_sdp / t_exact:.1f}"])
+                     f"{t_corner * 1e3:.2f}", f"{t_coord * 1e3:.2f}", f"{t_relax * 1e3:.2f}",
+                     f"{t_exact * 1e3:.2f}", f"{t_sdp / t_exact:.1f}"])
         print(m, rows[-1], file=sys.stderr)
     out += ["## Bounds, one pose at a time", "",
             "`naive`: a new cvxpy problem `Maximize(trace(A @ X))`, X ⪰ 0 (n × n), per pose. "
             "`SDP bound`: the compiled r × r form re-solved with new data, plus the numpy "
-            "certificate. `certify relaxation`: SDP bound plus corner search. `certify auto`: "
+            "certificate. `corner search`: the multi-start lower bound alone (without the "
+            "relaxation's rounding); `coordinate`: the paper's single coordinate search. "
+            "`certify relaxation`: SDP bound plus corner search with rounding. `certify auto`: "
             "presolve plus the exact path.", "",
-            md_table(["m", "naive (ms)", "SDP bound (ms)", "naive / SDP", "certify relaxation (ms)",
-                      "certify auto, exact (ms)", "SDP / exact"], rows), ""]
+            md_table(["m", "naive (ms)", "SDP bound (ms)", "naive / SDP", "corner search (ms)",
+                      "coordinate (ms)", "certify relaxation (ms)", "certify auto, exact (ms)",
+                      "SDP / exact"], rows), ""]
 
     rows = []
     for name in ("jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"):
