@@ -160,13 +160,13 @@ class ErrorMatrices:
     unassembled: np.ndarray  # (N,) poses the robot cannot be assembled in (no slider root)
 
 
-def _check_target(target: str) -> slice:
+def check_target(target: str) -> slice:
     if target not in TARGETS:
         raise ValueError(f"target: expected 'position' or 'orientation', got {target!r}")
     return TARGETS[target]
 
 
-def _inverse_jacobian(J: np.ndarray):
+def inverse_jacobian(J: np.ndarray):
     """``J⁻¹`` batched, with cond(J); singular rows (cond > SINGULAR_COND) come back NaN."""
     finite = np.isfinite(J).all(axis=(1, 2))
     cond = np.full(J.shape[0], np.inf)
@@ -181,10 +181,10 @@ def _inverse_jacobian(J: np.ndarray):
 
 def error_matrices(design, positions, rotations, tolerances, target="position") -> ErrorMatrices:
     """``G = (J⁻¹ K)[rows]`` for a batch of poses (eq. 21), every source its own column."""
-    rows = _check_target(target)
+    rows = check_target(target)
     p, R, _ = as_poses(positions, rotations)
     lg = legs(design, p, R)
-    Jinv, cond, singular = _inverse_jacobian(lg.J)
+    Jinv, cond, singular = inverse_jacobian(lg.J)
     K = loop_matrix(design, lg.w, R)
     G = np.einsum("nij,njk->nik", Jinv[:, rows], K)
     labels = tuple(s[0] for s in error_sources(design))
@@ -236,15 +236,15 @@ def reduced_error_matrices(design, positions, rotations, tolerances,
     joint terms ``Σ_k |ŵ_ik| (t_a + t_d)`` when the joint is not shared). A platform joint
     shared by several struts keeps one merged variable per coordinate (``δa + d``).
     """
-    rows = _check_target(target)
+    rows = check_target(target)
     p, R, _ = as_poses(positions, rotations)
     lg = legs(design, p, R)
-    return reduced_from_legs(design, lg, R, _inverse_jacobian(lg.J), tolerances, rows)
+    return reduced_from_legs(design, lg, R, inverse_jacobian(lg.J), tolerances, rows)
 
 
 def reduced_from_legs(design, lg, R, inverse, tolerances, rows) -> ReducedErrors:
     """:func:`reduced_error_matrices` from legs already computed, with ``inverse`` the result
-    of ``_inverse_jacobian(lg.J)``."""
+    of ``inverse_jacobian(lg.J)``."""
     Jinv, cond, singular = inverse
     w = lg.w
     wh = np.einsum("nji,nkj->nki", R, w)  # ŵ_i = Rᵀ w_i

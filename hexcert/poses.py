@@ -19,10 +19,10 @@ from .bounds import exact
 from .bounds.certify import METHODS, CertifyOptions, certify
 from .bounds.presolve import merge_parallel_batch
 from .errors import (
-    _check_target,
-    _inverse_jacobian,
+    check_target,
     error_problem,
     error_sources,
+    inverse_jacobian,
     loop_matrix,
     reduced_from_legs,
     source_widths,
@@ -132,14 +132,14 @@ def certify_poses(design, positions, rotations, tolerances, target="position", m
     witness = np.zeros((N, n))
     top = np.full((N, 3), "", dtype=object)
     merged = _merged_index(design)
-    rows = _check_target(target)
+    rows = check_target(target)
     t_src = source_widths(design, tolerances)
     n_red = 0
     rtol = (options or CertifyOptions()).exact_rtol
     for a in range(0, N, CHUNK):
         sl = slice(a, a + CHUNK)
         lg = legs(design, p[sl], R[sl])
-        inverse = _inverse_jacobian(lg.J)
+        inverse = inverse_jacobian(lg.J)
         red = reduced_from_legs(design, lg, R[sl], inverse, tolerances, rows)
         n_red = red.G.shape[2]
         cond[sl] = red.cond
