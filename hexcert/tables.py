@@ -61,15 +61,10 @@ def _chunk_table(design, tolerances, target, method, points, R, pi, oi, tilt, az
 
 def run_config(design, tolerances, spacing, cone_deg, target, method, ws_options) -> dict:
     """Everything that determines a result, for resumption checks and reports."""
-    import tempfile
-
     from . import __version__
+    from .designs.files import toml_text
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "design.toml"
-        design.to_toml(path)
-        design_text = path.read_text()
-    return {"hexcert": __version__, "design": design.name, "design_toml": design_text,
+    return {"hexcert": __version__, "design": design.name, "design_toml": toml_text(design),
             "tolerances": tolerances.to_dict(), "spacing": float(spacing),
             "cone_deg": float(cone_deg), "target": target, "method": method,
             "workspace_options": {k: (list(v) if isinstance(v, tuple) else v)

@@ -117,6 +117,11 @@ def _fmt(value) -> str:
 
 def write_toml(design, path) -> None:
     """Write ``design`` with its explicit geometry; :func:`load` reads it back exactly."""
+    Path(path).write_text(toml_text(design), encoding="utf-8")
+
+
+def toml_text(design) -> str:
+    """The design file text of ``design`` (explicit geometry)."""
     kind = next(k for k, cls in TYPES.items() if isinstance(design, cls))
     required, optional = EXPLICIT[kind]
     lines = [f"type = {_fmt(kind)}", f"name = {_fmt(design.name)}"]
@@ -124,4 +129,4 @@ def write_toml(design, path) -> None:
         value = getattr(design, key)
         if value is not None:
             lines.append(f"{key} = {_fmt(value)}")
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return "\n".join(lines) + "\n"
