@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -163,8 +164,6 @@ def cmd_certify(args) -> int:
                               _ws_options(args), jobs=args.jobs, scheduler=args.scheduler,
                               parts=parts, resume=args.resume, quiet=args.quiet,
                               timings=timings)
-    import time
-
     t0 = time.perf_counter()
     write_table(table, out)
     meta = dict(table.attrs["config"], volume=table.attrs["volume"], timings=timings)
@@ -190,12 +189,14 @@ def cmd_certify(args) -> int:
     if not args.quiet:
         print(f"time: workspace {timings['workspace']:.2f} s, bounds {timings['bounds']:.2f} s, "
               f"I/O {timings['io']:.2f} s; wrote {out}")
-    if args.report:
+    if args.report and len(table):
         from .report import write_report
 
         write_report(out, args.report)
         if not args.quiet:
             print(f"wrote {args.report}")
+    elif args.report:
+        print("no report written: the workspace is empty", file=sys.stderr)
     return 0
 
 
