@@ -158,6 +158,7 @@ class ErrorMatrices:
     cond: np.ndarray  # (N,)
     singular: np.ndarray  # (N,)
     unassembled: np.ndarray  # (N,) poses the robot cannot be assembled in (no slider root)
+    model_error: np.ndarray  # (N,) bound on the error of G from solving with J (solve_error)
 
 
 def check_target(target: str) -> slice:
@@ -179,6 +180,29 @@ def inverse_jacobian(J: np.ndarray):
     return Jinv, cond, singular
 
 
+def solve_error(J: np.ndarray, Jinv: np.ndarray, K: np.ndarray, t: np.ndarray,
+                rows=slice(0, 6)) -> np.ndarray:
+    """Bound on ``|‖G x‖ - ‖G* x‖|`` over the box for ``G = Jinv[rows] K`` as computed, against
+    ``G* = J⁻¹[rows] K`` with the exact inverse, ``(N,)`` (inf where it cannot be bounded).
+
+    With ``J Jinv = I + E``, ``J⁻¹ - Jinv = -Jinv E (I + E)⁻¹``, so
+    ``‖J⁻¹ - Jinv‖ ≤ ‖Jinv‖ ‖E‖ / (1 - ‖E‖)``; ``‖E‖`` is the computed residual plus its own
+    rounding ``γ₆ ‖|J||Jinv|‖``. Over the box ``|(K x)_i| ≤ T_i = Σ_j |K_ij| t_j``, and the
+    product ``Jinv[rows] (K x)`` rounds by at most ``γ₆ ‖|Jinv[rows]| T‖``.
+    """
+    eps = np.finfo(float).eps
+    gamma = 8 * J.shape[-1] * eps
+    E = J @ Jinv - np.eye(J.shape[-1])
+    e = np.linalg.norm(E, axis=(1, 2)) + gamma * np.linalg.norm(np.abs(J) @ np.abs(Jinv),
+                                                                axis=(1, 2))
+    nJi = np.linalg.norm(Jinv, axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        delta = np.where(e < 0.5, nJi * e / (1 - e), np.inf)
+    T = np.einsum("nik,k->ni", np.abs(K), t)
+    rounding = gamma * np.linalg.norm(np.einsum("nri,ni->nr", np.abs(Jinv[:, rows]), T), axis=1)
+    return (delta * np.linalg.norm(T, axis=1) + rounding) * (1 + gamma)
+
+
 def error_matrices(design, positions, rotations, tolerances, target="position") -> ErrorMatrices:
     """``G = (J⁻¹ K)[rows]`` for a batch of poses (eq. 21), every source its own column."""
     rows = check_target(target)
@@ -188,14 +212,17 @@ def error_matrices(design, positions, rotations, tolerances, target="position") 
     K = loop_matrix(design, lg.w, R)
     G = np.einsum("nij,njk->nik", Jinv[:, rows], K)
     labels = tuple(s[0] for s in error_sources(design))
-    return ErrorMatrices(G, source_widths(design, tolerances), labels, cond, singular,
-                         (lg.flags & NO_REAL_ROOT) != 0)
+    t = source_widths(design, tolerances)
+    return ErrorMatrices(G, t, labels, cond, singular, (lg.flags & NO_REAL_ROOT) != 0,
+                         solve_error(lg.J, Jinv, K, t, rows))
 
 
 def error_problem(design, position, rotation, tolerances, target="position") -> BoxQP:
     """The worst-case problem ``max ‖G x‖ s.t. |x| ≤ t`` at one pose (eq. 21-22).
 
-    ``G`` is computed to about ``cond(J)·eps`` relative accuracy; ``.cond`` reports cond(J).
+    ``G`` is computed to about ``cond(J)·eps`` relative accuracy; ``.cond`` reports cond(J) and
+    ``.model_error`` bounds the effect on ``‖G x‖`` (:func:`solve_error`), so that certificates
+    hold for the exact first-order model.
     At a singular pose the problem says so (``singular``); a pose in which the robot cannot be
     assembled at all (a slider with no real root) raises ``ValueError``. Actuator ranges and
     joint cones are not checked here: the first-order model holds at any assembled pose.
@@ -208,7 +235,8 @@ def error_problem(design, position, rotation, tolerances, target="position") -> 
                          "(a slider has no real root)")
     if em.singular[0]:
         return BoxQP.singular_pose(em.t, em.labels, float(em.cond[0]), em.G.shape[1])
-    return BoxQP(em.G[0], em.t, em.labels, cond=float(em.cond[0]))
+    return BoxQP(em.G[0], em.t, em.labels, cond=float(em.cond[0]),
+                 model_error=float(em.model_error[0]))
 
 
 @dataclass(frozen=True)

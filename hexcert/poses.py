@@ -25,6 +25,7 @@ from .errors import (
     inverse_jacobian,
     loop_matrix,
     reduced_from_legs,
+    solve_error,
     source_widths,
 )
 from .kinematics import legs
@@ -156,9 +157,12 @@ def certify_poses(design, positions, rotations, tolerances, target="position", m
         w, Rk = lg.w[ok], R[sl][ok]
         x = sig[:, merged] * _coefficient_signs(design, w, Rk) * t_src
         # the witness re-evaluated in the original sources: ‖J⁻¹[rows] K x‖
-        lo, top3 = _witness_value(inverse[0][ok][:, rows], loop_matrix(design, w, Rk), x,
-                                  labels)
-        up = np.sqrt(val) + pad
+        K = loop_matrix(design, w, Rk)
+        lo, top3 = _witness_value(inverse[0][ok][:, rows], K, x, labels)
+        # both bounds hold for the exact J⁻¹, not only for the computed one
+        model = solve_error(lg.J[ok], inverse[0][ok], K, t_src, rows)
+        lo = np.maximum(lo - model, 0.0)
+        up = np.sqrt(val) + pad + model
         idx = np.arange(N)[sl][ok]
         lower[idx], upper[idx], witness[idx] = lo, up, x
         status[idx] = np.where(up - lo <= rtol * np.maximum(up, 1e-300), "exact", "certified")

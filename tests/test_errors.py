@@ -177,3 +177,26 @@ def test_unassembled_pose_is_refused_or_marked():
     assert pc.status.tolist() == ["unreachable", "exact"] and pc.upper[0] == np.inf
     rel = certify_poses(g, [[0, 0, 400.0]], np.eye(3), TOL, method="relaxation")
     assert rel.status.tolist() == ["unreachable"]
+
+
+def test_solve_error_bounds_the_effect_of_an_inexact_inverse():
+    """A deliberately perturbed J⁻¹ stays within the bound that solve_error gives for it."""
+    from hexcert.errors import loop_matrix, solve_error, source_widths
+    from hexcert.kinematics import legs
+
+    d = hc.designs.load("jelenkovic2004-table1")
+    p, R = random_poses(d, 20, np.random.default_rng(8))
+    lg = legs(d, p, R)
+    K = loop_matrix(d, lg.w, R)
+    t = source_widths(d, TOL)
+    exact_inv = np.linalg.inv(lg.J)
+    rng = np.random.default_rng(9)
+    bad = exact_inv * (1 + 1e-7 * rng.standard_normal(exact_inv.shape))
+    pad = solve_error(lg.J, bad, K, t, slice(0, 3))
+    for k in range(p.shape[0]):
+        for _ in range(50):
+            x = t * rng.choice([-1.0, 1.0], t.size)
+            diff = abs(np.linalg.norm(bad[k, :3] @ K[k] @ x)
+                       - np.linalg.norm(exact_inv[k, :3] @ K[k] @ x))
+            assert diff <= pad[k]
+    assert np.all(pad < 1e-4)  # and it is not vacuous

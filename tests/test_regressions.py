@@ -44,4 +44,5 @@ def test_witness_of_shared_joint_design_is_a_corner_of_the_original_box():
     pc = hc.certify_poses(d, [[0.01, 0.02, 2.0]], np.eye(3), hc.Tolerances.uniform(0.01))
     P = hc.error_problem(d, [0.01, 0.02, 2.0], np.eye(3), hc.Tolerances.uniform(0.01))
     assert P.is_corner(pc.witness[0])
-    assert abs(P.value(pc.witness[0]) - pc.lower[0]) < 1e-14
+    # the lower bound is the witness's value less the bound on the error of solving with J
+    assert 0 <= P.value(pc.witness[0]) - pc.lower[0] <= P.model_error * (1 + 1e-9)

@@ -51,7 +51,8 @@ class CertifyOptions:
 
 @dataclass(frozen=True)
 class Certificate:
-    """``lower ≤ max ‖G x‖ ≤ upper`` over the box, with the corner ``witness`` reaching ``lower``."""
+    """``lower ≤ max ‖G x‖ ≤ upper`` over the box, with the corner ``witness`` reaching ``lower``
+    (its value less the problem's ``model_error``)."""
 
     lower: float
     upper: float
@@ -105,11 +106,16 @@ def _status(lower: float, upper: float, rtol: float, default: str) -> str:
 
 
 def _finish_upper(problem: BoxQP, upper: float) -> float:
-    """Add the factorisation pad of a problem given by its matrix."""
+    """Add the factorisation pad of a problem given by its matrix, and its model error."""
     if problem._factor_pad > 0:
         extra = problem._factor_pad * float(problem.t @ problem.t)
         upper = float(np.sqrt(upper**2 + extra) * (1 + 4 * EPS))
-    return upper
+    return upper + problem.model_error
+
+
+def _lower(problem: BoxQP, x) -> float:
+    """The witness's value, less what the computed G may be off by."""
+    return max(0.0, problem.value(x) - problem.model_error)
 
 
 def certify(problem: BoxQP, method: str = "auto",
@@ -157,7 +163,7 @@ def certify(problem: BoxQP, method: str = "auto",
             val, sigma, tp = exact.zonotope_max(Gh)
             pad, path = float(exact.rounding_pad(Gh)) + tp, "exact-zonotope"
         x = expand(sigma)
-        lower = problem.value(x)
+        lower = _lower(problem, x)
         upper = _finish_upper(problem, float(np.sqrt(val)) + pad + slack)
         return Certificate(lower, upper, x, _status(lower, upper, opts.exact_rtol, "certified"),
                            path, n_reduced=n_red, seconds=time.perf_counter() - start,
@@ -165,7 +171,7 @@ def certify(problem: BoxQP, method: str = "auto",
     rel = sdp_bound(Gh, opts.relaxation)
     _, sigma, strategy = corner_search(Gh, opts.corners, rel.Y)
     x = expand(sigma)
-    lower = problem.value(x)
+    lower = _lower(problem, x)
     upper = _finish_upper(problem, rel.upper + slack)
     status = "fallback" if rel.status == "fallback" else \
         _status(lower, upper, opts.exact_rtol, "certified")

@@ -27,7 +27,10 @@ class BoxQP:
     """``max ‖G x‖ over |x_j| ≤ t_j``; ``labels`` name the variables (e.g. ``db[2].y``).
 
     ``cond`` is the condition number of the Jacobian the problem came from (1 if none);
-    ``singular`` marks a pose where the first-order error is unbounded.
+    ``singular`` marks a pose where the first-order error is unbounded. ``model_error`` bounds
+    how far ``‖G x‖`` with this computed ``G`` can be from the model's exact value, for every
+    x in the box (for :func:`hexcert.error_problem`: the error of solving with J); certificates
+    add it to the upper bound and take it off the lower one.
     """
 
     G: np.ndarray
@@ -35,6 +38,7 @@ class BoxQP:
     labels: tuple | None = None
     cond: float = 1.0
     singular: bool = False
+    model_error: float = 0.0
     _A: np.ndarray | None = field(default=None, repr=False)
     _factor_pad: float = field(default=0.0, repr=False)
 
@@ -65,6 +69,10 @@ class BoxQP:
             object.__setattr__(self, name, v)
         object.__setattr__(self, "labels", labels)
         object.__setattr__(self, "cond", float(self.cond))
+        me = float(self.model_error)
+        if not (np.isfinite(me) and me >= 0):
+            raise ValueError(f"model_error: expected a finite non-negative number, got {me}")
+        object.__setattr__(self, "model_error", me)
 
     @classmethod
     def from_matrix(cls, A, t, labels=None) -> BoxQP:
