@@ -4,8 +4,10 @@ For ``method="auto"`` / ``"exact"`` the structural presolve of
 :func:`hexcert.errors.reduced_error_matrices` leaves one variable per strut (plus one per
 coordinate of a shared platform joint), and :func:`hexcert.bounds.exact.exact_max` solves all
 poses together: enumeration of 32 sign vectors for a 6-6 design, zonotope vertices for the 6-3
-design. Each witness is expanded to the original error sources and re-evaluated as ``‖G x‖``
-with the full ``G``. ``method="relaxation"`` certifies pose by pose with the SDP bound.
+design. Each witness is expanded to the original error sources and re-evaluated as
+``‖J⁻¹[rows] (K x)‖`` with every source; both bounds are widened by
+:func:`hexcert.errors.solve_error`. ``method="relaxation"`` certifies pose by pose with the
+SDP bound.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 ``lower`` is the value of an explicit corner (``witness``); ``upper`` is proved: by exact
 enumeration (rank ≤ 3 zonotope vertices, or all corners), or by the numpy-verified SDP
-certificate. ``status`` says which guarantee holds:
+certificate. A problem's ``model_error`` (how far its computed G may be from the model's)
+widens both. ``status`` says which guarantee holds:
 
 - ``"exact"``: lower and upper agree to ``exact_rtol`` (the maximum is known);
 - ``"certified"``: a verified upper bound with a gap;
