@@ -43,11 +43,12 @@ class Legs:
     w: np.ndarray  # (N, 6, 3) unit strut directions from B_i to A_i
     actuators: np.ndarray  # (N, 6)
     flags: np.ndarray  # (N,) reason bit flags
-    J: np.ndarray  # (N, 6, 6)
+    J: np.ndarray | None  # (N, 6, 6)
 
 
-def legs(design, p: np.ndarray, R: np.ndarray, branch=None) -> Legs:
-    """Leg geometry of ``design`` at checked, batched poses ``p`` ``(N, 3)``, ``R`` ``(N, 3, 3)``."""
+def legs(design, p: np.ndarray, R: np.ndarray, branch=None, jacobian: bool = True) -> Legs:
+    """Leg geometry of ``design`` at checked, batched poses ``p`` ``(N, 3)``, ``R`` ``(N, 3, 3)``;
+    ``J`` is None unless ``jacobian``."""
     Ra = np.einsum("nij,kj->nki", R, design.platform_joints)
     A = p[:, None, :] + Ra
     B, _, actuators, flags = design._solve_legs(A, branch)
@@ -56,7 +57,7 @@ def legs(design, p: np.ndarray, R: np.ndarray, branch=None) -> Legs:
     with np.errstate(invalid="ignore", divide="ignore"):
         w = d / q[..., None]
     flags = flags | joint_cone_flags(design, w, R)
-    J = np.concatenate([w, np.cross(Ra, w)], axis=-1)
+    J = np.concatenate([w, np.cross(Ra, w)], axis=-1) if jacobian else None
     return Legs(A, B, Ra, q, w, actuators, flags, J)
 
 
@@ -105,7 +106,7 @@ class IKResult:
 def inverse_kinematics(design, positions, rotations, branch=None) -> IKResult:
     """Actuators of ``design`` for tool poses; never raises for an unreachable pose (eq. 1-2)."""
     p, R, single = as_poses(positions, rotations)
-    lg = legs(design, p, R, branch)
+    lg = legs(design, p, R, branch, jacobian=False)
     return IKResult(unbatch(lg.actuators, single), unbatch(lg.flags == 0, single),
                     unbatch(lg.flags, single))
 
@@ -257,7 +258,7 @@ def _incremental(design, p, R, B, q, act, tau, tol, max_iter):
     """Second paper, eq. (13): open-loop rod increments ``τ_i = clip(l*_i - l_i, ±τ)``."""
     n = p.shape[0]
     # The rods' planned path starts at the initial pose's actuators and ends at the targets.
-    start = legs(design, p, R).actuators
+    start = legs(design, p, R, jacobian=False).actuators
     planned = np.where(np.isfinite(start), start, act)
     steps = int(np.ceil(np.nanmax(np.abs(act - planned)) / tau)) if n else 0
     if max_iter is not None:

@@ -88,12 +88,12 @@ class Design:
             raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
 
     # -- geometry -------------------------------------------------------------------------
-    @property
+    @cached_property
     def size(self) -> float:
         """A characteristic length: the largest distance of a base-side point from the origin."""
         return float(np.max(np.linalg.norm(self._base_points_for_size(), axis=1)))
 
-    @property
+    @cached_property
     def platform_joint_groups(self) -> list[list[int]]:
         """Struts sharing a physical platform joint, e.g. ``[[0, 1], [2, 3], [4, 5]]`` for 6-3."""
         return coincident_groups(self.platform_joints, COINCIDENT_REL_TOL * self.size)
@@ -113,8 +113,12 @@ class Design:
 
     def nominal_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The home pose ``(p, I)``: ``home_position``, or the mid-range height on the z axis."""
+        return self._home_position.copy(), np.eye(3)
+
+    @cached_property
+    def _home_position(self) -> np.ndarray:
         if self.home_position is not None:
-            return np.array(self.home_position), np.eye(3)
+            return np.array(self.home_position)
         z = np.linspace(1e-3, 3.0, 3001) * self.size
         p = np.zeros((z.size, 3))
         p[:, 2] = z
@@ -127,7 +131,7 @@ class Design:
         miss = np.where(np.isfinite(miss), miss, np.inf)
         if not np.any(np.isfinite(miss)):
             raise ValueError(f"design {self.name!r}: no pose on the z axis can be assembled")
-        return p[int(np.argmin(miss))], np.eye(3)
+        return p[int(np.argmin(miss))]
 
     # -- kinematics (batched; see hexcert.kinematics) ----------------------------------------
     def inverse_kinematics(self, positions, rotations):
