@@ -154,3 +154,13 @@ def test_certify_on_a_dask_scheduler(capsys, tmp_path):
     assert main(["certify", "jelenkovic2004-table1", "--spacing", "8", "--quiet",
                  "--out", str(local)]) == 0
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "d.csv"), pd.read_csv(local))
+
+
+def test_readme_python_example_runs():
+    """The README's Python example, as written."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    exec(compile(block, "README.md", "exec"), {})
