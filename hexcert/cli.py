@@ -224,7 +224,7 @@ def cmd_compare(args) -> int:
     tol = _tolerances(args)
     df = compare(ds, tol, args.spacing, args.cone_deg, args.target, args.method,
                  _ws_options(args), jobs=args.jobs)
-    cols = ["design", "volume", "points", "lower_avg", "upper_avg", "upper_max",
+    cols = ["design", "volume", "points", "lower_avg", "upper_avg", "upper_max", "upper_worst",
             "max_relative_gap"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     return 0

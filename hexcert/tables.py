@@ -292,7 +292,9 @@ def summarize(table: pd.DataFrame) -> pd.DataFrame:
 
 def compare(designs, tolerances, spacing=2.0, cone_deg=20.0, target="position", method="auto",
             workspace_options=None, jobs=1) -> pd.DataFrame:
-    """One row per design: workspace volume and the error statistics of :func:`summarize`."""
+    """One row per design: workspace volume, the statistics of :func:`summarize` over points
+    (``lower_avg`` … ``upper_stdev``), and ``upper_worst``, the largest certified error at any
+    single pose."""
     rows = []
     for d in designs:
         t = certify_workspace(d, tolerances, spacing, cone_deg, target, method,
@@ -303,6 +305,7 @@ def compare(designs, tolerances, spacing=2.0, cone_deg=20.0, target="position", 
         for col in ("lower", "upper"):
             for stat in ("avg", "min", "max", "stdev"):
                 row[f"{col}_{stat}"] = float(s.loc[col, stat]) if s is not None else np.nan
+        row["upper_worst"] = float(t["upper"].max()) if len(t) else np.nan
         row["max_relative_gap"] = float(t["relative_gap"].max()) if len(t) else np.nan
         rows.append(row)
     return pd.DataFrame(rows)

@@ -119,6 +119,7 @@ def test_compare_two_designs():
     df = hc.compare([D1, hc.designs.load("jelenkovic2004-table3")], TOL, spacing=8.0)
     assert df["design"].tolist() == ["jelenkovic2004-table1", "jelenkovic2004-table3"]
     assert (df["volume"] > 0).all() and (df["upper_avg"] > 0).all()
+    assert (df["upper_worst"] >= df["upper_max"]).all()  # a pose's worst ≥ any point's mean
 
 
 def test_orientation_and_relaxation_maps():

@@ -44,8 +44,8 @@ def pareto(df):
     """Rows no other row beats on both volume (larger) and worst error (smaller)."""
     keep = []
     for _, r in df.iterrows():
-        dominated = ((df["volume"] >= r["volume"]) & (df["upper_max"] <= r["upper_max"])
-                     & ((df["volume"] > r["volume"]) | (df["upper_max"] < r["upper_max"])))
+        dominated = ((df["volume"] >= r["volume"]) & (df["upper_worst"] <= r["upper_worst"])
+                     & ((df["volume"] > r["volume"]) | (df["upper_worst"] < r["upper_worst"])))
         keep.append(not dominated.any())
     return df[np.array(keep) & (df["volume"] > 0)]
 
@@ -70,18 +70,18 @@ def main():
         [gw(d=v) for v in ([5, 15] if q else [5, 15, 18])]
     df1 = hc.compare(cands, TOL, spacing=h, cone_deg=20.0)
     df2 = hc.compare(guide, TOL, spacing=h, cone_deg=20.0)
-    cols = ["design", "volume", "upper_avg", "upper_max", "max_relative_gap"]
+    cols = ["design", "volume", "upper_avg", "upper_worst", "max_relative_gap"]
 
     def fmt(df):
-        return [[r.design, f"{r.volume:g}", f"{r.upper_avg:.4f}", f"{r.upper_max:.4f}",
+        return [[r.design, f"{r.volume:g}", f"{r.upper_avg:.4f}", f"{r.upper_worst:.4f}",
                  f"{r.max_relative_gap:.0e}"] for r in df.itertuples()]
 
     best1, best2 = pareto(df1), pareto(df2)
     out = ["# Design comparison: workspace volume against certified worst error", "",
            f"Produced by `{command_line('design_comparison/run.py', q)}`. All errors ±0.01, "
            f"orientation cone 20° (17 axes), grid spacing {h:g}; `upper_avg` is the mean over "
-           "points of the per-point mean certified error (the paper's δr_avg), `upper_max` the "
-           "largest certified error at any pose. Every value is exact (relative gap shown).",
+           "points of the per-point mean certified error (the paper's δr_avg), `upper_worst` the "
+           "largest certified error at any single pose. Every value is exact (relative gap shown).",
            "", "## First model (Gough-Stewart): α, β, r2/r1, l_tool", "",
            "One parameter at a time around Table 1 (first row), then a seeded random sample.",
            "", md_table(cols, fmt(df1)), "",
@@ -90,9 +90,9 @@ def main():
            "## Second model (guideway): h, d", "", md_table(cols, fmt(df2)), "",
            "### Pareto front", "", md_table(cols, fmt(best2.sort_values("volume"))), ""]
     base = df1.iloc[0]
-    bigger = df1[(df1.volume > base.volume) & (df1.upper_max < base.upper_max)]
+    bigger = df1[(df1.volume > base.volume) & (df1.upper_worst < base.upper_worst)]
     out += [f"Against Table 1 itself (volume {base.volume:g}, worst error "
-            f"{base.upper_max:.4f}), {len(bigger)} candidates are better on both counts"
+            f"{base.upper_worst:.4f}), {len(bigger)} candidates are better on both counts"
             + (": " + ", ".join(bigger.design) if len(bigger) else "") + ".", ""]
     plt = pyplot()
     if plt is not None:
@@ -100,9 +100,9 @@ def main():
         for ax, df, best, title in ((axes[0], df1, best1, "Gough-Stewart (α, β, r2/r1, l_tool)"),
                                     (axes[1], df2, best2, "guideway (h, d)")):
             ok = df[df.volume > 0]
-            ax.scatter(ok.volume, ok.upper_max, c="#9bb", label="candidates")
-            ax.scatter(best.volume, best.upper_max, c="#c33", label="Pareto front")
-            ax.scatter([df.iloc[0].volume], [df.iloc[0].upper_max], marker="*", s=160,
+            ax.scatter(ok.volume, ok.upper_worst, c="#9bb", label="candidates")
+            ax.scatter(best.volume, best.upper_worst, c="#c33", label="Pareto front")
+            ax.scatter([df.iloc[0].volume], [df.iloc[0].upper_worst], marker="*", s=160,
                        c="k", label="the paper's design")
             ax.set_xlabel("workspace volume"), ax.set_ylabel("certified worst error")
             ax.set_title(title, fontsize=10)
