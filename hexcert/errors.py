@@ -291,7 +291,8 @@ def reduced_from_legs(design, lg, R, inverse, tolerances, rows) -> ReducedErrors
         widths[0] = widths[0].copy()
         widths[0][:, idx] += np.einsum("nik,ik->ni", np.abs(wh[:, idx]), plat[idx])
     for g in shared:
-        tj = plat[g].max(axis=0)  # larger of the sharing struts' tolerances
+        # each source of the shared joint takes the larger of its struts' tolerances
+        tj = tol.platform_joint[g].max(axis=0) + tol.platform_joint_centre[g].max(axis=0)
         for k in range(3):
             col = -np.einsum("nrs,ns->nr", Jinv[:, rows][:, :, g], wh[:, g, k])
             cols.append(col[..., None])

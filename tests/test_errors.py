@@ -200,3 +200,20 @@ def test_solve_error_bounds_the_effect_of_an_inexact_inverse():
                        - np.linalg.norm(exact_inv[k, :3] @ K[k] @ x))
             assert diff <= pad[k]
     assert np.all(pad < 1e-4)  # and it is not vacuous
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_batched_equals_single_with_random_per_coordinate_tolerances(name):
+    d = hc.designs.load(name)
+    rng = np.random.default_rng(31)
+    tol = hc.Tolerances(strut_length=rng.uniform(0, 0.02, 6), slider=rng.uniform(0, 0.02, 6),
+                        base_joint=rng.uniform(0, 0.02, (6, 3)),
+                        base_joint_centre=rng.uniform(0, 0.02, (6, 3)),
+                        platform_joint=rng.uniform(0, 0.02, (6, 3)),
+                        platform_joint_centre=rng.uniform(0, 0.02, (6, 3)))
+    p, R = random_poses(d, 30, rng)
+    pc = certify_poses(d, p, R, tol)
+    for k in range(p.shape[0]):
+        c = hc.certify(hc.error_problem(d, p[k], R[k], tol))
+        assert pc.upper[k] == pytest.approx(c.upper, rel=1e-12)
+        assert pc.lower[k] == pytest.approx(c.lower, rel=1e-12)

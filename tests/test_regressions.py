@@ -46,3 +46,17 @@ def test_witness_of_shared_joint_design_is_a_corner_of_the_original_box():
     assert P.is_corner(pc.witness[0])
     # the lower bound is the witness's value less the bound on the error of solving with J
     assert 0 <= P.value(pc.witness[0]) - pc.lower[0] <= P.model_error * (1 + 1e-9)
+
+
+def test_shared_joint_widths_match_the_sources_with_per_strut_tolerances():
+    # the batched path took max(t_a + t_d) over the struts of a shared joint, the sources
+    # max(t_a) + max(t_d): a smaller box than the real one when different struts hold the maxima.
+    d = hc.designs.load("wang-xu-6-3")
+    tol = hc.Tolerances(strut_length=0.01, platform_joint=[0.01, 0.02, 0.01, 0.02, 0.01, 0.02],
+                        platform_joint_centre=[0.03, 0.01, 0.03, 0.01, 0.03, 0.01])
+    p = np.array([[0.05, -0.03, 2.1]])
+    R = hc.euler_zyx(0.1, 0.05, -0.02)
+    pc = hc.certify_poses(d, p, R, tol)
+    c = hc.certify(hc.error_problem(d, p[0], R, tol))
+    assert abs(pc.upper[0] - c.upper) <= 1e-12 * c.upper
+    assert abs(pc.lower[0] - c.lower) <= 1e-12 * c.lower
