@@ -118,6 +118,13 @@ def main():
     crossing = {(axes, k): float(np.interp(-PAPER_VOLUME[n], -np.array(curve[axes, k]), cones))
                 for axes in ("vertical", "home") for k, n in ((1, d1.name), (3, d3.name))}
     cross = {k: crossing["home", k] for k in (1, 3)}
+    # the best compromise for both volumes, per reading of the joint axes
+    compromise = {}
+    for axes in ("vertical", "home"):
+        dev = [max(abs(a / 31858 - 1), abs(b / 108060 - 1))
+               for a, b in zip(curve[axes, 1], curve[axes, 3])]
+        k = int(np.argmin(dev))
+        compromise[axes] = (cones[k], curve[axes, 1][k], curve[axes, 3][k])
     out += [md_table(["joint axes", "cone (°)", "Table 1 volume", "vs 31858",
                       "Table 3 volume", "vs 108060"], rows), ""]
 
@@ -177,7 +184,12 @@ def main():
             "One reading — a 20° orientation cone sampled by 17 axes with spin 0, joint cones "
             f"centred on the home struts — gives Table 1's volume to {pct(v1.volume, 31858)}. No "
             "single cone reproduces both: with the same axes the sweep crosses Table 1's volume "
-            f"at a cone of {cross[1]:.1f}° and Table 3's at {cross[3]:.1f}°. Fig. 2 is not in "
+            f"at a cone of {cross[1]:.1f}° and Table 3's at {cross[3]:.1f}°. The best "
+            "compromise for both volumes in the sweep is "
+            + "; ".join(f"{a} axes at {c:g}° ({pct(v1_, 31858)}, {pct(v3_, 108060)})"
+                        for a, (c, v1_, v3_) in compromise.items())
+            + ". The text cannot decide between the readings; we keep the home axes, which "
+            "reproduce Table 1, and report the other. Fig. 2 is not in "
             "the text, and the readings above (which end of the "
             "rails is high, which root) move its volume by far more than the cone does, so we "
             "keep the reading that the text supports best (rails from the outer base circle "
