@@ -46,18 +46,30 @@ class Legs:
     J: np.ndarray | None  # (N, 6, 6)
 
 
+def struts(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Strut lengths ``q_i = ‖A_i - B_i‖`` and unit directions ``w_i`` from ``B_i`` to ``A_i``
+    (NaN where a strut has no base point)."""
+    d = A - B
+    q = np.linalg.norm(d, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = d / q[..., None]
+    return q, w
+
+
+def jacobian_rows(Ra: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``J_i = [w_iᵀ, (R a_i × w_i)ᵀ]`` (eq. 10 / 17) for ``Ra``, ``w`` of shape ``(..., 6, 3)``."""
+    return np.concatenate([w, np.cross(np.broadcast_to(Ra, w.shape), w)], axis=-1)
+
+
 def legs(design, p: np.ndarray, R: np.ndarray, branch=None, jacobian: bool = True) -> Legs:
     """Leg geometry of ``design`` at checked, batched poses ``p`` ``(N, 3)``, ``R`` ``(N, 3, 3)``;
     ``J`` is None unless ``jacobian``."""
     Ra = np.einsum("nij,kj->nki", R, design.platform_joints)
     A = p[:, None, :] + Ra
     B, _, actuators, flags = design._solve_legs(A, branch)
-    d = A - B
-    q = np.linalg.norm(d, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = d / q[..., None]
+    q, w = struts(A, B)
     flags = flags | joint_cone_flags(design, w, R)
-    J = np.concatenate([w, np.cross(Ra, w)], axis=-1) if jacobian else None
+    J = jacobian_rows(Ra, w) if jacobian else None
     return Legs(A, B, Ra, q, w, actuators, flags, J)
 
 
@@ -144,12 +156,8 @@ class NewtonOptions:
 def _closure(design, p, R, B, q):
     """Closure error ``‖A_i - B_i‖ - q_i`` and the Jacobian at poses ``(p, R)``."""
     Ra = np.einsum("nij,kj->nki", R, design.platform_joints)
-    d = p[:, None, :] + Ra - B
-    length = np.linalg.norm(d, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = d / length[..., None]
-    J = np.concatenate([w, np.cross(Ra, w)], axis=-1)
-    return length - q, J
+    length, w = struts(p[:, None, :] + Ra, B)
+    return length - q, jacobian_rows(Ra, w)
 
 
 def _solve(J: np.ndarray, rhs: np.ndarray):

@@ -33,7 +33,7 @@ import numpy as np
 
 from ._checks import as_scalar
 from .designs.base import REASONS as IK_REASONS
-from .kinematics import joint_cone_flags
+from .kinematics import jacobian_rows, joint_cone_flags, struts
 from .rotations import cone_orientations, tilt_azimuth
 
 BELOW_BASE = 32
@@ -160,10 +160,7 @@ def pose_flags(design, points: np.ndarray, R: np.ndarray, opts: WorkspaceOptions
     Ra = design.platform_joints @ R.T  # (6, 3)
     A = points[:, None, :] + Ra[None]
     B, _, _, flags = design._solve_legs(A)
-    d = A - B
-    q = np.linalg.norm(d, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = d / q[..., None]
+    _, w = struts(A, B)
     if opts.joint_cones:
         flags = flags | joint_cone_flags(design, w, np.broadcast_to(R, (points.shape[0], 3, 3)))
     if opts.above_base:
@@ -175,7 +172,7 @@ def pose_flags(design, points: np.ndarray, R: np.ndarray, opts: WorkspaceOptions
         with np.errstate(invalid="ignore"):
             flags = flags | np.where((dist < opts.strut_diameter).any(axis=1), COLLISION, 0)
     if opts.max_cond is not None:
-        J = np.concatenate([w, np.cross(np.broadcast_to(Ra, w.shape), w)], axis=-1)
+        J = jacobian_rows(Ra, w)
         cond = np.full(points.shape[0], np.inf)
         fin = np.isfinite(J).all(axis=(1, 2))
         if fin.any():

@@ -107,9 +107,10 @@ class Design:
             return z, z.copy()
         p, R = self.nominal_pose()
         A = (p + self.platform_joints @ R.T)[None]
-        B = self._solve_legs(A)[0][0]
-        w = (A[0] - B) / np.linalg.norm(A[0] - B, axis=1, keepdims=True)
-        return w, w @ R
+        from ..kinematics import struts
+
+        _, w = struts(A, self._solve_legs(A)[0])
+        return w[0], w[0] @ R
 
     def nominal_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The home pose ``(p, I)``: ``home_position``, or the mid-range height on the z axis."""
