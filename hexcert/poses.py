@@ -67,21 +67,14 @@ class PoseCertificates:
         return np.where(np.isfinite(self.upper), rg, 1.0)
 
 
-def _coefficient_signs(design, w, R) -> np.ndarray:
-    """Sign of each original source's coefficient on its merged variable, ``(N, n)``."""
-    wh = np.einsum("nji,nkj->nki", R, w)
-    groups = design.platform_joint_groups
-    sources = error_sources(design)
-    out = np.ones((w.shape[0], len(sources)))
-    if design.actuator_kind == "slider":
-        rails = design.rails / np.linalg.norm(design.rails, axis=1, keepdims=True)
-    for col, (_, field, i, k) in enumerate(sources):
-        if field == "slider":
-            out[:, col] = np.sign(w[:, i] @ rails[i])
-        elif field in ("base_joint", "base_joint_centre"):
-            out[:, col] = np.sign(w[:, i, k])
-        elif field.startswith("platform") and len(groups[i]) == 1:
-            out[:, col] = -np.sign(wh[:, groups[i][0], k])
+def _coefficient_signs(K: np.ndarray, merged: np.ndarray) -> np.ndarray:
+    """Sign of each original source's coefficient on its merged variable, ``(N, n)``: the sign
+    of its entry in K on its strut's row; +1 for a shared joint's coordinate (whose merged
+    column is its own)."""
+    per_strut = merged < 6
+    out = np.ones((K.shape[0], merged.size))
+    cols = np.flatnonzero(per_strut)
+    out[:, cols] = np.sign(K[:, merged[cols], cols])
     return np.where(out == 0, 1.0, out)
 
 
@@ -157,9 +150,9 @@ def certify_poses(design, positions, rotations, tolerances, target="position", m
         sig = sig_m[:, merged_cols.group] * merged_cols.sign
         pad = pad + merged_cols.slack
         w, Rk = lg.w[ok], R[sl][ok]
-        x = sig[:, merged] * _coefficient_signs(design, w, Rk) * t_src
-        # the witness re-evaluated in the original sources: ‖J⁻¹[rows] K x‖
         K = loop_matrix(design, w, Rk)
+        x = sig[:, merged] * _coefficient_signs(K, merged) * t_src
+        # the witness re-evaluated in the original sources: ‖J⁻¹[rows] K x‖
         lo, top3 = _witness_value(inverse[0][ok][:, rows], K, x, labels)
         # both bounds hold for the exact J⁻¹, not only for the computed one
         model = solve_error(lg.J[ok], inverse[0][ok], K, t_src, rows)
