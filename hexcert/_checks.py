@@ -6,13 +6,43 @@ finiteness, and raise ``ValueError`` naming the argument and what was expected.
 
 from __future__ import annotations
 
+from collections.abc import Collection
+from typing import Any
+
 import numpy as np
+from numpy.typing import NDArray
 
 #: Largest deviation of ``RᵀR`` from the identity accepted for a rotation matrix.
 ORTHONORMAL_TOL = 1e-9
 
 
-def as_array(value, name: str, shape: tuple | None = None, *, dtype=float) -> np.ndarray:
+def check_option(value: Any, name: str, options: Collection[str]) -> str:
+    """Return ``value`` if it is one of the string ``options``.
+
+    Raises ``TypeError`` when ``value`` is not a string and ``ValueError`` naming ``name`` and
+    the choices when it is not one of them. The CLI's ``choices=`` use the same ``options``.
+
+    >>> check_option("exact", "method", ("auto", "exact"))
+    'exact'
+    """
+    choices = ", ".join(repr(o) for o in options)
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected a string, one of {choices}; got "
+                        f"{type(value).__name__}")
+    if value not in options:
+        raise ValueError(f"{name}: expected one of {choices}, got {value!r}")
+    return value
+
+
+def check_instance(value: Any, name: str, cls: type) -> Any:
+    """Return ``value`` if it is an instance of ``cls``, else raise ``TypeError`` naming it."""
+    if not isinstance(value, cls):
+        raise TypeError(f"{name}: expected a {cls.__name__}, got {type(value).__name__}")
+    return value
+
+
+def as_array(value: Any, name: str, shape: tuple | None = None, *,
+             dtype: Any = float) -> NDArray[Any]:
     """Convert ``value`` to a finite float array; ``shape`` entries of ``None`` match any size."""
     try:
         arr = np.asarray(value, dtype=dtype)
@@ -28,7 +58,8 @@ def as_array(value, name: str, shape: tuple | None = None, *, dtype=float) -> np
     return arr
 
 
-def as_scalar(value, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+def as_scalar(value: Any, name: str, *, positive: bool = False,
+              nonnegative: bool = False) -> float:
     """Convert ``value`` to a finite float, optionally requiring ``> 0`` or ``>= 0``."""
     try:
         x = float(value)
@@ -43,7 +74,7 @@ def as_scalar(value, name: str, *, positive: bool = False, nonnegative: bool = F
     return x
 
 
-def as_poses(positions, rotations) -> tuple[np.ndarray, np.ndarray, bool]:
+def as_poses(positions: Any, rotations: Any) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
     """Batch ``positions`` ``(N, 3)`` / ``(3,)`` and ``rotations`` ``(N, 3, 3)`` / ``(3, 3)``.
 
     Returns ``(p, R, single)`` with ``p`` of shape ``(N, 3)``, ``R`` of shape ``(N, 3, 3)`` and
@@ -73,7 +104,7 @@ def as_poses(positions, rotations) -> tuple[np.ndarray, np.ndarray, bool]:
     return p, R, single
 
 
-def check_rotations(R: np.ndarray, name: str) -> None:
+def check_rotations(R: NDArray[np.float64], name: str) -> None:
     """Raise unless every ``R[k]`` is orthonormal (to ``ORTHONORMAL_TOL``) with det +1."""
     if R.shape[0] == 0:
         return
@@ -91,6 +122,6 @@ def check_rotations(R: np.ndarray, name: str) -> None:
         raise ValueError(f"{name}: expected det(R) = +1, got a reflection at index {int(bad[0])}")
 
 
-def unbatch(value, single: bool):
+def unbatch(value: Any, single: bool) -> Any:
     """Return ``value[0]`` for unbatched inputs, ``value`` otherwise."""
     return value[0] if single else value

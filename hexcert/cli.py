@@ -33,13 +33,17 @@ except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
 from . import designs
-from .errors import Tolerances
+from .bounds.core import METHODS
+from .errors import TARGETS, Tolerances
+from .kinematics import FK_METHODS
 from .rotations import euler_zyx
-from .tables import certify_workspace, compare, summarize, write_table
-from .workspace import WorkspaceOptions, workspace
+from .sources import FIELDS
+from .store import TABLE_SUFFIXES, PartStore, write_table
+from .tables import certify_workspace, compare, summarize
+from .workspace import SPIN_POLICIES, WorkspaceOptions, workspace
 
-TOLERANCE_KEYS = ("all", "strut_length", "slider", "base_joint", "base_joint_centre",
-                  "platform_joint", "platform_joint_centre")
+TOLERANCE_KEYS = ("all",) + FIELDS
+"""Keys of a tolerance file: every field of :class:`hexcert.Tolerances`, and ``all``."""
 
 
 class BadInput(ValueError):
@@ -112,8 +116,7 @@ def cmd_ik(args) -> int:
     d = designs.load(args.design)
     R = euler_zyx(*np.radians(args.euler_deg))
     ik = d.inverse_kinematics(args.position, R)
-    kind = "strut lengths" if d.actuator_kind == "length" else "rail parameters s"
-    print(f"{kind}: " + " ".join(f"{v:.6f}" for v in ik.actuators))
+    print(f"{d.actuator_label}: " + " ".join(f"{v:.6f}" for v in ik.actuators))
     print("reachable" if ik.reachable else f"not reachable: {ik.reasons}")
     return 0
 
@@ -140,7 +143,7 @@ def cmd_workspace(args) -> int:
         import pandas as pd
 
         path = Path(args.out)
-        _check_writable(path, (".csv", ".parquet"))
+        _check_writable(path, TABLE_SUFFIXES)
         write_table(pd.DataFrame(ws.points, columns=["x", "y", "z"]), path)
     return 0
 
@@ -149,7 +152,7 @@ def cmd_certify(args) -> int:
     d = designs.load(args.design)
     tol = _tolerances(args)
     out = Path(args.out)
-    _check_writable(out, (".parquet", ".csv"))
+    _check_writable(out, TABLE_SUFFIXES)
     if args.report:
         _check_writable(Path(args.report), (".html",))
     if out.suffix == ".parquet":
@@ -171,9 +174,7 @@ def cmd_certify(args) -> int:
     tmp.write_text(json.dumps(meta, indent=1, default=float))
     os.replace(tmp, out.with_name(out.name + ".json"))
     timings["io"] += time.perf_counter() - t0
-    for f in parts.glob("*"):
-        f.unlink()
-    parts.rmdir()
+    PartStore.remove_folder(parts)
     if not args.quiet:
         print(f"{d.name}: volume {timings['volume']:g}, {timings['points']} points, "
               f"{timings['poses']} poses; {args.target} error for tolerances "
@@ -256,7 +257,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("fk", help="forward kinematics from the nominal pose")
     p.add_argument("design")
     p.add_argument("--actuators", type=float, nargs=6, required=True)
-    p.add_argument("--method", choices=["newton", "incremental"], default="newton")
+    p.add_argument("--method", choices=FK_METHODS, default="newton")
     p.set_defaults(func=cmd_fk)
 
     def grid(p):
@@ -265,14 +266,14 @@ def _parser() -> argparse.ArgumentParser:
                        help="orientation cone half-angle, degrees (default 20)")
         p.add_argument("--rings", type=int, default=2)
         p.add_argument("--azimuths", type=int, default=8)
-        p.add_argument("--spin-policy", choices=["zero", "first-feasible"], default="zero")
+        p.add_argument("--spin-policy", choices=SPIN_POLICIES, default="zero")
 
     def run(p):
         p.add_argument("--tolerance", type=float, default=None,
                        help="every error source within ±T (default 0.01)")
         p.add_argument("--tolerances", help="a TOML file of tolerances")
-        p.add_argument("--target", choices=["position", "orientation"], default="position")
-        p.add_argument("--method", choices=["auto", "relaxation", "exact"], default="auto")
+        p.add_argument("--target", choices=list(TARGETS), default="position")
+        p.add_argument("--method", choices=list(METHODS), default="auto")
         p.add_argument("--jobs", type=int, default=1, help="worker processes")
 
     p = sub.add_parser("workspace", help="workspace volume over an orientation cone")

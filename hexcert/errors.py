@@ -1,4 +1,4 @@
-"""Error sources, tolerances, and the first-order error model ``δΠ = J⁻¹ K x``.
+"""Tolerances and the first-order error model ``δΠ = J⁻¹ K x``.
 
 Closing the loop of strut *i* with every part displaced (first paper, eq. 5-7 and 14-16) and
 keeping first-order terms gives, with ``J`` the Jacobian (eq. 10 / 17) and ``ŵ_i = Rᵀ w_i``::
@@ -8,32 +8,74 @@ keeping first-order terms gives, with ``J`` the Jacobian (eq. 10 / 17) and ``ŵ_
 
 one row per strut; ``l̂_i`` is the unit rail direction. Stacking every source into ``x`` gives
 ``J δΠ = K x`` and ``G = (J⁻¹ K)[rows]`` for the position (rows 0-2) or orientation (rows 3-5)
-error. Signs follow the physical displacements of ``design.md``: ``dq[i]`` strut *i* longer by
-x; ``ds[i]`` slider *i* moved x towards ``rail_end``; ``db[i].y``, ``c[i].y`` the base joint
-(position, centre) moved +x along base y; ``da[j].y``, ``d[j].y`` the platform joint moved +x
-along platform y. Coincident platform joints (a 6-3 design) carry one ``da[j]``, ``d[j]`` per
-physical joint *j*, feeding each strut that shares it. A guideway design has no ``db`` (the
-slider's displacement along its rail is ``ds``, across it the joint centre ``c``), a
-Gough-Stewart platform no ``ds``: those tolerance fields are not sources of that design.
+error (:data:`TARGETS`). The sources, their signs and their column rules are the typed table of
+:mod:`hexcert.sources`: ``dq[i]`` strut *i* longer by x; ``ds[i]`` slider *i* moved x towards
+``rail_end``; ``db[i].y``, ``c[i].y`` the base joint (position, centre) moved +x along base y;
+``da[j].y``, ``d[j].y`` the platform joint moved +x along platform y, one per physical joint.
 
 Variable counts: 78 for a 6-6 Gough-Stewart platform, 66 for the guideway design, 60 for the
 6-3 design. Every per-strut source enters through column *i* of ``J⁻¹`` only, so all of them
-merge into one variable per strut (:func:`reduced_error_matrices`).
+merge into one variable per strut (:func:`reduced_error_matrices`, in the layout of
+:func:`hexcert.sources.merged_layout`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ._checks import as_array, as_poses
+from ._checks import as_array, as_poses, check_instance, check_option
 from .bounds.problem import BoxQP
-from .designs.base import NO_REAL_ROOT
-from .kinematics import SINGULAR_COND, legs
+from .exceptions import UnassembledPoseError
+from .flags import NO_REAL_ROOT
+from .geometry import in_platform_frame
+from .kinematics import SINGULAR_COND, Legs, legs
+from .rotations import log_so3
+from .sources import KINDS, RULES, merged_layout
+from .sources import PLATFORM_AXIS as PLATFORM_RULE
 
-TARGETS = {"position": slice(0, 3), "orientation": slice(3, 6)}
-AXES = "xyz"
+if TYPE_CHECKING:
+    from .designs.base import Design
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Target:
+    """An error target: the rows of ``δΠ = [δr; δΩ]`` it takes, its unit, and its exact
+    counterpart on the perturbed robot (:func:`hexcert.perturb.true_error`)."""
+
+    name: str
+    rows: slice
+    unit: str
+    """``"length"`` (the design's unit) or ``"rad"``."""
+    true_error: Callable[[FloatArray, FloatArray, FloatArray, FloatArray], FloatArray]
+    """``(p, R, p', R') -> error``: the exact error of the real pose ``(p', R')``."""
+
+
+def _position_error(p: FloatArray, R: FloatArray, p2: FloatArray, R2: FloatArray) -> FloatArray:
+    return p2 - p
+
+
+def _orientation_error(p: FloatArray, R: FloatArray, p2: FloatArray,
+                       R2: FloatArray) -> FloatArray:
+    return log_so3(R2 @ R.T)
+
+
+TARGETS: dict[str, Target] = {
+    "position": Target("position", slice(0, 3), "length", _position_error),
+    "orientation": Target("orientation", slice(3, 6), "rad", _orientation_error),
+}
+"""The error targets by name: ``δr`` (tool-point position) and ``δΩ`` (orientation)."""
+
+
+def check_target(target: Any) -> slice:
+    """The rows of a target name; ``TypeError`` / ``ValueError`` for anything else."""
+    return TARGETS[check_option(target, "target", TARGETS)].rows
 
 
 def _tolerance_array(value, name: str, per_coordinate: bool) -> np.ndarray:
@@ -71,9 +113,9 @@ class Tolerances:
     platform_joint_centre: object = 0.0
 
     def __post_init__(self):
+        per_coordinate = {k.field: k.rule.per_coordinate for k in KINDS}
         for f in fields(self):
-            per_coord = f.name not in ("strut_length", "slider")
-            arr = _tolerance_array(getattr(self, f.name), f.name, per_coord)
+            arr = _tolerance_array(getattr(self, f.name), f.name, per_coordinate[f.name])
             arr.setflags(write=False)
             object.__setattr__(self, f.name, arr)
 
@@ -91,60 +133,32 @@ class Tolerances:
         return {f.name: getattr(self, f.name).tolist() for f in fields(self)}
 
 
-def error_sources(design) -> list[tuple[str, str, int, int]]:
-    """The error variables of ``design``: ``(label, field, strut or joint, axis)``, in order.
-
-    ``axis`` is -1 for a scalar source. Order: dq, ds, db, c, da, d (each by strut / joint and
-    coordinate), as the paper stacks them.
-    """
-    out = [(f"dq[{i}]", "strut_length", i, -1) for i in range(6)]
-    slider = design.actuator_kind == "slider"
-    if slider:
-        out += [(f"ds[{i}]", "slider", i, -1) for i in range(6)]
-    base = [("c", "base_joint_centre")] if slider else [("db", "base_joint"),
-                                                        ("c", "base_joint_centre")]
-    for sym, field in base:
-        out += [(f"{sym}[{i}].{AXES[k]}", field, i, k) for i in range(6) for k in range(3)]
-    groups = design.platform_joint_groups
-    for sym, field in (("da", "platform_joint"), ("d", "platform_joint_centre")):
-        out += [(f"{sym}[{j}].{AXES[k]}", field, j, k) for j in range(len(groups))
-                for k in range(3)]
-    return out
-
-
-def source_widths(design, tolerances: Tolerances) -> np.ndarray:
-    """Half-widths ``t`` in the order of :func:`error_sources`."""
-    if not isinstance(tolerances, Tolerances):
-        raise ValueError(f"tolerances: expected a Tolerances, got {type(tolerances).__name__}")
-    groups = design.platform_joint_groups
+def source_widths(design: Design, tolerances: Tolerances) -> FloatArray:
+    """Half-widths ``t`` in the order of :func:`hexcert.sources.error_sources`; a physical
+    joint shared by several struts takes the largest of their tolerances."""
+    check_instance(tolerances, "tolerances", Tolerances)
     t = []
-    for _, field, i, k in error_sources(design):
-        arr = getattr(tolerances, field)
-        if field.startswith("platform"):
-            t.append(max(arr[s, k] for s in groups[i]))
+    for s in design.error_sources:
+        arr = getattr(tolerances, s.kind.field)
+        if s.kind.rule.side == "platform":
+            t.append(max(arr[i, s.axis] for i in s.struts))
         else:
-            t.append(arr[i] if k < 0 else arr[i, k])
+            t.append(arr[s.index] if s.axis < 0 else arr[s.index, s.axis])
     return np.array(t, dtype=float)
 
 
-def loop_matrix(design, w: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """``K`` of ``J δΠ = K x`` for strut directions ``w`` ``(N, 6, 3)``, shape ``(N, 6, n)``."""
-    wh = np.einsum("nji,nkj->nki", R, w)  # ŵ_i = Rᵀ w_i, the strut in the platform frame
-    groups = design.platform_joint_groups
-    if design.actuator_kind == "slider":
-        rails = design.rails / np.linalg.norm(design.rails, axis=1, keepdims=True)
-    sources = error_sources(design)
+def loop_matrix(design: Design, w: FloatArray, R: FloatArray) -> FloatArray:
+    """``K`` of ``J δΠ = K x`` for strut directions ``w`` ``(N, 6, 3)``, shape ``(N, 6, n)``:
+    column j holds source j's coefficient (its kind's column rule) on the struts it acts on."""
+    wh = in_platform_frame(R, w)
+    sources = design.error_sources
+    coef = {rule.name: rule.coefficient(design, w, wh)
+            for rule in {s.kind.rule for s in sources}}
     K = np.zeros((w.shape[0], 6, len(sources)))
-    for col, (_, field, i, k) in enumerate(sources):
-        if field == "strut_length":
-            K[:, i, col] = 1.0
-        elif field == "slider":
-            K[:, i, col] = w[:, i] @ rails[i]
-        elif field in ("base_joint", "base_joint_centre"):
-            K[:, i, col] = w[:, i, k]
-        else:
-            for s in groups[i]:
-                K[:, s, col] = -wh[:, s, k]
+    for col, s in enumerate(sources):
+        c = coef[s.kind.rule.name]
+        for i in s.struts:
+            K[:, i, col] = c[:, i] if s.axis < 0 else c[:, i, s.axis]
     return K
 
 
@@ -152,22 +166,23 @@ def loop_matrix(design, w: np.ndarray, R: np.ndarray) -> np.ndarray:
 class ErrorMatrices:
     """``G`` for a batch of poses, with the conditioning of ``J``."""
 
-    G: np.ndarray  # (N, 3, n); NaN where singular
-    t: np.ndarray  # (n,)
+    G: FloatArray
+    """``(N, 3, n)``; NaN where singular."""
+    t: FloatArray
+    """``(n,)`` half-widths."""
     labels: tuple
-    cond: np.ndarray  # (N,)
-    singular: np.ndarray  # (N,)
-    unassembled: np.ndarray  # (N,) poses the robot cannot be assembled in (no slider root)
-    model_error: np.ndarray  # (N,) bound on the error of G from solving with J (solve_error)
+    """Names of the n sources."""
+    cond: FloatArray
+    """``(N,)`` cond(J)."""
+    singular: NDArray[np.bool_]
+    """``(N,)`` cond(J) above ``SINGULAR_COND``."""
+    unassembled: NDArray[np.bool_]
+    """``(N,)`` poses the robot cannot be assembled in (a leg with no real solution)."""
+    model_error: FloatArray
+    """``(N,)`` bound on the error of G from solving with J (:func:`solve_error`)."""
 
 
-def check_target(target: str) -> slice:
-    if target not in TARGETS:
-        raise ValueError(f"target: expected 'position' or 'orientation', got {target!r}")
-    return TARGETS[target]
-
-
-def inverse_jacobian(J: np.ndarray):
+def inverse_jacobian(J: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """``J⁻¹`` batched, with cond(J); singular rows (cond > SINGULAR_COND) come back NaN."""
     finite = np.isfinite(J).all(axis=(1, 2))
     cond = np.full(J.shape[0], np.inf)
@@ -180,8 +195,8 @@ def inverse_jacobian(J: np.ndarray):
     return Jinv, cond, singular
 
 
-def solve_error(J: np.ndarray, Jinv: np.ndarray, K: np.ndarray, t: np.ndarray,
-                rows=slice(0, 6)) -> np.ndarray:
+def solve_error(J: FloatArray, Jinv: FloatArray, K: FloatArray, t: FloatArray,
+                rows: slice = slice(0, 6)) -> FloatArray:
     """Bound on ``|‖G x‖ - ‖G* x‖|`` over the box for ``G = Jinv[rows] K`` as computed, against
     ``G* = J⁻¹[rows] K`` with the exact inverse, ``(N,)`` (inf where it cannot be bounded).
 
@@ -203,36 +218,61 @@ def solve_error(J: np.ndarray, Jinv: np.ndarray, K: np.ndarray, t: np.ndarray,
     return (delta * np.linalg.norm(T, axis=1) + rounding) * (1 + gamma)
 
 
-def error_matrices(design, positions, rotations, tolerances, target="position") -> ErrorMatrices:
+def error_matrices(design: Design, positions, rotations, tolerances: Tolerances,
+                   target: str = "position") -> ErrorMatrices:
     """``G = (J⁻¹ K)[rows]`` for a batch of poses (eq. 21), every source its own column."""
     rows = check_target(target)
+    t = source_widths(design, tolerances)
     p, R, _ = as_poses(positions, rotations)
     lg = legs(design, p, R)
     Jinv, cond, singular = inverse_jacobian(lg.J)
     K = loop_matrix(design, lg.w, R)
     G = np.einsum("nij,njk->nik", Jinv[:, rows], K)
-    labels = tuple(s[0] for s in error_sources(design))
-    t = source_widths(design, tolerances)
+    labels = tuple(s.label for s in design.error_sources)
     return ErrorMatrices(G, t, labels, cond, singular, (lg.flags & NO_REAL_ROOT) != 0,
                          solve_error(lg.J, Jinv, K, t, rows))
 
 
-def error_problem(design, position, rotation, tolerances, target="position") -> BoxQP:
+def error_problem(design: Design, position, rotation, tolerances: Tolerances,
+                  target: str = "position") -> BoxQP:
     """The worst-case problem ``max ‖G x‖ s.t. |x| ≤ t`` at one pose (eq. 21-22).
 
-    ``G`` is computed to about ``cond(J)·eps`` relative accuracy; ``.cond`` reports cond(J) and
-    ``.model_error`` bounds the effect on ``‖G x‖`` (:func:`solve_error`), so that certificates
-    hold for the exact first-order model.
-    At a singular pose the problem says so (``singular``); a pose in which the robot cannot be
-    assembled at all (a slider with no real root) raises ``ValueError``. Actuator ranges and
-    joint cones are not checked here: the first-order model holds at any assembled pose.
+    Parameters
+    ----------
+    design : Design
+        A built-in or user design.
+    position : array_like, shape (3,)
+        Tool point in the base frame.
+    rotation : array_like, shape (3, 3)
+        Platform-to-base rotation (orthonormal, det +1).
+    tolerances : Tolerances
+        Half-widths of every error source.
+    target : {"position", "orientation"}
+        Which part of ``δΠ`` is bounded: ``δr`` (length units) or ``δΩ`` (radians).
+
+    Returns
+    -------
+    BoxQP
+        ``G`` (3 × n), ``t``, the labels of the sources, ``cond`` (cond(J)) and
+        ``model_error`` (bound on the effect of computing G with a numerical J⁻¹,
+        :func:`solve_error`), so that certificates hold for the exact first-order model. At a
+        singular pose the problem says so (``singular``). Actuator ranges and joint cones are
+        not checked: the first-order model holds at any assembled pose.
+
+    Raises
+    ------
+    UnassembledPoseError
+        The robot cannot be assembled at the pose (a slider with no real root).
+    TypeError, ValueError
+        Bad arguments: a tolerances object of the wrong type, a misspelt target, arrays of the
+        wrong shape or not finite, a rotation that is not one.
     """
     p = as_array(position, "position", (3,))
     R = as_array(rotation, "rotation", (3, 3))
     em = error_matrices(design, p, R, tolerances, target)
     if em.unassembled[0]:
-        raise ValueError("position, rotation: the robot cannot be assembled at this pose "
-                         "(a slider has no real root)")
+        raise UnassembledPoseError("position, rotation: the robot cannot be assembled at this "
+                                   "pose (a slider has no real root)")
     if em.singular[0]:
         return BoxQP.singular_pose(em.t, em.labels, float(em.cond[0]), em.G.shape[1])
     return BoxQP(em.G[0], em.t, em.labels, cond=float(em.cond[0]),
@@ -241,22 +281,63 @@ def error_problem(design, position, rotation, tolerances, target="position") -> 
 
 @dataclass(frozen=True)
 class ReducedErrors:
-    """One merged variable per strut (and per shared platform joint coordinate), batched.
+    """The error model at N poses in the merged layout (one variable per strut, and per
+    coordinate of a shared platform joint), with the map back to the original sources.
 
     ``G`` ``(N, 3, m)`` has unit-free columns of ``J⁻¹`` (and, for shared joints, their
     combinations); ``t`` ``(N, m)`` are the merged half-widths ``Σ |coefficient| t_j``.
     """
 
-    G: np.ndarray
-    t: np.ndarray
-    cond: np.ndarray
-    singular: np.ndarray
-    unassembled: np.ndarray
+    G: FloatArray
+    t: FloatArray
+    cond: FloatArray
+    singular: NDArray[np.bool_]
+    """``(N,)`` singular J, or a pose that cannot be assembled."""
+    unassembled: NDArray[np.bool_]
     n_variables: int
+    """Number of original sources."""
+    planes: tuple[tuple[int, ...], ...] = ()
+    """Groups of merged columns known to span a plane (:class:`hexcert.sources.MergedLayout`)."""
+    merged: NDArray[np.int_] | None = None
+    """``(n,)`` merged variable of each original source."""
+    K: FloatArray | None = None
+    """``(N, 6, n)`` the loop matrix: the coefficient of every source on every strut."""
+    Jinv_rows: FloatArray | None = None
+    """``(N, 3, 6)`` the target's rows of ``J⁻¹``."""
+    t_sources: FloatArray | None = None
+    """``(n,)`` the original half-widths."""
+    model_error: FloatArray | None = None
+    """``(N,)`` :func:`solve_error` of the poses."""
+
+    def expand(self, sigma: FloatArray, rows: slice | NDArray[np.bool_] = slice(None)
+               ) -> FloatArray:
+        """Corners ``x`` ``(N', n)`` of the original box for merged corners ``sigma``
+        ``(N', m)`` at the poses ``rows``: ``x_j = σ_merged(j) · sign(K_ij) · t_j`` for a
+        source on strut i (+1 for a shared joint's, whose merged column is its own)."""
+        assert self.merged is not None and self.K is not None and self.t_sources is not None
+        K = self.K[rows]
+        per_strut = self.merged < 6
+        sign = np.ones((K.shape[0], self.merged.size))
+        cols = np.flatnonzero(per_strut)
+        sign[:, cols] = np.sign(K[:, self.merged[cols], cols])
+        sign = np.where(sign == 0, 1.0, sign)
+        return sigma[:, self.merged] * sign * self.t_sources
+
+    def value(self, x: FloatArray, rows: slice | NDArray[np.bool_] = slice(None)
+              ) -> tuple[FloatArray, FloatArray]:
+        """``‖G x‖`` with every original source (``G = J⁻¹[rows] K``, never formed) at the poses
+        ``rows``, and the contribution ``(g_j x_j)·e`` of each source along the error direction
+        ``e = Gx/‖Gx‖``."""
+        assert self.K is not None and self.Jinv_rows is not None
+        K, Ji = self.K[rows], self.Jinv_rows[rows]
+        v = np.einsum("nri,ni->nr", Ji, np.einsum("nik,nk->ni", K, x))
+        nv = np.linalg.norm(v, axis=1, keepdims=True)
+        e = v / np.where(nv > 0, nv, 1.0)
+        return nv[:, 0], x * np.einsum("nik,ni->nk", K, np.einsum("nri,nr->ni", Ji, e))
 
 
-def reduced_error_matrices(design, positions, rotations, tolerances,
-                           target="position") -> ReducedErrors:
+def reduced_error_matrices(design: Design, positions, rotations, tolerances: Tolerances,
+                           target: str = "position") -> ReducedErrors:
     """The exact structural presolve of :func:`error_matrices`, batched over poses.
 
     Every per-strut source of strut *i* is a multiple of column *i* of ``J⁻¹``: they merge into
@@ -265,45 +346,62 @@ def reduced_error_matrices(design, positions, rotations, tolerances,
     shared by several struts keeps one merged variable per coordinate (``δa + d``).
     """
     rows = check_target(target)
+    check_instance(tolerances, "tolerances", Tolerances)
     p, R, _ = as_poses(positions, rotations)
     lg = legs(design, p, R)
     return reduced_from_legs(design, lg, R, inverse_jacobian(lg.J), tolerances, rows)
 
 
-def reduced_from_legs(design, lg, R, inverse, tolerances, rows) -> ReducedErrors:
+def _widths(rule, tol: Tolerances, kinds, groups=None) -> FloatArray:
+    """Summed half-widths of the design's ``kinds`` that follow ``rule`` (per strut, or per
+    shared joint ``groups``: the largest over its struts)."""
+    t: Any = 0.0
+    for kind in kinds:
+        if kind.rule is rule:
+            arr = getattr(tol, kind.field)
+            t = t + (arr if groups is None else arr[groups].max(axis=0))
+    return t
+
+
+def reduced_from_legs(design: Design, lg: Legs, R: FloatArray, inverse, tolerances: Tolerances,
+                      rows: slice, with_sources: bool = False) -> ReducedErrors:
     """:func:`reduced_error_matrices` from legs already computed, with ``inverse`` the result
-    of ``inverse_jacobian(lg.J)``."""
+    of ``inverse_jacobian(lg.J)``; ``with_sources`` also keeps what :meth:`ReducedErrors.expand`
+    and :meth:`ReducedErrors.value` need (K, the rows of J⁻¹, the model error)."""
     Jinv, cond, singular = inverse
     w = lg.w
-    wh = np.einsum("nji,nkj->nki", R, w)  # ŵ_i = Rᵀ w_i
-    tol = tolerances
-    groups = design.platform_joint_groups
-    width = tol.strut_length + np.einsum("nik,ik->ni", np.abs(w), _base_widths(design, tol))
-    if design.actuator_kind == "slider":
-        rails = design.rails / np.linalg.norm(design.rails, axis=1, keepdims=True)
-        width = width + np.abs(np.einsum("nik,ik->ni", w, rails)) * tol.slider
-    plat = tol.platform_joint + tol.platform_joint_centre  # (6, 3)
-    cols, widths = [Jinv[:, rows, :]], [width]
-    shared = [g for g in groups if len(g) > 1]
-    single = [g[0] for g in groups if len(g) == 1]
-    if single:
-        idx = np.array(single)
-        widths[0] = widths[0].copy()
-        widths[0][:, idx] += np.einsum("nik,ik->ni", np.abs(wh[:, idx]), plat[idx])
-    for g in shared:
+    wh = in_platform_frame(R, w)
+    kinds = design.source_kinds
+    layout = merged_layout(design)
+    width: Any = 0.0
+    cols = [Jinv[:, rows, :]]
+    for rule in RULES:
+        t = _widths(rule, tolerances, kinds)
+        if isinstance(t, float):
+            continue
+        c = np.abs(rule.coefficient(design, w, wh))
+        if rule.side == "strut":
+            width = width + (np.einsum("nik,ik->ni", c, t) if rule.per_coordinate else c * t)
+        elif layout.single:
+            idx = np.array(layout.single)
+            width = np.array(width, copy=True)
+            width[:, idx] += np.einsum("nik,ik->ni", c[:, idx], t[idx])
+    widths = [width]
+    for g in layout.shared:
         # each source of the shared joint takes the larger of its struts' tolerances
-        tj = tol.platform_joint[g].max(axis=0) + tol.platform_joint_centre[g].max(axis=0)
+        tj = _widths(PLATFORM_RULE, tolerances, kinds, list(g))
         for k in range(3):
-            col = -np.einsum("nrs,ns->nr", Jinv[:, rows][:, :, g], wh[:, g, k])
+            col = np.einsum("nrs,ns->nr", Jinv[:, rows][:, :, list(g)], -wh[:, list(g), k])
             cols.append(col[..., None])
             widths.append(np.full((w.shape[0], 1), tj[k]))
     G = np.concatenate(cols, axis=-1)
     t = np.concatenate(widths, axis=-1)
-    return ReducedErrors(G, t, cond, singular | ((lg.flags & NO_REAL_ROOT) != 0),
-                         (lg.flags & NO_REAL_ROOT) != 0, len(error_sources(design)))
-
-
-def _base_widths(design, tol: Tolerances) -> np.ndarray:
-    if design.actuator_kind == "slider":
-        return tol.base_joint_centre
-    return tol.base_joint + tol.base_joint_centre
+    unassembled = (lg.flags & NO_REAL_ROOT) != 0
+    extra: dict[str, Any] = {}
+    if with_sources:
+        K = loop_matrix(design, w, R)
+        t_src = source_widths(design, tolerances)
+        extra = dict(merged=layout.merged, K=K, Jinv_rows=Jinv[:, rows], t_sources=t_src,
+                     model_error=solve_error(lg.J, Jinv, K, t_src, rows))
+    return ReducedErrors(G, t, cond, singular | unassembled, unassembled,
+                         len(design.error_sources), layout.planes, **extra)

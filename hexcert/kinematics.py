@@ -21,64 +21,70 @@ equations once; its error is of the order of ``τ``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ._checks import as_array, as_poses, as_scalar, unbatch
-from .designs.base import REASONS
+from ._checks import as_array, as_poses, as_scalar, check_option, unbatch
+from .flags import BASE_JOINT_CONE, PLATFORM_JOINT_CONE, spell
+from .geometry import jacobian_rows, platform_in_base, struts
 from .rotations import exp_so3
+
+if TYPE_CHECKING:
+    from .designs.base import Design
+
+__all__ = ["FKResult", "IKResult", "Legs", "SINGULAR_COND", "forward_kinematics",
+           "inverse_kinematics", "jacobian", "jacobian_rows", "legs", "struts"]
+
+FloatArray = NDArray[np.float64]
 
 #: Jacobians with a condition number above this are treated as singular.
 SINGULAR_COND = 1e12
+
+FK_METHODS = ("newton", "incremental")
+"""Forward kinematics: Newton on SE(3), or the second paper's rod-increment scheme."""
 
 
 @dataclass(frozen=True)
 class Legs:
     """Geometry of the six legs for a batch of poses (all arrays with a leading N)."""
 
-    A: np.ndarray  # (N, 6, 3) platform joints in the base frame
-    B: np.ndarray  # (N, 6, 3) base-side joints
-    Ra: np.ndarray  # (N, 6, 3) R a_i
-    q: np.ndarray  # (N, 6) strut lengths ‖A_i - B_i‖
-    w: np.ndarray  # (N, 6, 3) unit strut directions from B_i to A_i
-    actuators: np.ndarray  # (N, 6)
-    flags: np.ndarray  # (N,) reason bit flags
-    J: np.ndarray | None  # (N, 6, 6)
+    A: FloatArray
+    """``(N, 6, 3)`` platform joints in the base frame."""
+    B: FloatArray
+    """``(N, 6, 3)`` base-side joints."""
+    Ra: FloatArray
+    """``(N, 6, 3)`` ``R a_i``."""
+    q: FloatArray
+    """``(N, 6)`` strut lengths ``‖A_i - B_i‖``."""
+    w: FloatArray
+    """``(N, 6, 3)`` unit strut directions from ``B_i`` to ``A_i``."""
+    actuators: FloatArray
+    """``(N, 6)`` actuator values."""
+    flags: NDArray[np.int_]
+    """``(N,)`` reason bits (:mod:`hexcert.flags`)."""
+    J: FloatArray | None
+    """``(N, 6, 6)`` the Jacobian, or None when not asked for."""
 
 
-def struts(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Strut lengths ``q_i = ‖A_i - B_i‖`` and unit directions ``w_i`` from ``B_i`` to ``A_i``
-    (NaN where a strut has no base point)."""
-    d = A - B
-    q = np.linalg.norm(d, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = d / q[..., None]
-    return q, w
-
-
-def jacobian_rows(Ra: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``J_i = [w_iᵀ, (R a_i × w_i)ᵀ]`` (eq. 10 / 17) for ``Ra``, ``w`` of shape ``(..., 6, 3)``."""
-    return np.concatenate([w, np.cross(np.broadcast_to(Ra, w.shape), w)], axis=-1)
-
-
-def legs(design, p: np.ndarray, R: np.ndarray, branch=None, jacobian: bool = True) -> Legs:
+def legs(design: Design, p: FloatArray, R: FloatArray, branch: str | None = None,
+         jacobian: bool = True) -> Legs:
     """Leg geometry of ``design`` at checked, batched poses ``p`` ``(N, 3)``, ``R`` ``(N, 3, 3)``;
     ``J`` is None unless ``jacobian``."""
-    Ra = np.einsum("nij,kj->nki", R, design.platform_joints)
+    Ra = platform_in_base(R, design.platform_joints)
     A = p[:, None, :] + Ra
-    B, _, actuators, flags = design._solve_legs(A, branch)
-    q, w = struts(A, B)
-    flags = flags | joint_cone_flags(design, w, R)
+    sol = design.solve_legs(A, branch)
+    q, w = struts(A, sol.base)
+    flags = sol.flags | joint_cone_flags(design, w, R)
     J = jacobian_rows(Ra, w) if jacobian else None
-    return Legs(A, B, Ra, q, w, actuators, flags, J)
+    return Legs(A, sol.base, Ra, q, w, sol.actuators, flags, J)
 
 
-def joint_cone_flags(design, w: np.ndarray, R: np.ndarray) -> np.ndarray:
+def joint_cone_flags(design: Design, w: FloatArray, R: FloatArray) -> NDArray[np.int_]:
     """Flags of poses where a strut leaves its joint cone γ about the joint axes
     (``design.joint_axis_vectors``: base axes in the base frame, platform axes in the platform
     frame)."""
-    from .designs.base import BASE_JOINT_CONE, PLATFORM_JOINT_CONE
-
     if design.joint_cone_deg is None:
         return np.zeros(w.shape[0], dtype=int)
     cos_g = np.cos(np.radians(design.joint_cone_deg))
@@ -95,7 +101,7 @@ def joint_cone_flags(design, w: np.ndarray, R: np.ndarray) -> np.ndarray:
 class IKResult:
     """Inverse kinematics of a batch: ``actuators`` ``(N, 6)``, ``reachable`` ``(N,)``.
 
-    ``flags`` holds the reasons a pose is not reachable as bits of ``hexcert.designs.base``
+    ``flags`` holds the reasons a pose is not reachable as bits of :mod:`hexcert.flags`
     (``LENGTH_RANGE``, ``SLIDER_RANGE``, ``NO_REAL_ROOT``, joint cones); ``reasons`` spells them
     out. Actuators are NaN where no real root exists.
     """
@@ -107,15 +113,13 @@ class IKResult:
     @property
     def reasons(self):
         """Why each pose is unreachable: ``""`` or reasons joined by ``"; "``."""
-        def spell(f):
-            return "; ".join(text for bit, text in REASONS.items() if int(f) & bit)
-
         if np.ndim(self.flags) == 0:
             return spell(self.flags)
         return np.array([spell(f) for f in self.flags], dtype=object)
 
 
-def inverse_kinematics(design, positions, rotations, branch=None) -> IKResult:
+def inverse_kinematics(design: Design, positions, rotations,
+                       branch: str | None = None) -> IKResult:
     """Actuators of ``design`` for tool poses; never raises for an unreachable pose (eq. 1-2)."""
     p, R, single = as_poses(positions, rotations)
     lg = legs(design, p, R, branch, jacobian=False)
@@ -123,7 +127,7 @@ def inverse_kinematics(design, positions, rotations, branch=None) -> IKResult:
                     unbatch(lg.flags, single))
 
 
-def jacobian(design, positions, rotations) -> np.ndarray:
+def jacobian(design: Design, positions, rotations) -> FloatArray:
     """``J`` with rows ``[w_iᵀ, (R a_i × w_i)ᵀ]`` (eq. 10 / 17), ``(N, 6, 6)`` or ``(6, 6)``."""
     p, R, single = as_poses(positions, rotations)
     return unbatch(legs(design, p, R).J, single)
@@ -155,7 +159,7 @@ class NewtonOptions:
 
 def _closure(design, p, R, B, q):
     """Closure error ``‖A_i - B_i‖ - q_i`` and the Jacobian at poses ``(p, R)``."""
-    Ra = np.einsum("nij,kj->nki", R, design.platform_joints)
+    Ra = platform_in_base(R, design.platform_joints)
     length, w = struts(p[:, None, :] + Ra, B)
     return length - q, jacobian_rows(Ra, w)
 
@@ -188,14 +192,43 @@ def _initial(design, initial, n: int):
     return p0.copy(), R0.copy()
 
 
-def forward_kinematics(design, actuators, initial=None, method="newton", tol=None,
-                       max_iter=None, tau=0.01) -> FKResult:
-    """Pose of ``design`` for ``actuators`` ``(N, 6)`` or ``(6,)``, from ``initial = (p0, R0)``.
+def forward_kinematics(design: Design, actuators, initial=None, method: str = "newton",
+                       tol: float | None = None, max_iter: int | None = None,
+                       tau: float = 0.01) -> FKResult:
+    """Pose of ``design`` for ``actuators``, from ``initial = (p0, R0)``.
 
-    ``method="newton"`` (default): Newton on SE(3), to ``tol`` (default ``1e-13·max(1, size)``) in
-    at most ``max_iter`` (default 50) iterations. ``method="incremental"``: the second paper's
-    rod-increment scheme with step ``tau``; it stops when the rods reach their targets.
-    Never raises for lengths no pose can have: such rows come back with ``converged=False``.
+    Parameters
+    ----------
+    design : Design
+        The hexapod.
+    actuators : array_like, shape (N, 6) or (6,)
+        Strut lengths, or rail parameters s of a guideway design.
+    initial : (position, rotation), optional
+        Start pose, one or N of them; the design's nominal pose when omitted.
+    method : {"newton", "incremental"}
+        Newton on SE(3) (default), or the second paper's rod-increment scheme (eq. 13), kept as
+        a baseline: open-loop steps of at most ``tau``, stopping when the rods reach their
+        targets; its error is of the order of ``tau``.
+    tol : float, optional
+        Closure residual accepted (length units); default ``1e-13·max(1, design.size)``.
+    max_iter : int, optional
+        Newton iterations (default 50), or increments.
+    tau : float
+        Rod increment of ``"incremental"``.
+
+    Returns
+    -------
+    FKResult
+        ``position``, ``rotation``, ``converged``, ``iterations``, ``residual``, unbatched for
+        a single ``(6,)`` input. Lengths no pose can have do not raise: such rows come back with
+        ``converged=False``.
+
+    Raises
+    ------
+    ValueError
+        Actuators of the wrong shape or not finite, a bad ``initial``, ``tol`` or ``tau``.
+    TypeError, ValueError
+        ``method`` not a string, or not one of the two.
     """
     act = as_array(actuators, "actuators")
     single = act.ndim == 1
@@ -206,16 +239,15 @@ def forward_kinematics(design, actuators, initial=None, method="newton", tol=Non
     tol = opts.tol if tol is None else as_scalar(tol, "tol", positive=True)
     tol = 1e-13 * max(1.0, design.size) if tol is None else tol
     p, R = _initial(design, initial, act.shape[0])
-    B, q = design._base_from_actuators(act)
+    B, q = design.base_from_actuators(act)
     B = np.broadcast_to(B, act.shape + (3,))
+    check_option(method, "method", FK_METHODS)
     if method == "newton":
         max_iter = opts.max_iter if max_iter is None else int(max_iter)
         res = _newton(design, p, R, B, q, tol, max_iter, opts.max_halvings)
-    elif method == "incremental":
+    else:
         tau = as_scalar(tau, "tau", positive=True)
         res = _incremental(design, p, R, B, q, act, tau, tol, max_iter)
-    else:
-        raise ValueError(f"method: expected 'newton' or 'incremental', got {method!r}")
     return FKResult(*(unbatch(v, single) for v in res))
 
 
@@ -278,7 +310,7 @@ def _incremental(design, p, R, B, q, act, tau, tol, max_iter):
         if not moving.any():
             break
         lg = legs(design, p, R)
-        S = design._actuator_scale(lg.w, lg.B)
+        S = design.actuator_scale(lg.w, lg.B)
         dpi = _solve(S[..., None] * lg.J, inc)
         ok = moving & np.isfinite(dpi).all(axis=1)
         p[ok] += dpi[ok, :3]

@@ -3,10 +3,11 @@
 
 ``certify_workspace`` finds the workspace (:func:`hexcert.workspace.workspace`), certifies every
 (point, orientation) pose (:func:`hexcert.poses.certify_poses`) in fixed chunks of rows, and
-returns one row per pose. The chunks are the unit of parallel work (a local process pool, or a
-Dask cluster) and of resumption: with a ``parts`` folder each finished chunk is written there
-atomically, and a rerun with ``resume=True`` skips the chunks already on disk. Chunks do not
-depend on the backend, so every backend gives the same table.
+returns one row per pose. The chunks are the unit of parallel work (:mod:`hexcert.runs`: a
+local process pool, or a Dask cluster) and of resumption (:mod:`hexcert.store`): with a
+``parts`` folder each finished chunk is written there atomically, and a rerun with
+``resume=True`` skips the chunks already on disk. Chunks do not depend on the backend, so every
+backend gives the same table.
 
 The paper's statistics (Tables 2 and 4) are over points: the error of a point is the mean over
 its orientations (section IV); ``summarize`` reports avg, min, max and stdev of that mean.
@@ -14,34 +15,33 @@ its orientations (section IV); ``summarize`` reports avg, min, max and stdev of 
 
 from __future__ import annotations
 
-import json
-import os
-import sys
 import time
-from dataclasses import asdict
-from pathlib import Path
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
-from .bounds.certify import METHODS
+from ._checks import check_instance, check_option
+from .bounds.core import METHODS
 from .errors import TARGETS, Tolerances
 from .poses import certify_poses
-from .workspace import WorkspaceOptions, workspace
+from .runs import Progress, run_chunks
+from .store import PartStore, read_table, write_table
+from .workspace import Workspace, WorkspaceOptions, workspace
+
+if TYPE_CHECKING:
+    from .designs.base import Design
+
+__all__ = ["COLUMNS", "certify_workspace", "compare", "per_point", "read_table", "run_config",
+           "summarize", "write_table"]
 
 COLUMNS = ["x", "y", "z", "point", "orientation", "tilt_deg", "azimuth_deg", "spin_deg",
            "lower", "upper", "gap", "relative_gap", "status", "method", "cond_J",
            "top1", "top2", "top3"]
+"""The columns of a certified table, in order."""
 CHUNK_ROWS = 8192
-
-
-def _check_run(tolerances, target, method):
-    if not isinstance(tolerances, Tolerances):
-        raise ValueError(f"tolerances: expected a Tolerances, got {type(tolerances).__name__}")
-    if target not in TARGETS:
-        raise ValueError(f"target: expected 'position' or 'orientation', got {target!r}")
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+"""Rows of one chunk: the unit of parallel work and of resumption."""
 
 
 def _chunk_table(design, tolerances, target, method, points, R, pi, oi, tilt, az, spin):
@@ -59,7 +59,8 @@ def _chunk_table(design, tolerances, target, method, points, R, pi, oi, tilt, az
     return df
 
 
-def run_config(design, tolerances, spacing, cone_deg, target, method, ws_options) -> dict:
+def run_config(design: Design, tolerances: Tolerances, spacing: float, cone_deg: float,
+               target: str, method: str, ws_options: WorkspaceOptions) -> dict:
     """Everything that determines a result, for resumption checks and reports."""
     from . import __version__
     from .designs.files import toml_text
@@ -72,93 +73,113 @@ def run_config(design, tolerances, spacing, cone_deg, target, method, ws_options
             "chunk_rows": CHUNK_ROWS}
 
 
-def _suffix() -> str:
-    try:
-        import pyarrow  # noqa: F401
+@dataclass(frozen=True)
+class _Poses:
+    """The flattened (point, orientation) poses of a workspace, cut into chunks."""
 
-        return ".parquet"
-    except ImportError:
-        return ".csv"
+    p: np.ndarray
+    R: np.ndarray
+    point: np.ndarray
+    orientation: np.ndarray
+    tilt: np.ndarray
+    azimuth: np.ndarray
+    spin: np.ndarray
 
+    @classmethod
+    def of(cls, ws: Workspace) -> _Poses:
+        p, R, pi, oi = ws.poses()
+        return cls(p, R, pi, oi, ws.orientations[oi, 0], ws.orientations[oi, 1],
+                   ws.spins[pi, oi])
 
-def read_table(path) -> pd.DataFrame:
-    """Read a result table (``.parquet`` or ``.csv``) written by hexcert."""
-    path = Path(path)
-    if path.suffix == ".parquet":
-        return pd.read_parquet(path)
-    if path.suffix == ".csv":
-        return pd.read_csv(path, keep_default_na=False, na_values=[""])
-    raise ValueError(f"{path}: expected a .parquet or .csv file")
+    def chunks(self) -> list[tuple[int, int]]:
+        n = self.p.shape[0]
+        return [(a, min(a + CHUNK_ROWS, n)) for a in range(0, n, CHUNK_ROWS)]
 
-
-def write_table(df: pd.DataFrame, path) -> None:
-    """Write ``df`` atomically (a temporary file, then a rename) as Parquet or CSV."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    if path.suffix == ".parquet":
-        df.to_parquet(tmp, index=False)
-    elif path.suffix == ".csv":
-        df.to_csv(tmp, index=False)
-    else:
-        raise ValueError(f"{path}: expected a .parquet or .csv file")
-    os.replace(tmp, path)
+    def chunk(self, a: int, b: int) -> tuple:
+        return (self.p[a:b], self.R[a:b], self.point[a:b], self.orientation[a:b],
+                self.tilt[a:b], self.azimuth[a:b], self.spin[a:b])
 
 
-class Progress:
-    """A one-line progress bar on stderr (nothing when quiet)."""
-
-    def __init__(self, total: int, label: str, quiet: bool = False):
-        self.total, self.label, self.quiet = total, label, quiet
-        self.done, self.start = 0, time.perf_counter()
-
-    def update(self, n: int = 1) -> None:
-        self.done += n
-        if self.quiet:
-            return
-        frac = self.done / max(self.total, 1)
-        el = time.perf_counter() - self.start
-        eta = el / frac - el if frac > 0 else 0.0
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total} "
-                         f"{el:5.1f}s elapsed, {eta:5.1f}s left")
-        if self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
-def certify_workspace(design, tolerances, spacing=2.0, cone_deg=20.0, target="position",
-                      method="auto", workspace_options: WorkspaceOptions | None = None,
-                      jobs: int = 1, scheduler=None, parts=None, resume: bool = False,
+def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2.0,
+                      cone_deg: float = 20.0, target: str = "position", method: str = "auto",
+                      workspace_options: WorkspaceOptions | None = None, jobs: int = 1,
+                      scheduler: Any = None, parts=None, resume: bool = False,
                       quiet: bool = True, timings: dict | None = None) -> pd.DataFrame:
-    """One row per (workspace point, orientation) with the certified interval (``COLUMNS``).
+    """One row per (workspace point, orientation) with the certified interval.
 
-    ``jobs``: worker processes on this machine; ``scheduler``: a Dask ``distributed`` scheduler
-    address (or a ``Client``) for runs beyond one machine. ``parts``: a folder for finished
-    chunks; with ``resume=True`` chunks already there are kept (the folder's configuration must
-    match, else ``ValueError`` says which setting differs). ``timings``, if a dict, receives the
-    seconds spent in the workspace, the bounds and I/O.
+    Parameters
+    ----------
+    design : Design
+        The hexapod.
+    tolerances : Tolerances
+        Half-widths of every error source.
+    spacing : float
+        Grid spacing of the workspace (length units).
+    cone_deg : float
+        Half-angle of the cone of tool axes, degrees (below 90).
+    target : {"position", "orientation"}
+        ``δr`` (length units) or ``δΩ`` (radians).
+    method : {"auto", "relaxation", "exact"}
+        A registered method of :data:`hexcert.bounds.core.METHODS`.
+    workspace_options : WorkspaceOptions, optional
+        Orientation set, spin policy, constraints (:func:`hexcert.workspace`).
+    jobs : int
+        Worker processes on this machine.
+    scheduler : str or distributed.Client, optional
+        A Dask ``distributed`` scheduler, for runs beyond one machine.
+    parts : path, optional
+        A folder for finished chunks (:class:`hexcert.store.PartStore`).
+    resume : bool
+        Keep the chunks already in ``parts`` (the folder's configuration must match).
+    quiet : bool
+        No progress line on stderr.
+    timings : dict, optional
+        Receives the seconds spent in the workspace, the bounds and I/O, and the volume,
+        point and pose counts.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The columns of :data:`COLUMNS`; ``attrs["config"]`` (:func:`run_config`) and
+        ``attrs["volume"]``.
+
+    Raises
+    ------
+    TypeError
+        ``tolerances`` is not a :class:`Tolerances`, or an option is not a string.
+    ValueError
+        A misspelt option, ``jobs`` not a positive integer, a bad grid, or ``resume`` with
+        chunks of another configuration.
     """
-    _check_run(tolerances, target, method)
+    check_instance(tolerances, "tolerances", Tolerances)
+    check_option(target, "target", TARGETS)
+    check_option(method, "method", METHODS)
     if int(jobs) != jobs or jobs < 1:
         raise ValueError(f"jobs: expected a positive integer, got {jobs}")
     ws_opts = workspace_options or WorkspaceOptions()
     timings = {} if timings is None else timings
     config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts)
-    store = _PartStore(parts, config, resume) if parts is not None else None
+    store = PartStore(parts, config, resume) if parts is not None else None
 
     t0 = time.perf_counter()
     ws = workspace(design, spacing, cone_deg, ws_opts)
-    p, R, pi, oi = ws.poses()
-    tilt = ws.orientations[oi, 0]
-    az = ws.orientations[oi, 1]
-    spin = ws.spins[pi, oi]
-    timings["workspace"] = time.perf_counter() - t0
-    timings["volume"] = ws.volume
-    timings["points"] = int(ws.points.shape[0])
-    timings["poses"] = int(p.shape[0])
+    poses = _Poses.of(ws)
+    timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
+                   points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
+    frames = _certify_chunks(design, tolerances, target, method, poses, store, jobs, scheduler,
+                             quiet, timings)
+    t2 = time.perf_counter()
+    table = pd.concat(frames, ignore_index=True) if frames else _empty_table()
+    timings["io"] += time.perf_counter() - t2
+    table.attrs["config"] = config
+    table.attrs["volume"] = ws.volume
+    return table
 
-    n = p.shape[0]
-    bounds = [(a, min(a + CHUNK_ROWS, n)) for a in range(0, n, CHUNK_ROWS)]
+
+def _certify_chunks(design, tolerances, target, method, poses: _Poses, store, jobs, scheduler,
+                    quiet, timings) -> list[pd.DataFrame]:
+    """Every chunk's rows, computed on the chosen backend (or read back from the store)."""
+    bounds = poses.chunks()
     todo = [k for k in range(len(bounds)) if store is None or not store.has(k)]
     progress = Progress(len(bounds), "certify", quiet)
     progress.update(len(bounds) - len(todo))
@@ -167,12 +188,9 @@ def certify_workspace(design, tolerances, spacing=2.0, cone_deg=20.0, target="po
     io_time = 0.0
 
     def args(k):
-        a, b = bounds[k]
-        return (design, tolerances, target, method, p[a:b], R[a:b], pi[a:b], oi[a:b],
-                tilt[a:b], az[a:b], spin[a:b])
+        return (design, tolerances, target, method) + poses.chunk(*bounds[k])
 
-    def finished(k, df):
-        nonlocal io_time
+    for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler):
         if store is not None:
             t = time.perf_counter()
             store.put(k, df)
@@ -180,92 +198,18 @@ def certify_workspace(design, tolerances, spacing=2.0, cone_deg=20.0, target="po
         else:
             results[k] = df
         progress.update()
-
-    for k, df in _run_chunks(todo, args, jobs, scheduler):
-        finished(k, df)
     timings["bounds"] = time.perf_counter() - t1 - io_time
     t2 = time.perf_counter()
     if store is not None:
         frames = [store.get(k) for k in range(len(bounds))]
     else:
         frames = [results[k] for k in range(len(bounds))]
-    table = pd.concat(frames, ignore_index=True) if frames else _empty_table()
     timings["io"] = io_time + time.perf_counter() - t2
-    table.attrs["config"] = config
-    table.attrs["volume"] = ws.volume
-    return table
+    return frames
 
 
 def _empty_table() -> pd.DataFrame:
     return pd.DataFrame({c: pd.Series(dtype=float) for c in COLUMNS})
-
-
-def _run_chunks(todo, args, jobs, scheduler):
-    """Yield ``(k, table)`` as chunks finish, on the chosen backend."""
-    if not todo:
-        return
-    if scheduler is not None:
-        from distributed import Client, as_completed
-
-        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-        try:
-            futures = {client.submit(_chunk_table, *args(k), pure=False): k for k in todo}
-            for fut in as_completed(futures):
-                yield futures[fut], fut.result()
-        finally:
-            if client is not scheduler:
-                client.close()
-        return
-    if jobs == 1:
-        for k in todo:
-            yield k, _chunk_table(*args(k))
-        return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_chunk_table, *args(k)): k for k in todo}
-        try:
-            for fut in as_completed(futures):
-                yield futures[fut], fut.result()
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
-
-
-class _PartStore:
-    """Finished chunks in a folder, with the run's configuration beside them."""
-
-    def __init__(self, folder, config: dict, resume: bool):
-        self.folder = Path(folder)
-        self.suffix = _suffix()
-        manifest = self.folder / "config.json"
-        if self.folder.exists() and manifest.exists():
-            old = json.loads(manifest.read_text())
-            if not resume:
-                for f in self.folder.glob("chunk-*"):
-                    f.unlink()
-            elif old != config:
-                diff = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
-                raise ValueError(f"resume: the finished chunks in {self.folder} were computed "
-                                 f"with a different {', '.join(diff)}; rerun without --resume "
-                                 "or with the same settings")
-        self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = manifest.with_suffix(".tmp")
-        tmp.write_text(json.dumps(config, sort_keys=True, indent=1))
-        os.replace(tmp, manifest)
-
-    def _path(self, k: int) -> Path:
-        return self.folder / f"chunk-{k:06d}{self.suffix}"
-
-    def has(self, k: int) -> bool:
-        return self._path(k).exists()
-
-    def put(self, k: int, df: pd.DataFrame) -> None:
-        write_table(df, self._path(k))
-
-    def get(self, k: int) -> pd.DataFrame:
-        return read_table(self._path(k))
 
 
 def per_point(table: pd.DataFrame) -> pd.DataFrame:
@@ -290,8 +234,9 @@ def summarize(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows).T[["avg", "min", "max", "stdev"]]
 
 
-def compare(designs, tolerances, spacing=2.0, cone_deg=20.0, target="position", method="auto",
-            workspace_options=None, jobs=1) -> pd.DataFrame:
+def compare(designs, tolerances: Tolerances, spacing: float = 2.0, cone_deg: float = 20.0,
+            target: str = "position", method: str = "auto",
+            workspace_options: WorkspaceOptions | None = None, jobs: int = 1) -> pd.DataFrame:
     """One row per design: workspace volume, the statistics of :func:`summarize` over points
     (``lower_avg`` … ``upper_stdev``), and ``upper_worst``, the largest certified error at any
     single pose."""

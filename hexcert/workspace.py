@@ -31,17 +31,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ._checks import as_scalar
-from .designs.base import REASONS as IK_REASONS
-from .kinematics import jacobian_rows, joint_cone_flags, struts
+from ._checks import as_scalar, check_option
+from .flags import BELOW_BASE, COLLISION, REASONS, SINGULAR
+from .geometry import jacobian_rows, struts
+from .kinematics import joint_cone_flags
 from .rotations import cone_orientations, tilt_azimuth
 
-BELOW_BASE = 32
-COLLISION = 64
-SINGULAR = 128
-REASONS = {**IK_REASONS, BELOW_BASE: "platform joint below the base plane",
-           COLLISION: "strut collision", SINGULAR: "singular (cond(J) too large)"}
 SPIN_POLICIES = ("zero", "first-feasible")
+"""Spin 0 only (the paper), or the first of ``spins_deg`` that works."""
 #: Largest coarse grid evaluated at once when looking for the workspace.
 COARSE_MAX_POINTS = 2_000_000
 
@@ -123,13 +120,6 @@ class Workspace:
         return v, vf, (abs(v - vf) / vf if vf else 0.0)
 
 
-def _reach(design) -> float:
-    """Radius of a ball around the origin holding every reachable tool point."""
-    base = np.linalg.norm(design._base_points_for_size(), axis=1).max()
-    strut = design.l_max if design.actuator_kind == "length" else design.strut_length
-    return float(base + strut + np.linalg.norm(design.platform_joints, axis=1).max())
-
-
 def segment_distances(P0, P1, Q0, Q1) -> np.ndarray:
     """Minimum distances between segments ``P0P1`` and ``Q0Q1`` (batched over leading axes)."""
     u, v, w0 = P1 - P0, Q1 - Q0, P0 - Q0
@@ -159,7 +149,8 @@ def pose_flags(design, points: np.ndarray, R: np.ndarray, opts: WorkspaceOptions
     """Constraint flags of the poses ``(points[k], R)`` for one rotation ``R``, ``(M,)``."""
     Ra = design.platform_joints @ R.T  # (6, 3)
     A = points[:, None, :] + Ra[None]
-    B, _, _, flags = design._solve_legs(A)
+    sol = design.solve_legs(A)
+    B, flags = sol.base, sol.flags
     _, w = struts(A, B)
     if opts.joint_cones:
         flags = flags | joint_cone_flags(design, w, np.broadcast_to(R, (points.shape[0], 3, 3)))
@@ -186,8 +177,7 @@ def _check_options(spacing, cone_deg, opts: WorkspaceOptions):
     cone = as_scalar(cone_deg, "cone_deg", nonnegative=True)
     if cone >= 90:
         raise ValueError(f"cone_deg: expected an angle below 90 degrees, got {cone}")
-    if opts.spin_policy not in SPIN_POLICIES:
-        raise ValueError(f"spin_policy: expected one of {SPIN_POLICIES}, got {opts.spin_policy!r}")
+    check_option(opts.spin_policy, "spin_policy", SPIN_POLICIES)
     if opts.strut_diameter is not None:
         as_scalar(opts.strut_diameter, "strut_diameter", positive=True)
     if opts.max_cond is not None:
@@ -257,7 +247,7 @@ def workspace(design, spacing, cone_deg, options: WorkspaceOptions | None = None
     order = np.argsort(-orients[:, 0], kind="stable")
     spins = _spins(opts)
 
-    reach = _reach(design)
+    reach = design.reach()
     ball = (np.full(3, -reach), np.full(3, reach))
     cells = opts.coarse_cells
     found = None

@@ -137,7 +137,7 @@ def test_presolve_merges_parallel_and_drops_zero_columns():
     red = hc.presolve(hc.BoxQP(G, [1.0, 2.0, 5.0, 1.0]))
     assert red.n_after == 2
     assert sorted(red.problem.t.tolist()) == pytest.approx([1.0, 7 * np.linalg.norm(g)])
-    assert red.slack < 1e-15
+    assert red.widening < 1e-15
 
 
 def test_single_variable():

@@ -2,9 +2,10 @@ import numpy as np
 import pytest
 
 import hexcert as hc
-from hexcert.errors import error_matrices, error_sources, reduced_error_matrices
+from hexcert.errors import error_matrices, reduced_error_matrices
 from hexcert.perturb import true_error
 from hexcert.poses import certify_poses
+from hexcert.sources import error_sources
 
 from .conftest import DESIGNS, random_poses
 
@@ -156,13 +157,13 @@ def test_bad_target_and_pose():
         hc.error_problem(d, p, R, TOL, target="velocity")
     with pytest.raises(ValueError, match="position"):
         hc.error_problem(d, p[:2], R, TOL)
-    with pytest.raises(ValueError, match="tolerances"):
+    with pytest.raises(TypeError, match="tolerances"):
         hc.error_problem(d, p, R, 0.01)
 
 
 def test_error_sources_order():
     d = hc.designs.load("jelenkovic2004-table3")
-    labels = [s[0] for s in error_sources(d)]
+    labels = [s.label for s in error_sources(d)]
     assert labels[:12] == [f"dq[{i}]" for i in range(6)] + [f"ds[{i}]" for i in range(6)]
     assert not any(lab.startswith("db") for lab in labels)
     em = error_matrices(d, *d.nominal_pose(), TOL)

@@ -4,7 +4,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import hexcert as hc
-from hexcert.designs.base import LENGTH_RANGE, NO_REAL_ROOT, SLIDER_RANGE
+from hexcert.flags import LENGTH_RANGE, NO_REAL_ROOT, SLIDER_RANGE
 
 from .conftest import DESIGNS, random_poses
 
@@ -91,7 +91,7 @@ def test_jacobian_against_finite_differences(name):
     for k in range(p.shape[0]):
         lg = legs(d, p[k:k + 1], R[k:k + 1])
         J = lg.J[0]
-        S = d._actuator_scale(lg.w, lg.B)[0]
+        S = d.actuator_scale(lg.w, lg.B)[0]
         num = np.zeros((6, 6))
         for j in range(6):
             e = np.zeros(6)

@@ -146,8 +146,10 @@ def test_assert_certified_and_error_below(table):
 
 
 def test_bad_run_input():
-    with pytest.raises(ValueError, match="tolerances"):
+    with pytest.raises(TypeError, match="tolerances"):
         hc.certify_workspace(D1, 0.01)
+    with pytest.raises(TypeError, match="target"):
+        hc.certify_workspace(D1, TOL, target=3)
     with pytest.raises(ValueError, match="method"):
         hc.certify_workspace(D1, TOL, method="guess")
     with pytest.raises(ValueError, match="jobs"):

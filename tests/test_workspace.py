@@ -5,7 +5,7 @@ import pytest
 
 import hexcert as hc
 from hexcert.designs import GoughStewart
-from hexcert.designs.base import BASE_JOINT_CONE, LENGTH_RANGE, PLATFORM_JOINT_CONE
+from hexcert.flags import BASE_JOINT_CONE, LENGTH_RANGE, PLATFORM_JOINT_CONE
 from hexcert.workspace import (
     BELOW_BASE,
     COLLISION,

@@ -2,8 +2,8 @@
 
 ``lower`` is the value of an explicit corner (``witness``); ``upper`` is proved: by exact
 enumeration (rank ≤ 3 zonotope vertices, or all corners), or by the numpy-verified SDP
-certificate. A problem's ``model_error`` (how far its computed G may be from the model's)
-widens both. ``status`` says which guarantee holds:
+certificate. The path, the widening and the status rule are those of the certification core
+(:mod:`hexcert.bounds.core`), shared with the batched :func:`hexcert.certify_poses`:
 
 - ``"exact"``: lower and upper agree to ``exact_rtol`` (the maximum is known);
 - ``"certified"``: a verified upper bound with a gap;
@@ -24,30 +24,17 @@ presolved, with ``CertifyOptions(presolve_relaxation=True)``).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
-from . import exact
-from .corners import CornerSearchOptions, corner_search
-from .presolve import PresolveOptions, presolve
+from .._checks import check_instance, check_option
+from .core import METHODS, CertifyOptions, Widening, solve, status_of
+from .presolve import Reduction, presolve
 from .problem import BoxQP
-from .relaxation import RelaxationOptions, sdp_bound
 
-METHODS = ("auto", "relaxation", "exact")
-EPS = np.finfo(float).eps
-
-
-@dataclass(frozen=True)
-class CertifyOptions:
-    """Every tolerance and limit of :func:`certify`."""
-
-    presolve: PresolveOptions = field(default_factory=PresolveOptions)
-    corners: CornerSearchOptions = field(default_factory=CornerSearchOptions)
-    relaxation: RelaxationOptions = field(default_factory=RelaxationOptions)
-    presolve_relaxation: bool = False
-    max_enumerate: int = 16
-    exact_rtol: float = 1e-9
+__all__ = ["Certificate", "CertifyOptions", "METHODS", "certify"]
 
 
 @dataclass(frozen=True)
@@ -56,17 +43,29 @@ class Certificate:
     (its value less the problem's ``model_error``)."""
 
     lower: float
+    """Value of the witness (less the model error): reached by an explicit corner."""
     upper: float
-    witness: np.ndarray | None
+    """Proved upper bound (``inf`` at a singular pose)."""
+    witness: NDArray[np.float64] | None
+    """A corner ``x`` of the original box (``|x_j| = t_j``), None at a singular pose."""
     status: str
+    """``exact``, ``certified``, ``fallback`` or ``singular`` (see the module docstring)."""
     method: str
+    """The path taken: ``exact``, ``exact-enumeration``, ``exact-zonotope``, ``relaxation``."""
     n_variables: int
+    """Variables of the problem as given."""
     n_reduced: int
+    """Variables left after presolve."""
     seconds: float
+    """Time taken."""
     cond: float = 1.0
+    """cond(J) of the pose the problem came from (1 if none)."""
     labels: tuple = ()
+    """Names of the variables."""
     strategy: str = ""
+    """Which corner search found the witness (``enumeration`` on exact paths)."""
     solver_status: str = ""
+    """The SDP solver's word (``""`` on exact paths)."""
 
     @property
     def gap(self) -> float:
@@ -80,8 +79,10 @@ class Certificate:
             return 0.0
         return self.gap / self.upper if np.isfinite(self.upper) else 1.0
 
-    def contributions(self, problem: BoxQP) -> np.ndarray:
+    def contributions(self, problem: BoxQP) -> NDArray[np.float64]:
         """Share of each variable in the witness error: ``(g_j x_j)·e`` with ``e = Gx/‖Gx‖``."""
+        if self.witness is None:
+            return np.zeros(problem.n)
         v = problem.G @ self.witness
         nv = np.linalg.norm(v)
         if nv == 0:
@@ -97,85 +98,54 @@ class Certificate:
         return [("+" if self.witness[j] >= 0 else "-") + problem.labels[j] for j in order]
 
 
-def _rank(Gh: np.ndarray) -> int:
-    s = np.linalg.svd(Gh, compute_uv=False)
-    return int(np.sum(s > exact.RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
-
-
-def _status(lower: float, upper: float, rtol: float, default: str) -> str:
-    return "exact" if upper - lower <= rtol * max(upper, 1e-300) else default
-
-
-def _finish_upper(problem: BoxQP, upper: float) -> float:
-    """Add the factorisation pad of a problem given by its matrix, and its model error."""
-    if problem._factor_pad > 0:
-        extra = problem._factor_pad * float(problem.t @ problem.t)
-        upper = float(np.sqrt(upper**2 + extra) * (1 + 4 * EPS))
-    return upper + problem.model_error
-
-
-def _lower(problem: BoxQP, x) -> float:
-    """The witness's value, less what the computed G may be off by."""
-    return max(0.0, problem.value(x) - problem.model_error)
-
-
 def certify(problem: BoxQP, method: str = "auto",
             options: CertifyOptions | None = None) -> Certificate:
-    """Certified interval for ``max ‖G x‖ s.t. |x_j| ≤ t_j`` (see the module docstring)."""
-    if not isinstance(problem, BoxQP):
-        raise ValueError(f"problem: expected a BoxQP, got {type(problem).__name__}")
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    """Certified interval for ``max ‖G x‖ s.t. |x_j| ≤ t_j``.
+
+    Parameters
+    ----------
+    problem : BoxQP
+        The worst-case problem, e.g. from :func:`hexcert.error_problem`.
+    method : {"auto", "relaxation", "exact"}
+        ``"auto"`` presolves and takes the cheapest sound path; ``"exact"`` insists on an exact
+        one; ``"relaxation"`` is the SDP bound with a corner search (any registered method of
+        :data:`hexcert.bounds.core.METHODS` is accepted).
+    options : CertifyOptions, optional
+        Every tolerance and limit; the defaults when omitted.
+
+    Returns
+    -------
+    Certificate
+        ``lower ≤ max ‖Gx‖ ≤ upper``, the witness corner, the status and the path taken.
+
+    Raises
+    ------
+    TypeError
+        ``problem`` is not a :class:`BoxQP`, or ``method`` not a string.
+    ValueError
+        ``method`` is not a registered method, or ``"exact"`` has no exact path (rank above 3
+        and more than ``options.enumeration_limit`` variables).
+    """
+    check_instance(problem, "problem", BoxQP)
+    check_option(method, "method", METHODS)
     opts = CertifyOptions() if options is None else options
     start = time.perf_counter()
     common = dict(n_variables=problem.n, cond=problem.cond, labels=problem.labels)
     if problem.singular:
         return Certificate(0.0, float("inf"), None, "singular", method, n_reduced=problem.n,
                            seconds=time.perf_counter() - start, **common)
-    use_presolve = method != "relaxation" or opts.presolve_relaxation
-    if use_presolve:
+    if method != "relaxation" or opts.presolve_relaxation:
         red = presolve(problem, opts.presolve)
-        G, t, slack = red.problem.G, red.problem.t, red.slack
-        expand = red.expand
     else:
-        keep = problem.t > 0
-        G, t, slack = problem.G[:, keep], problem.t[keep], 0.0
-
-        def expand(s, keep=keep):
-            x = problem.t.copy()
-            x[keep] = s * problem.t[keep]
-            return x
-    Gh = G * t
-    n_red = Gh.shape[1]
-    rank = _rank(Gh) if n_red else 0
-    exact_ok = rank <= 3 or n_red <= opts.max_enumerate
-    if method == "exact" and not exact_ok:
-        raise ValueError(f"method: 'exact' needs rank(G) <= 3 or at most {opts.max_enumerate} "
-                         f"variables after presolve, got rank {rank} with {n_red}; "
-                         "use 'relaxation' or 'auto'")
-    if method != "relaxation" and exact_ok:
-        if n_red == 0:
-            val, sigma, pad, path = 0.0, np.ones(0), 0.0, "exact"
-        elif n_red <= min(opts.max_enumerate, 10) or rank > 3:
-            v, s = exact.enumerate_max(Gh[None])
-            val, sigma, pad, path = float(v[0]), s[0], float(exact.rounding_pad(Gh)), \
-                "exact-enumeration"
-        else:
-            val, sigma, tp = exact.zonotope_max(Gh)
-            pad, path = float(exact.rounding_pad(Gh)) + tp, "exact-zonotope"
-        x = expand(sigma)
-        lower = _lower(problem, x)
-        upper = _finish_upper(problem, float(np.sqrt(val)) + pad + slack)
-        return Certificate(lower, upper, x, _status(lower, upper, opts.exact_rtol, "certified"),
-                           path, n_reduced=n_red, seconds=time.perf_counter() - start,
-                           strategy="enumeration", **common)
-    rel = sdp_bound(Gh, opts.relaxation)
-    _, sigma, strategy = corner_search(Gh, opts.corners, rel.Y)
-    x = expand(sigma)
-    lower = _lower(problem, x)
-    upper = _finish_upper(problem, rel.upper + slack)
-    status = "fallback" if rel.status == "fallback" else \
-        _status(lower, upper, opts.exact_rtol, "certified")
-    return Certificate(lower, upper, x, status, "relaxation", n_reduced=n_red,
-                       seconds=time.perf_counter() - start, strategy=strategy,
-                       solver_status=rel.solver_status, **common)
+        red = Reduction.drop_zero_widths(problem)
+    Gh = red.problem.G * red.problem.t
+    bound = solve(Gh[None], method, opts)
+    x = red.expand(bound.sigma[0])
+    widening = Widening(merge=red.widening, model=problem.model_error,
+                        factor=problem.factor_widening * float(problem.t @ problem.t))
+    lower = float(widening.lower(problem.value(x)))
+    upper = float(widening.upper(float(bound.upper[0])))
+    status = str(status_of(lower, upper, bound.certified, opts.exact_rtol)[0])
+    return Certificate(lower, upper, x, status, str(bound.path[0]), n_reduced=Gh.shape[1],
+                       seconds=time.perf_counter() - start, strategy=str(bound.strategy[0]),
+                       solver_status=str(bound.solver_status[0]), **common)

@@ -4,9 +4,11 @@ Columns ``g_j = α_j u`` along one direction ``u`` act through the single number
 ``Σ α_j x_j ∈ [-Σ|α_j| t_j, Σ|α_j| t_j]``: they merge into one variable of half-width
 ``T = Σ |α_j| t_j`` (the paper's pairing of δb with c and δa with d, 78 → 42, is a special
 case; all per-strut sources merge further into one per strut). A column that is parallel only
-to within ``parallel_rtol`` leaves a residual ``e_j = g_j - α_j u``; ``slack = Σ ‖e_j‖ t_j``
-bounds what merging changed, and every upper bound of the reduced problem plus ``slack`` is an
-upper bound of the original one.
+to within ``parallel_rtol`` leaves a residual ``e_j = g_j - α_j u``; ``widening = Σ ‖e_j‖ t_j``
+bounds what merging changed, and every upper bound of the reduced problem plus ``widening`` is
+an upper bound of the original one (the ``merge`` part of
+:class:`hexcert.bounds.core.Widening`). Each reduction maps a reduced corner back to the
+original variables (``expand``), as cvxpy's reductions invert a solution.
 
 >>> import numpy as np
 >>> G = np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
@@ -27,7 +29,7 @@ from .problem import BoxQP
 @dataclass(frozen=True)
 class PresolveOptions:
     """``parallel_rtol``: largest ``‖e_j‖ / ‖g_j‖`` merged; ``zero_rtol``: columns with
-    ``‖g_j‖ t_j`` below this fraction of ``Σ ‖g_j‖ t_j`` are dropped (their share goes to slack)."""
+    ``‖g_j‖ t_j`` below this fraction of ``Σ ‖g_j‖ t_j`` are dropped (their share goes to the widening)."""
 
     parallel_rtol: float = 1e-10
     zero_rtol: float = 1e-15
@@ -38,10 +40,24 @@ class Reduction:
     """A reduced problem and the map back: original ``j`` → reduced ``group[j]`` with sign."""
 
     problem: BoxQP
-    group: np.ndarray  # (n,) reduced index of each original variable, -1 if dropped
-    sign: np.ndarray  # (n,) sign of α_j
-    slack: float
-    t: np.ndarray  # (n,) the original half-widths
+    """The reduced problem."""
+    group: np.ndarray
+    """``(n,)`` reduced index of each original variable, -1 if dropped."""
+    sign: np.ndarray
+    """``(n,)`` sign of ``α_j``, the original column on its reduced one."""
+    widening: float
+    """Bound on what merging changed in ``‖Gx‖`` (zero for exactly parallel columns)."""
+    t: np.ndarray
+    """``(n,)`` the original half-widths."""
+
+    @classmethod
+    def drop_zero_widths(cls, problem: BoxQP) -> Reduction:
+        """The problem without its variables of zero half-width (nothing merged)."""
+        keep = problem.t > 0
+        group = np.where(keep, np.cumsum(keep) - 1, -1)
+        labels = tuple(lab for lab, k in zip(problem.labels, keep) if k)
+        return cls(BoxQP(problem.G[:, keep], problem.t[keep], labels, cond=problem.cond),
+                   group, np.ones(problem.n), 0.0, problem.t)
 
     @property
     def n_before(self) -> int:
@@ -63,7 +79,7 @@ class Reduction:
 
 def presolve(problem: BoxQP, options: PresolveOptions = PresolveOptions()) -> Reduction:
     """Merge parallel columns and drop zero ones; the reduced problem has the same maximum
-    up to ``slack`` (zero for exactly parallel columns)."""
+    up to ``widening`` (zero for exactly parallel columns)."""
     G, t = problem.G, problem.t
     n = problem.n
     norms = np.linalg.norm(G, axis=0)
@@ -71,13 +87,13 @@ def presolve(problem: BoxQP, options: PresolveOptions = PresolveOptions()) -> Re
     total = float(weight.sum())
     group = np.full(n, -1)
     sign = np.ones(n)
-    slack = 0.0
+    widening = 0.0
     dirs: list[np.ndarray] = []
     widths: list[float] = []
     labels: list[list[str]] = []
     for j in np.argsort(-weight, kind="stable"):
         if weight[j] <= options.zero_rtol * total or weight[j] == 0:
-            slack += float(weight[j])
+            widening += float(weight[j])
             continue
         g = G[:, j]
         if dirs:
@@ -88,7 +104,7 @@ def presolve(problem: BoxQP, options: PresolveOptions = PresolveOptions()) -> Re
             if resid[k] <= options.parallel_rtol * norms[j]:
                 group[j], sign[j] = k, 1.0 if alpha[k] >= 0 else -1.0
                 widths[k] += abs(float(alpha[k])) * t[j]
-                slack += float(resid[k]) * t[j]
+                widening += float(resid[k]) * t[j]
                 labels[k].append(problem.labels[j])
                 continue
         dirs.append(g / norms[j])
@@ -100,19 +116,29 @@ def presolve(problem: BoxQP, options: PresolveOptions = PresolveOptions()) -> Re
     else:
         Gr = np.zeros((G.shape[0], 0))
     reduced = BoxQP(Gr, np.array(widths), tuple("+".join(ls) for ls in labels), cond=problem.cond)
-    return Reduction(reduced, group, sign, slack, t)
+    return Reduction(reduced, group, sign, widening, t)
 
 
 @dataclass(frozen=True)
 class BatchReduction:
-    """Columns merged across a batch ``(N, r, m)``: ``Gh`` ``(N, r, m')``, the reduced index
-    ``group`` ``(m,)`` of each column, the sign ``(N, m)`` of each column on its merged one, and
-    ``slack`` ``(N,)`` (as in :class:`Reduction`)."""
+    """Columns merged across a batch of scaled problems ``(N, r, m)``."""
 
     Gh: np.ndarray
+    """``(N, r, m')`` the merged problems."""
     group: np.ndarray
+    """``(m,)`` merged index of each column."""
     sign: np.ndarray
-    slack: np.ndarray
+    """``(N, m)`` sign of each column on its merged one."""
+    widening: np.ndarray
+    """``(N,)`` bound on what merging changed (as in :class:`Reduction`)."""
+
+    def expand(self, sigma: np.ndarray) -> np.ndarray:
+        """Corners ``(N, m)`` of the unmerged problems for merged corners ``sigma`` ``(N, m')``."""
+        return sigma[:, self.group] * self.sign
+
+    def merged_groups(self, groups) -> list[list[int]]:
+        """Each group of columns (e.g. a plane) as its merged columns, sorted and distinct."""
+        return [sorted({int(self.group[c]) for c in g}) for g in groups]
 
 
 def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOptions()
@@ -136,11 +162,11 @@ def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOpti
             refs.append(j)
     out = np.zeros((N, r, len(refs)))
     sign = np.ones((N, m))
-    slack = np.zeros(N)
+    widening = np.zeros(N)
     for j in range(m):
         i = refs[group[j]]
         alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
-        slack += np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
+        widening += np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
         sign[:, j] = np.where(alpha >= 0, 1.0, -1.0)
         out[:, :, group[j]] += np.abs(alpha)[:, None] * U[:, :, i]
-    return BatchReduction(out, group, sign, slack)
+    return BatchReduction(out, group, sign, widening)

@@ -40,7 +40,8 @@ class BoxQP:
     singular: bool = False
     model_error: float = 0.0
     _A: np.ndarray | None = field(default=None, repr=False)
-    _factor_pad: float = field(default=0.0, repr=False)
+    factor_widening: float = field(default=0.0, repr=False)
+    """For :meth:`from_matrix`: ``f`` with ``A ⪯ GᵀG + f·I`` (0 otherwise)."""
 
     def __post_init__(self):
         if not self.singular:
@@ -101,7 +102,7 @@ class BoxQP:
         pad += 8 * A.shape[0] * np.finfo(float).eps * scale
         if G.shape[0] == 0:
             G = np.zeros((1, A.shape[0]))
-        return cls(G, t, labels, _A=A, _factor_pad=pad)
+        return cls(G, t, labels, _A=A, factor_widening=pad)
 
     @classmethod
     def singular_pose(cls, t, labels, cond: float, rows: int = 3) -> BoxQP:

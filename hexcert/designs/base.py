@@ -1,63 +1,66 @@
-"""What every hexapod design shares: platform joints, joint cones, the home pose, kinematics.
+"""The design contract: what every hexapod design provides, declared in one place.
 
-A design is a frozen dataclass validated on construction. Its subclasses say how the base side
-of strut *i* is found for a given platform joint ``A_i`` (``_solve_legs``) and how the actuator
-responds to a motion of ``A_i`` along the strut (``_actuator_scale``); the batched kinematics in
-:mod:`hexcert.kinematics` is written once on top of these two hooks.
+A design is a frozen dataclass validated on construction, a subclass of :class:`Design`, which
+declares every hook as an abstract method or a class constant. On these hooks the batched
+kinematics (:mod:`hexcert.kinematics`), the error model (:mod:`hexcert.errors`, through the
+source table of :mod:`hexcert.sources`), the perturbed robot (:mod:`hexcert.perturb`), the
+workspace and the CLI are written once. A new design type is one module with a subclass, and
+its registration in :mod:`hexcert.designs.files`:
+
+- :meth:`Design.solve_legs`: the base side of every strut for given platform joints, as a
+  :class:`LegSolution` (base joints, strut lengths, actuators, reason flags);
+- :meth:`Design.base_from_actuators`, :meth:`Design.actuator_scale`: the inverse map used by
+  forward kinematics, and how the actuator responds to a motion along its strut;
+- :meth:`Design.actuator_range`, :attr:`Design.actuator_label`: the stroke and its words;
+- :attr:`Design.source_kinds`: which error-source kinds the design has;
+- :meth:`Design.base_points`, :meth:`Design.reach`: its size and how far it can reach;
+- :attr:`Design.file_type`, :attr:`Design.file_fields`, :attr:`Design.file_constructor`: how
+  it reads and writes its design file.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import abc
 from functools import cached_property
+from typing import ClassVar, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
-from .._checks import as_array
+from .._checks import as_array, check_option
+from ..geometry import coincident_groups, struts
+from ..sources import ErrorSource, SourceKind, build_sources
 
 #: Joints closer than this fraction of the design's size are one physical joint.
 COINCIDENT_REL_TOL = 1e-9
 
-# Reasons a pose is not reachable, as bit flags of ``IKResult.flags``.
-NO_REAL_ROOT = 1
-SLIDER_RANGE = 2
-LENGTH_RANGE = 4
-BASE_JOINT_CONE = 8
-PLATFORM_JOINT_CONE = 16
-REASONS = {
-    NO_REAL_ROOT: "no real root",
-    SLIDER_RANGE: "s outside [0, 1]",
-    LENGTH_RANGE: "length outside [l_min, l_max]",
-    BASE_JOINT_CONE: "base joint cone",
-    PLATFORM_JOINT_CONE: "platform joint cone",
-}
-
-
 JOINT_AXES = ("vertical", "home")
+"""Where joint axes point: base / platform z, or along each strut at the home pose."""
+
+FloatArray = NDArray[np.float64]
 
 
-def joints_array(value, name: str) -> np.ndarray:
+class LegSolution(NamedTuple):
+    """The legs of a batch for given platform joints ``A`` ``(N, 6, 3)``."""
+
+    base: FloatArray
+    """``(N, 6, 3)`` base-side joints ``B_i`` (NaN where the leg has no solution)."""
+    lengths: FloatArray
+    """``(N, 6)`` strut lengths."""
+    actuators: FloatArray
+    """``(N, 6)`` actuator values (strut lengths, rail parameters s, ...)."""
+    flags: NDArray[np.int_]
+    """``(N,)`` reason bits of :mod:`hexcert.flags` (actuator range, no real root)."""
+
+
+def joints_array(value, name: str) -> FloatArray:
     """A read-only ``(6, 3)`` float array of joint coordinates."""
     arr = as_array(value, name, (6, 3)).copy()
     arr.setflags(write=False)
     return arr
 
 
-def coincident_groups(points: np.ndarray, tol: float) -> list[list[int]]:
-    """Indices of ``points`` grouped by coincidence (distance ≤ ``tol``), in first-seen order."""
-    groups: list[list[int]] = []
-    for i, p in enumerate(points):
-        for g in groups:
-            if np.linalg.norm(points[g[0]] - p) <= tol:
-                g.append(i)
-                break
-        else:
-            groups.append([i])
-    return groups
-
-
-@dataclass(frozen=True, eq=False)
-class Design:
+class Design(abc.ABC):
     """Common part of a design: platform joints ``a_i`` (platform frame, origin at the tool point).
 
     Platform joints that coincide are one physical joint (a 6-3 design); ``platform_joint_groups``
@@ -67,7 +70,55 @@ class Design:
     (along each strut at the home pose, as joints mounted to be centred at mid-stroke).
     ``home_position`` is the tool point of the nominal pose (rotation I); ``None`` places it on
     the z axis where the actuators are mid-range.
+
+    Subclasses are frozen dataclasses that hold these attributes as fields.
     """
+
+    platform_joints: FloatArray
+    joint_cone_deg: float | None
+    name: str
+    home_position: FloatArray | None
+    joint_axes: str
+
+    file_type: ClassVar[str]
+    """The ``type`` of the design file (``"gough-stewart"``)."""
+    file_fields: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]]
+    """Required and optional keys of a design file with the explicit geometry."""
+    file_constructor: ClassVar[tuple[str, tuple[str, ...], tuple[str, ...]]]
+    """The paper's constructor a design file may name instead (``"from_radii"``), with its
+    required and optional keys."""
+    actuator_label: ClassVar[str]
+    """What the actuators are, in words (``"strut lengths"``)."""
+    source_kinds: ClassVar[tuple[SourceKind, ...]]
+    """The error-source kinds the design has (:mod:`hexcert.sources`)."""
+
+    # -- hooks ---------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def solve_legs(self, A: FloatArray, branch: str | None = None) -> LegSolution:
+        """The legs for platform joints ``A`` ``(N, 6, 3)`` in the base frame (batched; never
+        raises for an unreachable pose: its flags say why)."""
+
+    @abc.abstractmethod
+    def base_from_actuators(self, actuators: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Base-side joints ``(N, 6, 3)`` and strut lengths ``(N, 6)`` for actuators ``(N, 6)``
+        (the closure forward kinematics solves)."""
+
+    @abc.abstractmethod
+    def actuator_scale(self, w: FloatArray, B: FloatArray) -> FloatArray:
+        """``∂actuator_i / ∂(w_i·δA_i)``, ``(N, 6)``: how the actuator moves when the platform
+        joint moves along the strut (1 for a strut length)."""
+
+    @abc.abstractmethod
+    def actuator_range(self) -> tuple[float, float]:
+        """The actuators' range ``(lo, hi)`` (the stroke)."""
+
+    @abc.abstractmethod
+    def base_points(self) -> FloatArray:
+        """Base-side points that set the design's size (base joints, rail ends), ``(M, 3)``."""
+
+    @abc.abstractmethod
+    def reach(self) -> float:
+        """Radius of a ball about the origin that holds every reachable tool point."""
 
     def _check_common(self) -> None:
         object.__setattr__(self, "platform_joints", joints_array(self.platform_joints,
@@ -82,8 +133,7 @@ class Design:
             hp = as_array(self.home_position, "home_position", (3,)).copy()
             hp.setflags(write=False)
             object.__setattr__(self, "home_position", hp)
-        if self.joint_axes not in JOINT_AXES:
-            raise ValueError(f"joint_axes: expected one of {JOINT_AXES}, got {self.joint_axes!r}")
+        check_option(self.joint_axes, "joint_axes", JOINT_AXES)
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
 
@@ -91,7 +141,16 @@ class Design:
     @cached_property
     def size(self) -> float:
         """A characteristic length: the largest distance of a base-side point from the origin."""
-        return float(np.max(np.linalg.norm(self._base_points_for_size(), axis=1)))
+        return float(np.max(np.linalg.norm(self.base_points(), axis=1)))
+
+    @cached_property
+    def error_sources(self) -> tuple[ErrorSource, ...]:
+        """The error variables, in order (:func:`hexcert.sources.error_sources`)."""
+        return build_sources(self.source_kinds, self.platform_joint_groups)
+
+    def platform_radius(self) -> float:
+        """Largest distance of a platform joint from the tool point."""
+        return float(np.linalg.norm(self.platform_joints, axis=1).max())
 
     @cached_property
     def platform_joint_groups(self) -> list[list[int]]:
@@ -107,9 +166,7 @@ class Design:
             return z, z.copy()
         p, R = self.nominal_pose()
         A = (p + self.platform_joints @ R.T)[None]
-        from ..kinematics import struts
-
-        _, w = struts(A, self._solve_legs(A)[0])
+        _, w = struts(A, self.solve_legs(A).base)
         return w[0], w[0] @ R
 
     def nominal_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -124,8 +181,8 @@ class Design:
         p = np.zeros((z.size, 3))
         p[:, 2] = z
         A = p[:, None, :] + self.platform_joints[None]
-        _, _, actuators, _ = self._solve_legs(A)  # actuators only: no joint cones here
-        lo, hi = self._actuator_range()
+        actuators = self.solve_legs(A).actuators  # actuators only: no joint cones here
+        lo, hi = self.actuator_range()
         mid = 0.5 * (lo + hi)
         with np.errstate(invalid="ignore"):
             miss = np.abs(actuators - mid).max(axis=1)

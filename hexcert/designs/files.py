@@ -23,23 +23,24 @@ try:  # Python 3.11+
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
+from .base import Design
 from .gough_stewart import GoughStewart
 from .guideway import Guideway
 
-TYPES = {"gough-stewart": GoughStewart, "guideway": Guideway}
-EXPLICIT = {
-    "gough-stewart": (("base_joints", "platform_joints", "l_min", "l_max"),
-                      ("joint_cone_deg", "home_position", "joint_axes")),
-    "guideway": (("rail_start", "rail_end", "strut_length", "platform_joints"),
-                 ("joint_cone_deg", "home_position", "branch", "joint_axes")),
-}
-CONSTRUCTORS = {
-    "gough-stewart": ("from_radii", ("r_base", "r_platform", "alpha_deg", "beta_deg", "l_min",
-                                     "l_max"), ("joint_cone_deg", "l_tool", "joint_axes")),
-    "guideway": ("from_params", ("r11", "r12", "h", "d", "r_platform", "strut_length",
-                                 "beta_deg"), ("joint_cone_deg", "l_tool", "joint_axes")),
-}
+TYPES: dict[str, type[Design]] = {}
+"""Design types by their file ``type``; :func:`register` adds one."""
 COMMON = ("type", "name", "description")
+
+
+def register(cls: type[Design]) -> type[Design]:
+    """Make design files of ``cls.file_type`` load as ``cls`` (keys from ``cls.file_fields``
+    and ``cls.file_constructor``)."""
+    TYPES[cls.file_type] = cls
+    return cls
+
+
+register(GoughStewart)
+register(Guideway)
 
 
 def names() -> list[str]:
@@ -48,7 +49,7 @@ def names() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def load(name_or_path):
+def load(name_or_path) -> Design:
     """A built-in design by name, or a design from a TOML file."""
     text, source = _read(name_or_path)
     try:
@@ -73,12 +74,13 @@ def _read(name_or_path) -> tuple[str, str]:
         raise ValueError(f"{path}: cannot read the design file ({exc})") from exc
 
 
-def from_dict(data: dict, source: str = "design"):
+def from_dict(data: dict, source: str = "design") -> Design:
     """Build a design from the parsed contents of a design file, checking every key."""
     kind = data.get("type")
     if kind not in TYPES:
         raise ValueError(f"{source}: field 'type' must be one of {sorted(TYPES)}, got {kind!r}")
-    method, required, optional = CONSTRUCTORS[kind]
+    cls = TYPES[kind]
+    method, required, optional = cls.file_constructor
     name = data.get("name", Path(source).stem)
     if method in data:
         _check_keys(data, COMMON + (method,), (), source)
@@ -86,11 +88,11 @@ def from_dict(data: dict, source: str = "design"):
         if not isinstance(params, dict):
             raise ValueError(f"{source}: field '{method}' must be a table")
         _check_keys(params, required + optional, required, f"{source} [{method}]")
-        return getattr(TYPES[kind], method)(**params, name=name)
-    required, optional = EXPLICIT[kind]
+        return getattr(cls, method)(**params, name=name)
+    required, optional = cls.file_fields
     _check_keys(data, COMMON + required + optional, required, source)
     fields = {k: data[k] for k in required + optional if k in data}
-    return TYPES[kind](**fields, name=name)
+    return cls(**fields, name=name)
 
 
 def _check_keys(data: dict, allowed, required, source: str) -> None:
@@ -115,16 +117,15 @@ def _fmt(value) -> str:
     return repr(x)
 
 
-def write_toml(design, path) -> None:
+def write_toml(design: Design, path) -> None:
     """Write ``design`` with its explicit geometry; :func:`load` reads it back exactly."""
     Path(path).write_text(toml_text(design), encoding="utf-8")
 
 
-def toml_text(design) -> str:
+def toml_text(design: Design) -> str:
     """The design file text of ``design`` (explicit geometry)."""
-    kind = next(k for k, cls in TYPES.items() if isinstance(design, cls))
-    required, optional = EXPLICIT[kind]
-    lines = [f"type = {_fmt(kind)}", f"name = {_fmt(design.name)}"]
+    required, optional = design.file_fields
+    lines = [f"type = {_fmt(design.file_type)}", f"name = {_fmt(design.name)}"]
     for key in required + optional:
         value = getattr(design, key)
         if value is not None:

@@ -40,11 +40,22 @@ joints lie ``l_tool`` below the tool point (platform frame z = -l_tool).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from .._checks import as_scalar
-from .base import COINCIDENT_REL_TOL, LENGTH_RANGE, Design, coincident_groups, joints_array
+from ..flags import LENGTH_RANGE
+from ..geometry import coincident_groups
+from ..sources import (
+    BASE_JOINT,
+    BASE_JOINT_CENTRE,
+    PLATFORM_JOINT,
+    PLATFORM_JOINT_CENTRE,
+    STRUT_LENGTH,
+    SourceKind,
+)
+from .base import COINCIDENT_REL_TOL, Design, LegSolution, joints_array
 
 
 def paired_circle(radius: float, centres_deg, spread_deg: float, z: float = 0.0) -> np.ndarray:
@@ -75,7 +86,16 @@ class GoughStewart(Design):
     home_position: np.ndarray | None = field(default=None)
     joint_axes: str = "vertical"
 
-    actuator_kind = "length"
+    file_type: ClassVar[str] = "gough-stewart"
+    file_fields: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]] = (
+        ("base_joints", "platform_joints", "l_min", "l_max"),
+        ("joint_cone_deg", "home_position", "joint_axes"))
+    file_constructor: ClassVar[tuple[str, tuple[str, ...], tuple[str, ...]]] = (
+        "from_radii", ("r_base", "r_platform", "alpha_deg", "beta_deg", "l_min", "l_max"),
+        ("joint_cone_deg", "l_tool", "joint_axes"))
+    actuator_label: ClassVar[str] = "strut lengths"
+    source_kinds: ClassVar[tuple[SourceKind, ...]] = (
+        STRUT_LENGTH, BASE_JOINT, BASE_JOINT_CENTRE, PLATFORM_JOINT, PLATFORM_JOINT_CENTRE)
 
     def __post_init__(self):
         object.__setattr__(self, "base_joints", joints_array(self.base_joints, "base_joints"))
@@ -110,25 +130,32 @@ class GoughStewart(Design):
                    l_min=l_min, l_max=l_max, joint_cone_deg=joint_cone_deg, name=name,
                    joint_axes=joint_axes)
 
-    # -- hooks for hexcert.kinematics ------------------------------------------------------------
-    def _base_points_for_size(self) -> np.ndarray:
+    # -- the design contract (hexcert.designs.base) --------------------------------------------
+    def base_points(self) -> np.ndarray:
+        """The base joints."""
         return self.base_joints
 
-    def _actuator_range(self) -> tuple[float, float]:
+    def reach(self) -> float:
+        """Base radius + longest strut + platform radius."""
+        base = np.linalg.norm(self.base_points(), axis=1).max()
+        return float(base + self.l_max + self.platform_radius())
+
+    def actuator_range(self) -> tuple[float, float]:
+        """``(l_min, l_max)``."""
         return self.l_min, self.l_max
 
-    def _solve_legs(self, A: np.ndarray, branch=None):
+    def solve_legs(self, A: np.ndarray, branch: str | None = None) -> LegSolution:
         """Base joints, actuators (strut lengths) and reason flags for platform joints ``A``."""
         B = np.broadcast_to(self.base_joints, A.shape)
         q = np.linalg.norm(A - B, axis=-1)
         out = (q < self.l_min) | (q > self.l_max)
         flags = np.where(out.any(axis=1), LENGTH_RANGE, 0)
-        return B, q, q, flags
+        return LegSolution(B, q, q, flags)
 
-    def _base_from_actuators(self, actuators: np.ndarray):
+    def base_from_actuators(self, actuators: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Base joints and strut lengths for given actuators (the lengths themselves)."""
         return np.broadcast_to(self.base_joints, actuators.shape + (3,)), actuators
 
-    def _actuator_scale(self, w: np.ndarray, B: np.ndarray) -> np.ndarray:
+    def actuator_scale(self, w: np.ndarray, B: np.ndarray) -> np.ndarray:
         """``∂actuator_i / ∂(w_i·δA_i)``: 1 for a strut length."""
         return np.ones(w.shape[:-1])

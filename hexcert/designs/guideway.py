@@ -26,11 +26,22 @@ pairs at 60°, 180°, 300° with spread β, each strut joining neighbouring pair
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import ClassVar
 
 import numpy as np
 
-from .._checks import as_scalar
-from .base import NO_REAL_ROOT, SLIDER_RANGE, Design, joints_array
+from .._checks import as_scalar, check_option
+from ..flags import NO_REAL_ROOT, SLIDER_RANGE
+from ..sources import (
+    BASE_JOINT_CENTRE,
+    PLATFORM_JOINT,
+    PLATFORM_JOINT_CENTRE,
+    SLIDER,
+    STRUT_LENGTH,
+    SourceKind,
+)
+from .base import Design, LegSolution, joints_array
 from .gough_stewart import neighbour_platform_joints
 
 BRANCHES = ("low", "high")
@@ -65,7 +76,16 @@ class Guideway(Design):
     joint_axes: str = "vertical"
     branch: str = "low"
 
-    actuator_kind = "slider"
+    file_type: ClassVar[str] = "guideway"
+    file_fields: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]] = (
+        ("rail_start", "rail_end", "strut_length", "platform_joints"),
+        ("joint_cone_deg", "home_position", "branch", "joint_axes"))
+    file_constructor: ClassVar[tuple[str, tuple[str, ...], tuple[str, ...]]] = (
+        "from_params", ("r11", "r12", "h", "d", "r_platform", "strut_length", "beta_deg"),
+        ("joint_cone_deg", "l_tool", "joint_axes"))
+    actuator_label: ClassVar[str] = "rail parameters s"
+    source_kinds: ClassVar[tuple[SourceKind, ...]] = (
+        STRUT_LENGTH, SLIDER, BASE_JOINT_CENTRE, PLATFORM_JOINT, PLATFORM_JOINT_CENTRE)
 
     def __post_init__(self):
         object.__setattr__(self, "rail_start", joints_array(self.rail_start, "rail_start"))
@@ -78,8 +98,7 @@ class Guideway(Design):
         if short.size:
             raise ValueError(f"rail_end: rail {int(short[0])} has zero length; expected "
                              "rail_end different from rail_start")
-        if self.branch not in BRANCHES:
-            raise ValueError(f"branch: expected one of {BRANCHES}, got {self.branch!r}")
+        check_option(self.branch, "branch", BRANCHES)
 
     @classmethod
     def from_params(cls, r11, r12, h, d, r_platform, strut_length, beta_deg,
@@ -105,18 +124,28 @@ class Guideway(Design):
         """``L_i = rail_end_i - rail_start_i``, shape ``(6, 3)``."""
         return self.rail_end - self.rail_start
 
-    # -- hooks for hexcert.kinematics ------------------------------------------------------------
-    def _base_points_for_size(self) -> np.ndarray:
+    @cached_property
+    def unit_rails(self) -> np.ndarray:
+        """``l̂_i = L_i / ‖L_i‖``, shape ``(6, 3)``: the direction of the slider error ``ds``."""
+        return self.rails / np.linalg.norm(self.rails, axis=1, keepdims=True)
+
+    # -- the design contract (hexcert.designs.base) --------------------------------------------
+    def base_points(self) -> np.ndarray:
+        """Both ends of every rail."""
         return np.concatenate([self.rail_start, self.rail_end])
 
-    def _actuator_range(self) -> tuple[float, float]:
+    def reach(self) -> float:
+        """Farthest rail end + strut length + platform radius."""
+        base = np.linalg.norm(self.base_points(), axis=1).max()
+        return float(base + self.strut_length + self.platform_radius())
+
+    def actuator_range(self) -> tuple[float, float]:
+        """``s ∈ [0, 1]``."""
         return 0.0, 1.0
 
-    def _solve_legs(self, A: np.ndarray, branch=None):
+    def solve_legs(self, A: np.ndarray, branch: str | None = None) -> LegSolution:
         """Sliders ``B_i``, strut lengths, rail parameters ``s`` and reason flags (eq. 2)."""
-        branch = self.branch if branch is None else branch
-        if branch not in BRANCHES:
-            raise ValueError(f"branch: expected one of {BRANCHES}, got {branch!r}")
+        branch = check_option(self.branch if branch is None else branch, "branch", BRANCHES)
         L = self.rails
         e = A - self.rail_start
         LL = np.einsum("ij,ij->i", L, L)
@@ -138,13 +167,13 @@ class Guideway(Design):
         flags = flags | np.where(outside.any(axis=1), SLIDER_RANGE, 0)
         B = self.rail_start + s[..., None] * L
         q = np.full(s.shape, self.strut_length)
-        return B, q, s, flags
+        return LegSolution(B, q, s, flags)
 
-    def _base_from_actuators(self, actuators: np.ndarray):
+    def base_from_actuators(self, actuators: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Slider positions and (fixed) strut lengths for rail parameters ``s``."""
         B = self.rail_start + actuators[..., None] * self.rails
         return B, np.full(actuators.shape, self.strut_length)
 
-    def _actuator_scale(self, w: np.ndarray, B: np.ndarray) -> np.ndarray:
+    def actuator_scale(self, w: np.ndarray, B: np.ndarray) -> np.ndarray:
         """``∂s_i / ∂(w_i·δA_i) = 1 / (w_i·L_i)`` (first paper, eq. 15 with δq = 0)."""
         return 1.0 / np.einsum("nij,ij->ni", w, self.rails)

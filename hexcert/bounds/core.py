@@ -1,0 +1,249 @@
+"""The certification core: from a batch of reduced problems ``Ĝ`` to bounds, corners and statuses.
+
+Both entry points, :func:`hexcert.certify` (one :class:`~hexcert.bounds.problem.BoxQP`) and
+:func:`hexcert.certify_poses` (many poses of a design), reduce their problems first (presolve,
+or the structural merge of every per-strut source) and then come here with ``Ĝ = G diag(t)``
+of shape ``(N, r, m)``; what they get back is, per problem, a proved bound on
+``max ‖Ĝσ‖`` over ``σ ∈ [-1, 1]ᵐ`` and the best corner σ found. What happens here, and only
+here:
+
+- **the path** (:data:`METHODS`, one registered function a method): ``"exact"`` enumerates the
+  ``2^(m-1)`` corners when ``m ≤ ENUMERATE_UP_TO`` (or when the rank exceeds 3, up to
+  ``CertifyOptions.enumeration_limit``), else takes the vertices of the zonotope ``Ĝ·box``
+  (rank ≤ ``ZONOTOPE_MAX_RANK``); ``"relaxation"`` is the numpy-verified SDP bound with the
+  corner search; ``"auto"`` takes the exact path where it applies and the relaxation elsewhere;
+- **the widening** (:class:`Widening`): what is added to the solver's bound (and taken off
+  the witness's value) so that the interval holds for the exact model: merging nearly
+  parallel columns, the factor of a problem given by its matrix, the error of the computed G;
+- **the status rule** (:func:`status_of`): ``"exact"`` when the two bounds agree to
+  ``exact_rtol``, ``"certified"`` for a proved gap, ``"fallback"`` where the solver failed and
+  only the cheap bound holds.
+
+Every bound returned by a method already carries its own rounding pad (derived in
+:mod:`hexcert.bounds.exact` and :mod:`hexcert.bounds.relaxation`).
+
+>>> import numpy as np
+>>> b = solve(np.array([[[1.0, 0.0, 1.0], [0.0, 1.0, 1.0]]]), "auto")
+>>> round(float(b.upper[0]), 12), b.path[0]
+(2.828427124746, 'exact-enumeration')
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import exact
+from .corners import CornerSearchOptions, corner_search
+from .presolve import PresolveOptions
+from .relaxation import RelaxationOptions, sdp_bound
+
+EPS = np.finfo(float).eps
+
+ENUMERATE_UP_TO = 10
+"""Up to this many variables the exact path enumerates the ``2^(m-1)`` corners: cheaper than
+the zonotope's O(m²) candidates with their cross products."""
+
+ZONOTOPE_MAX_RANK = 3
+"""The zonotope path is exact for ``rank(Ĝ) ≤ 3`` (its vertices come from pairs of circles on
+the sphere of directions)."""
+
+TINY = 1e-300
+"""Floor of ``upper`` in the relative status test, so that ``0 ≤ 0`` is exact."""
+
+
+@dataclass(frozen=True)
+class CertifyOptions:
+    """Every tolerance and limit of the certification core."""
+
+    presolve: PresolveOptions = field(default_factory=PresolveOptions)
+    """Tolerances of the single-pose presolve (:func:`hexcert.bounds.presolve`)."""
+    corners: CornerSearchOptions = field(default_factory=CornerSearchOptions)
+    """The corner search behind the relaxation's lower bound."""
+    relaxation: RelaxationOptions = field(default_factory=RelaxationOptions)
+    """Solver settings of the SDP bound."""
+    presolve_relaxation: bool = False
+    """Whether :func:`hexcert.certify` presolves before the relaxation (it always does before
+    the exact path)."""
+    enumeration_limit: int = 16
+    """The most variables the exact path enumerates when the zonotope path does not apply
+    (rank above ``ZONOTOPE_MAX_RANK``): ``2^(m-1)`` corners."""
+    exact_rtol: float = 1e-9
+    """``upper - lower ≤ exact_rtol · upper`` is reported as ``"exact"``."""
+
+
+@dataclass(frozen=True)
+class BoundResult:
+    """What a method gives for a batch of N problems ``Ĝ`` ``(N, r, m)``."""
+
+    upper: NDArray[np.float64]
+    """``(N,)`` proved bounds on ``max ‖Ĝσ‖`` (with the method's own rounding pad)."""
+    sigma: NDArray[np.float64]
+    """``(N, m)`` the best corner found (±1), a witness for the lower bound."""
+    path: NDArray[np.object_]
+    """``(N,)`` the path taken: ``exact``, ``exact-enumeration``, ``exact-zonotope`` or
+    ``relaxation``."""
+    certified: NDArray[np.bool_]
+    """``(N,)`` false where the solver failed and ``upper`` is only the cheap bound."""
+    solver_status: NDArray[np.object_]
+    """``(N,)`` the SDP solver's word (``""`` on exact paths)."""
+    strategy: NDArray[np.object_]
+    """``(N,)`` which corner search found σ (``"enumeration"`` on exact paths)."""
+
+
+BoundMethod = Callable[..., BoundResult]
+"""``method(Gh, options, planes, rank) -> BoundResult``."""
+
+METHODS: dict[str, BoundMethod] = {}
+"""The bound methods by name, in the order the CLI lists them."""
+
+
+def register_method(name: str) -> Callable[[BoundMethod], BoundMethod]:
+    """Register ``method(Gh, options, planes, rank) -> BoundResult`` under ``name``: it is then
+    accepted by :func:`hexcert.certify`, :func:`hexcert.certify_poses`, the tables and the
+    CLI's ``--method``."""
+
+    def add(fn: BoundMethod) -> BoundMethod:
+        METHODS[name] = fn
+        return fn
+
+    return add
+
+
+def ranks(Gh: NDArray[np.float64]) -> NDArray[np.int_]:
+    """Numerical rank of each ``Ĝ`` (singular values above ``exact.RANK_RTOL · σ₁``); the row
+    count bounds it, so no SVD is taken when ``r ≤ ZONOTOPE_MAX_RANK``."""
+    N, r, m = Gh.shape
+    if r <= ZONOTOPE_MAX_RANK or m == 0:
+        return np.full(N, min(r, m), dtype=int)
+    s = np.linalg.svd(Gh, compute_uv=False)
+    top = s[:, :1]
+    return np.where(top[:, 0] > 0, np.sum(s > exact.RANK_RTOL * top, axis=1), 0)
+
+
+def exact_applies(m: int, rank: NDArray[np.int_], options: CertifyOptions) -> NDArray[np.bool_]:
+    """Where an exact path exists: rank ≤ 3 (zonotope) or few enough variables to enumerate."""
+    return (rank <= ZONOTOPE_MAX_RANK) | (m <= options.enumeration_limit)
+
+
+def _result(N: int, m: int, path: str) -> BoundResult:
+    return BoundResult(np.zeros(N), np.ones((N, m)), np.full(N, path, dtype=object),
+                       np.ones(N, dtype=bool), np.full(N, "", dtype=object),
+                       np.full(N, "enumeration", dtype=object))
+
+
+@register_method("auto")
+def auto_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResult:
+    """The exact path where it applies, the relaxation elsewhere."""
+    rank = ranks(Gh) if rank is None else rank
+    ok = exact_applies(Gh.shape[2], rank, options)
+    if ok.all():
+        return exact_bound(Gh, options, planes, rank)
+    out = _result(*Gh.shape[::2], "relaxation")
+    for mask, method in ((ok, exact_bound), (~ok, relaxation_bound)):
+        if mask.any():
+            part = method(Gh[mask], options, planes, rank[mask])
+            for name in ("upper", "sigma", "path", "certified", "solver_status", "strategy"):
+                getattr(out, name)[mask] = getattr(part, name)
+    return out
+
+
+@register_method("relaxation")
+def relaxation_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResult:
+    """The SDP bound (cvxpy + Clarabel, verified in numpy) and the corner search, per problem."""
+    N, _, m = Gh.shape
+    out = _result(N, m, "relaxation")
+    for k in range(N):
+        rel = sdp_bound(Gh[k], options.relaxation)
+        _, out.sigma[k], out.strategy[k] = corner_search(Gh[k], options.corners, rel.Y)
+        out.upper[k] = rel.upper
+        out.certified[k] = rel.status != "fallback"
+        out.solver_status[k] = rel.solver_status
+    return out
+
+
+@register_method("exact")
+def exact_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResult:
+    """Exact maxima: enumeration for few variables (or rank above 3), zonotope vertices else.
+
+    Raises ``ValueError`` where neither applies. ``planes`` (groups of columns known to span a
+    plane) speed up the batched zonotope path.
+    """
+    N, r, m = Gh.shape
+    rank = ranks(Gh) if rank is None else rank
+    if not exact_applies(m, rank, options).all():
+        k = int(np.flatnonzero(~exact_applies(m, rank, options))[0])
+        raise ValueError(f"method: 'exact' needs rank(G) <= {ZONOTOPE_MAX_RANK} or at most "
+                         f"{options.enumeration_limit} variables after presolve, got rank "
+                         f"{int(rank[k])} with {m}; use 'relaxation' or 'auto'")
+    if m == 0:
+        return _result(N, m, "exact")
+    out = _result(N, m, "exact-zonotope")
+    enum = (m <= min(options.enumeration_limit, ENUMERATE_UP_TO)) | (rank > ZONOTOPE_MAX_RANK)
+    if enum.any():
+        val, out.sigma[enum] = exact.enumerate_max(Gh[enum])
+        out.upper[enum] = np.sqrt(val) + exact.rounding_pad(Gh[enum])
+        out.path[enum] = "exact-enumeration"
+    zono = np.flatnonzero(~enum)
+    if zono.size > 1 and r == 3:
+        val, sig, needs = exact.zonotope_max_batch(Gh[zono], planes)
+        pad = exact.rounding_pad(Gh[zono])
+        for k in np.flatnonzero(needs):
+            val[k], sig[k], tp = exact.zonotope_max(Gh[zono[k]])
+            pad[k] += tp
+        out.upper[zono], out.sigma[zono] = np.sqrt(val) + pad, sig
+    else:
+        for k in zono:
+            val, out.sigma[k], tp = exact.zonotope_max(Gh[k])
+            out.upper[k] = np.sqrt(val) + (exact.rounding_pad(Gh[k]) + tp)
+    return out
+
+
+def solve(Gh: NDArray[np.float64], method: str, options: CertifyOptions | None = None,
+          planes: Sequence[Sequence[int]] = (), rank=None) -> BoundResult:
+    """Bound every problem of the batch ``Ĝ`` ``(N, r, m)`` by the registered ``method``."""
+    return METHODS[method](Gh, options or CertifyOptions(), planes, rank)
+
+
+@dataclass(frozen=True)
+class Widening:
+    """What turns a bound on the reduced, computed problem into one on the exact model.
+
+    The interval is ``[lower(value), upper(bound)]`` with, per problem (floats or ``(N,)``
+    arrays):
+
+    - ``merge``: merging columns that are parallel only to rounding changes ``‖Ĝσ‖`` by at most
+      ``Σ ‖e_j‖ t_j`` (the residuals; :mod:`hexcert.bounds.presolve`), added to the bound;
+    - ``factor``: a problem given by its matrix (``BoxQP.from_matrix``) has
+      ``A ⪯ GᵀG + f·I``, so ``max xᵀAx ≤ bound² + f Σ t_j²``; ``factor`` is ``f Σ t_j²``;
+    - ``model``: the computed G differs from the model's (the solve with J,
+      :func:`hexcert.errors.solve_error`) by at most ``model`` in ``‖Gx‖`` over the box: added
+      to the upper bound and taken off the witness's value.
+    """
+
+    merge: float | NDArray[np.float64] = 0.0
+    factor: float | NDArray[np.float64] = 0.0
+    model: float | NDArray[np.float64] = 0.0
+
+    def upper(self, bound):
+        """The proved upper bound from a method's bound on the reduced problem."""
+        u = bound + self.merge
+        if np.any(np.asarray(self.factor) > 0):
+            u = np.sqrt(u**2 + self.factor) * (1 + 4 * EPS)
+        return u + self.model
+
+    def lower(self, value):
+        """The lower bound from the witness's value (recomputed on the original sources)."""
+        return np.maximum(value - self.model, 0.0)
+
+
+def status_of(lower, upper, certified, rtol: float) -> NDArray[np.object_]:
+    """``"exact"`` where ``upper - lower ≤ rtol · upper``, else ``"certified"``; ``"fallback"``
+    where ``certified`` is false (the solver failed: only the cheap bound holds)."""
+    lower, upper = np.atleast_1d(lower), np.atleast_1d(upper)
+    tight = upper - lower <= rtol * np.maximum(upper, TINY)
+    out = np.where(tight, "exact", "certified").astype(object)
+    return np.where(np.atleast_1d(certified), out, "fallback").astype(object)

@@ -1,0 +1,51 @@
+"""The built-in designs' maps against reference tables written before the certification core
+was unified (``tests/data/map-*.csv``: small grids, both targets, uniform ±0.01).
+
+Values agree to 1e-15 relative (the unified core adds the widening parts in one order, and uses
+one formula for a slider's coefficient where two stood before: an ulp), statuses, paths and
+witnesses exactly; the top contributors exactly, except where two contributions are tied to
+rounding (mirror-symmetric struts), where either order is right.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import hexcert as hc
+from hexcert.rotations import tilt_azimuth
+
+DATA = Path(__file__).parent / "data"
+GRIDS = {"jelenkovic2004-table1": 10.0, "jelenkovic2004-table3": 10.0, "wang-xu-6-3": 1.5}
+TOL = hc.Tolerances.uniform(0.01)
+
+
+@pytest.mark.parametrize("target", ["position", "orientation"])
+@pytest.mark.parametrize("name", sorted(GRIDS))
+def test_map_matches_reference(name, target):
+    ref = pd.read_csv(DATA / f"map-{name}-{target}.csv", keep_default_na=False)
+    d = hc.designs.load(name)
+    t = hc.certify_workspace(d, TOL, spacing=GRIDS[name], target=target)
+    assert len(t) == len(ref)
+    for col in ("x", "y", "z", "tilt_deg", "azimuth_deg", "spin_deg"):
+        assert np.array_equal(t[col].to_numpy(), ref[col].to_numpy()), col
+    for col in ("lower", "upper"):
+        a, b = t[col].to_numpy(), ref[col].to_numpy()
+        assert np.all(np.abs(a - b) <= 1e-15 * np.abs(b)), col
+    for col in ("status", "method"):
+        assert (t[col].to_numpy() == ref[col].to_numpy()).all(), col
+    R = tilt_azimuth(*(np.radians(t[c].to_numpy()) for c in ("tilt_deg", "azimuth_deg",
+                                                             "spin_deg")))
+    pc = hc.certify_poses(d, t[["x", "y", "z"]].to_numpy(), R, TOL, target=target)
+    signs = np.array(["".join("+" if v > 0 else "-" for v in w) for w in pc.witness])
+    assert (signs == ref["witness"].to_numpy()).all()
+    differ = np.flatnonzero((t[["top1", "top2", "top3"]].to_numpy()
+                             != ref[["top1", "top2", "top3"]].to_numpy()).any(axis=1))
+    for i in differ:  # only at ties: the contributions of both orders agree to rounding
+        P = hc.error_problem(d, t[["x", "y", "z"]].to_numpy()[i], R[i], TOL, target)
+        c = hc.certify(P)
+        contrib = dict(zip(P.labels, c.contributions(P)))
+        new = [contrib[s[1:]] for s in t.loc[i, ["top1", "top2", "top3"]]]
+        old = [contrib[s[1:]] for s in ref.loc[i, ["top1", "top2", "top3"]]]
+        assert np.allclose(new, old, rtol=1e-12, atol=0)
