@@ -154,3 +154,144 @@ def corner_search(Gh: np.ndarray, options: CornerSearchOptions = CornerSearchOpt
         if len(seen) >= options.n_polish:
             break
     return best_val, best_s, best_name
+
+
+# --- Batched over poses ---------------------------------------------------------------------
+
+
+def _values_batch(Gh: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """``‖Ĝσ‖²`` for every σ of ``S`` ``(N, K, m)``, ``Gh`` ``(N, r, m)`` → ``(N, K)``."""
+    V = S @ Gh.transpose(0, 2, 1)
+    return np.einsum("nkr,nkr->nk", V, V)
+
+
+def _fixed_point_batch(Gh: np.ndarray, S: np.ndarray, max_steps: int) -> np.ndarray:
+    """σ ← sign(ĜᵀĜσ) on every ``(N, K, m)`` start until none changes (never decreases)."""
+    S = S.copy()
+    live = np.arange(Gh.shape[0])
+    for _ in range(max_steps):
+        g = Gh[live]
+        new = 1.0 - 2.0 * (((S[live] @ g.transpose(0, 2, 1)) @ g) < 0)  # _sign, faster
+        changed = np.any(new != S[live], axis=(1, 2))
+        if not changed.any():
+            break
+        S[live[changed]] = new[changed]
+        live = live[changed]
+    return S
+
+
+def _coordinate_batch(Gh: np.ndarray, max_sweeps: int) -> np.ndarray:
+    """:func:`coordinate_search` from σ = +1 on every pose at once (the loop is over j)."""
+    N, r, m = Gh.shape
+    s = np.ones((N, m))
+    v = Gh.sum(axis=2)
+    sq = np.einsum("nrk,nrk->nk", Gh, Gh)
+    for _ in range(max_sweeps):
+        improved = False
+        for j in range(m):
+            gain = -4.0 * s[:, j] * np.einsum("nr,nr->n", Gh[:, :, j], v) + 4.0 * sq[:, j]
+            flip = gain > 0
+            if flip.any():
+                v -= np.where(flip, 2.0 * s[:, j], 0.0)[:, None] * Gh[:, :, j]
+                s[:, j] = np.where(flip, -s[:, j], s[:, j])
+                improved = True
+        if not improved:
+            break
+    return s
+
+
+def _local_search_batch(Gh: np.ndarray, S: np.ndarray, two_flip: bool, max_steps: int):
+    """:func:`local_search` (best-improvement 1-flip, then 2-flip) on ``(N, P, m)`` starts."""
+    N, P, m = S.shape
+    A = Gh.transpose(0, 2, 1) @ Gh  # (N, m, m)
+    d = np.einsum("njj->nj", A)
+    thresh = (1e-15 * np.maximum(d.sum(axis=1), 1e-300))[:, None]
+    S_all = S.copy()
+    live = np.arange(N)
+    cols = np.arange(P)[None, :]
+    for _ in range(max_steps):
+        S, A_, d_, th = S_all[live], A[live], d[live], thresh[live]
+        rows = np.arange(live.size)[:, None]
+        Av = S @ A_  # A symmetric
+        gain1 = -4.0 * S * Av + 4.0 * d_[:, None, :]
+        j = np.argmax(gain1, axis=2)
+        g1 = np.take_along_axis(gain1, j[..., None], axis=2)[..., 0]
+        flip1 = g1 > th
+        moved = flip1
+        S[rows, cols, j] = np.where(flip1, -S[rows, cols, j], S[rows, cols, j])
+        if two_flip and m >= 2:
+            stay = ~flip1
+            if stay.any():
+                gain2 = gain1[..., :, None] + gain1[..., None, :] \
+                    + 8.0 * S[..., :, None] * S[..., None, :] * A_[:, None]
+                gain2[..., np.arange(m), np.arange(m)] = -np.inf
+                flat = gain2.reshape(live.size, P, m * m)
+                jk = np.argmax(flat, axis=2)
+                g2 = np.take_along_axis(flat, jk[..., None], axis=2)[..., 0]
+                flip2 = stay & (g2 > th)
+                j2, k2 = jk // m, jk % m
+                for jj in (j2, k2):
+                    S[rows, cols, jj] = np.where(flip2, -S[rows, cols, jj], S[rows, cols, jj])
+                moved = moved | flip2
+        S_all[live] = S
+        live = live[np.any(moved, axis=1)]
+        if live.size == 0:
+            break
+    return S_all
+
+
+def corner_search_batch(Gh: np.ndarray, Y: np.ndarray | None = None,
+                        options: CornerSearchOptions = CornerSearchOptions()):
+    """:func:`corner_search` for a batch ``Gh`` ``(N, r, m)``: ``(‖Ĝσ‖² (N,), σ (N, m))``.
+
+    The strategies of :func:`corner_search`, each applied to all poses at once: the paper's
+    coordinate search from σ = +1; corners ``sign(Ĝᵀu)`` for the eigenvectors of ĜĜᵀ, for
+    ``n_directions`` seeded random directions (the same for every pose), and, given ``Y``
+    ``(N, r, r)`` (:func:`~hexcert.bounds.relaxation.sdp_bound_batch`), for ``n_rounding``
+    samples ``u ~ N(0, Y)``; each improved by the fixed point σ ← sign(ĜᵀĜσ); then the
+    ``n_polish`` best distinct corners of each pose (σ and -σ are one) by the 1-flip / 2-flip
+    ascent. Every value is ``‖Ĝσ‖²`` of the σ returned, a lower bound of the maximum.
+
+    >>> import numpy as np
+    >>> vals, S = corner_search_batch(np.array([[[1.0, 1.0, -1.0]], [[2.0, 0.0, 1.0]]]))
+    >>> vals.tolist(), S.tolist()
+    ([9.0, 9.0], [[1.0, 1.0, -1.0], [1.0, 1.0, 1.0]])
+    """
+    from .._checks import as_array
+
+    Gh = as_array(Gh, "Gh", (None, None, None))
+    N, r, m = Gh.shape
+    if N == 0 or m == 0:
+        return np.zeros(N), np.ones((N, m))
+    if Y is not None:
+        Y = as_array(Y, "Y", (N, r, r))
+    rng = np.random.default_rng(options.seed)
+    pools = [_coordinate_batch(Gh, options.max_steps)[:, None, :]]
+    _, vecs = np.linalg.eigh(Gh @ Gh.transpose(0, 2, 1))
+    U = [vecs, np.broadcast_to(rng.standard_normal((r, options.n_directions)),
+                               (N, r, options.n_directions))]
+    if Y is not None and options.n_rounding > 0:
+        w, V = np.linalg.eigh((Y + Y.transpose(0, 2, 1)) / 2)
+        L = V * np.sqrt(np.clip(w, 0, None))[:, None, :]
+        U.append(L @ rng.standard_normal((r, options.n_rounding)))
+    U = np.concatenate(U, axis=2)  # (N, r, K)
+    starts = _sign(Gh.transpose(0, 2, 1) @ U).transpose(0, 2, 1)  # (N, K, m)
+    pools.append(_fixed_point_batch(Gh, starts, options.max_steps))
+    S = np.concatenate(pools, axis=1)
+    val = _values_batch(Gh, S)
+    # the n_polish best distinct corners (σ ~ -σ) of each pose
+    top = min(S.shape[1], 4 * max(1, options.n_polish))  # look for distinct ones among these
+    order = np.argsort(-val, axis=1, kind="stable")[:, :top]
+    S = np.take_along_axis(S, order[..., None], axis=1)
+    canon = S * S[..., :1]
+    same = np.all(canon[:, :, None, :] == canon[:, None, :, :], axis=3)
+    dup = np.any(np.tril(same, k=-1), axis=2)  # equal to a better-ranked one
+    rank = np.where(dup, np.inf, np.arange(S.shape[1])[None, :])
+    pick = np.argsort(rank, axis=1, kind="stable")[:, :max(1, options.n_polish)]
+    P = np.take_along_axis(S, pick[..., None], axis=1)
+    P = _local_search_batch(Gh, P, options.two_flip, options.max_steps)
+    cand = np.concatenate([S[:, :1], P], axis=1)
+    cv = _values_batch(Gh, cand)
+    k = np.argmax(cv, axis=1)
+    best = cand[np.arange(N), k]
+    return cv[np.arange(N), k], best
