@@ -37,9 +37,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import exact
-from .corners import CornerSearchOptions, corner_search
+from .._checks import check_option
+from .corners import CornerSearchOptions, corner_search, corner_search_batch
 from .presolve import PresolveOptions
-from .relaxation import RelaxationOptions, sdp_bound
+from .relaxation import SOLVERS, RelaxationOptions, sdp_bound, sdp_bound_batch
 
 EPS = np.finfo(float).eps
 
@@ -62,7 +63,12 @@ class CertifyOptions:
     presolve: PresolveOptions = field(default_factory=PresolveOptions)
     """Tolerances of the single-pose presolve (:func:`hexcert.bounds.presolve`)."""
     corners: CornerSearchOptions = field(default_factory=CornerSearchOptions)
-    """The corner search behind the relaxation's lower bound."""
+    """The corner search behind the relaxation's lower bound, one problem at a time."""
+    batch_corners: CornerSearchOptions = field(default_factory=lambda: CornerSearchOptions(
+        n_directions=16, n_rounding=8, n_polish=2))
+    """The batched corner search (fewer starts: on 5,000 poses of the 6-3 and Table 1 maps,
+    both targets, it reaches the exact maximum on every pose, in a seventh of the time of the
+    single-problem settings)."""
     relaxation: RelaxationOptions = field(default_factory=RelaxationOptions)
     """Solver settings of the SDP bound."""
     presolve_relaxation: bool = False
@@ -153,9 +159,19 @@ def auto_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResult
 
 @register_method("relaxation")
 def relaxation_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResult:
-    """The SDP bound (cvxpy + Clarabel, verified in numpy) and the corner search, per problem."""
+    """The SDP bound (verified in numpy) and the corner search: cvxpy + Clarabel per problem,
+    or the batched interior-point method (``RelaxationOptions.solver``)."""
     N, _, m = Gh.shape
     out = _result(N, m, "relaxation")
+    solver = check_option(options.relaxation.solver, "solver", SOLVERS)
+    if solver == "interior-point" or (solver == "auto" and N > 1):
+        rel = sdp_bound_batch(Gh, options.relaxation)
+        _, out.sigma[:] = corner_search_batch(Gh, rel.Y, options.batch_corners)
+        out.upper[:] = rel.upper
+        out.certified[:] = rel.status != "fallback"
+        out.solver_status[:] = np.where(rel.converged, "converged", "not converged")
+        out.strategy[:] = "batch"
+        return out
     for k in range(N):
         rel = sdp_bound(Gh[k], options.relaxation)
         _, out.sigma[k], out.strategy[k] = corner_search(Gh[k], options.corners, rel.Y)

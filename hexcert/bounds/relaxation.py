@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 EPS = np.finfo(float).eps
+SOLVERS = ("auto", "clarabel", "interior-point")
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,11 @@ class RelaxationOptions:
     """Clarabel's absolute and relative gap tolerances (:func:`sdp_bound`)."""
     batch: PrimalDualOptions = field(default_factory=PrimalDualOptions)
     """The batched method's settings (:func:`sdp_bound_batch`)."""
+    solver: str = "auto"
+    """Who finds the certificate's weights u: ``"clarabel"`` (cvxpy + Clarabel, one problem at
+    a time, :func:`sdp_bound`), ``"interior-point"`` (the batched numpy method,
+    :func:`sdp_bound_batch`), or ``"auto"``: Clarabel for a single problem, the batched method
+    for a batch. Either way the bound is the numpy certificate, whatever the solver did."""
 
 
 @dataclass(frozen=True)
