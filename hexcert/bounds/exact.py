@@ -12,11 +12,39 @@ Two exact solvers, both batched over problems ``Ĝ`` of shape ``(N, r, m)``:
   arrangement, enumerated by angle (``planar_cells``). Any superset of the vertices gives the
   exact maximum, so near-ties are treated as ties.
 
-Values are evaluated on ``Ĝ`` itself; ``rounding_pad`` bounds the floating-point error.
+The batched path (:func:`zonotope_max_batch`) uses the same corners, from unit columns ``d_k``:
+
+- *Candidates.* At a corner ``u`` (``d_i × d_j`` for each pair not inside a known plane group,
+  and the normal of each group) the columns split into **tied** ones, ``|d_kᵀu| ≤ τ``, and the
+  others, fixed at ``sign(d_kᵀu)``; the candidates are the fixed signs with **every** sign choice
+  of the tied columns (four at a simple corner, ``2^g`` at a plane group of g columns).
+- *Why they cover every vertex.* Take a cell of the exact arrangement of the computed ``Ĝ`` and
+  a corner ``u*`` of it. Its computed corner ``u`` differs by rounding only; ``τ`` bounds that
+  error on ``d_kᵀu`` (``TIE_RTOL·sin + TIE_EPS·eps`` for a pair whose unit cross product has
+  norm ``sin``), so a column outside the tied set has the sign it has at ``u*`` and in the cell,
+  and the tied set contains every circle through ``u*``: the cell's σ is among the candidates,
+  whatever the tied columns do there. Treating near-ties as ties only adds candidates. A plane
+  group is coplanar only up to rounding: its pair corners spread around the normal by at most
+  ``(|d_iᵀu| + |d_kᵀu|)/sin_ik``, which is added to ``τ`` for the columns outside the group.
+- *Near-parallel pairs* (``sin < SIN_DROP``) give no reliable corner and are dropped. A cell
+  with such a corner ``a ∩ b`` has an edge on circle a leading to a next corner ``a ∩ c``;
+  while every column has at most one near-parallel partner, ``(a, c)`` is a kept pair, so the
+  cell is still covered. Zero columns meet every corner and are left out (σ = +1).
+- *Degenerate* problems are flagged (``needs``) for :func:`zonotope_max`: a column with two
+  near-parallel partners (three near-coincident circles can bound a cell of their own), more
+  than ``TIE_MAX`` tied columns at one corner (e.g. rank below 3), a plane group whose spread
+  exceeds ``PLANE_SPREAD_MAX``. ``exact_max`` counts them in ``FALLBACKS``.
+
+Values are evaluated on ``Ĝ`` itself; ``rounding_pad`` bounds the floating-point error. The
+batched path ranks the candidates by ``‖v₀‖² + ‖ĝ_i‖² + ‖ĝ_j‖² + 2(±v₀ᵀĝ_i ± v₀ᵀĝ_j ± ĝ_iᵀĝ_j)``
+(``v₀`` the fixed columns' sum), which differs from ``‖Ĝσ‖²`` by a few ``eps (Σ‖ĝ_k‖)²``; the
+winner is re-evaluated as ``‖Ĝσ‖²``, and the ranking error, below ``√m·eps·Σ‖ĝ_k‖`` on
+``‖Ĝσ‖``, is within ``rounding_pad``.
 """
 
 from __future__ import annotations
 
+from functools import cache
 from itertools import combinations
 
 import numpy as np
@@ -28,6 +56,20 @@ MAX_ENUMERATE = 22
 TIE_RTOL = 1e-9
 #: Singular values below ``RANK_RTOL·σ₁`` count as zero when projecting onto the range of Ĝ.
 RANK_RTOL = 1e-12
+#: Problems solved by ``exact_max`` on the batched zonotope path, and how many of them fell
+#: back to the per-problem :func:`zonotope_max` (reset it to count a run).
+FALLBACKS = {"batched": 0, "per_pose": 0}
+#: Rounding allowance, in units of eps, on the tie tests of the batched corners.
+TIE_EPS = 64.0
+#: Pairs of columns with ``sin`` of their angle below this are near-parallel: their corner is
+#: dropped in the batched path (see the module docstring).
+SIN_DROP = 1e-7
+#: Most tied columns at one corner enumerated in the batched path (``2^TIE_MAX`` sign choices).
+TIE_MAX = 10
+#: Largest tie threshold at a plane group's normal before the group counts as not coplanar.
+PLANE_SPREAD_MAX = 1e-6
+#: Entries ``(problem, corner, column)`` per chunk of the batched zonotope path (bounds memory).
+CHUNK_ELEMENTS = 2 ** 19
 #: Poses per chunk in batched enumeration (bounds memory).
 CHUNK = 4096
 
@@ -176,93 +218,267 @@ def zonotope_max(Gh: np.ndarray) -> tuple[float, np.ndarray, float]:
     return float(val[k]), S[k], pad
 
 
-def _planar_cells_batch(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sign vectors of the cells of ``g`` lines through the origin, batched: ``X`` ``(n, 2, g)``
-    → ``(n, 2g, g)`` signs, and a mask of problems with coincident lines (ties)."""
-    n, _, g = X.shape
-    crit = np.arctan2(X[:, 1], X[:, 0]) + np.pi / 2  # (n, g)
-    ang = np.sort(np.concatenate([crit, crit + np.pi], axis=1) % (2 * np.pi), axis=1)
-    nxt = np.concatenate([ang[:, 1:], ang[:, :1] + 2 * np.pi], axis=1)
-    mids = 0.5 * (ang + nxt)
-    D = np.stack([np.cos(mids), np.sin(mids)], axis=1)  # (n, 2, 2g)
-    P = np.einsum("nrk,nrc->nck", X, D)  # (n, 2g, g)
-    norms = np.linalg.norm(X, axis=1)  # (n, g)
-    tie = (np.abs(P) <= TIE_RTOL * norms[:, None, :]).any(axis=(1, 2)) | \
-        ((nxt - ang) <= 1e-12).any(axis=1)
-    return np.where(P >= 0, 1.0, -1.0), tie
+def _unit_columns(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column norms ``(n, m)`` and unit columns ``(n, 3, m)``; zero columns come back NaN, so
+    that they never tie (``fmin`` skips them) and their sign, which multiplies nothing, is moot."""
+    norms = np.linalg.norm(G, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        D = G / norms[:, None, :]
+    return norms, D
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` along axis 1 of ``(n, 3, ...)`` arrays."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+def _corner_layout(m: int, planes) -> np.ndarray:
+    """The pairs ``(i, j)`` whose corner ``d_i × d_j`` is a candidate: all pairs not inside one
+    of the ``planes`` (those all meet at the plane's normal, a corner of its own)."""
+    in_plane = np.full((m, m), False)
+    for grp in planes:
+        in_plane[np.ix_(grp, grp)] = True
+    return np.array([(i, j) for i, j in combinations(range(m), 2) if not in_plane[i, j]],
+                    dtype=int).reshape(-1, 2)
+
+
+class _Best:
+    """The best candidate so far per problem: value and σ, updated by ``offer``."""
+
+    def __init__(self, n: int, m: int):
+        self.val = np.full(n, -np.inf)
+        self.sig = np.ones((n, m))
+
+    def offer(self, rows: np.ndarray, val: np.ndarray, sig: np.ndarray) -> None:
+        """Candidates ``val`` ``(k,)`` with sign vectors ``sig`` ``(k, m)`` for problems ``rows``
+        (a row may repeat: the largest candidate of a row wins)."""
+        if rows.size == 0:
+            return
+        if rows.size != self.val.size or np.any(rows != np.arange(rows.size)):
+            order = np.lexsort((-val, rows))
+            rows, val, sig = rows[order], val[order], sig[order]
+            first = np.concatenate([[True], rows[1:] != rows[:-1]])
+            rows, val, sig = rows[first], val[first], sig[first]
+        win = val > self.val[rows]
+        self.val[rows[win]] = val[win]
+        self.sig[rows[win]] = sig[win]
+
+
+def _dot3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``xᵀy`` along axis 1 of ``(n, 3, ...)`` arrays."""
+    return x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1] + x[:, 2] * y[:, 2]
+
+
+def _pair_corners(D: np.ndarray, pairs: np.ndarray):
+    """The corners ``u = d_i × d_j`` of every pair (unit columns ``d``): ``s = Dᵀu``
+    ``(n, m, P)``, ``sin = ‖u‖`` ``(n, P)`` and the tie threshold ``TIE_RTOL·sin + TIE_EPS·eps``
+    on ``|s_k|`` (a column with ``|s_k|`` above it has the sign of ``s_k`` at the exact corner)."""
+    U = _cross(D[:, :, pairs[:, 0]], D[:, :, pairs[:, 1]])  # (n, 3, P)
+    sin = np.sqrt(_dot3(U, U))
+    s = np.matmul(np.ascontiguousarray(D.transpose(0, 2, 1)), U)  # (n, m, P)
+    return s, sin, TIE_RTOL * sin + TIE_EPS * EPS
+
+
+def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
+                best: _Best) -> None:
+    """The four cells around each pair corner (every other column at the sign of ``s``): with
+    ``v₀`` the sum of the fixed columns, ``‖v₀ + σ_i g_i + σ_j g_j‖²`` is largest at
+    ``σ_i = σ_j = sign(b_i + b_j)`` or ``σ_i = -σ_j = sign(b_i - b_j)``, ``b = v₀ᵀg``."""
+    n, m, P = s.shape
+    i, j = pairs[:, 0], pairs[:, 1]
+    S = np.copysign(1.0, s)
+    S[:, i, np.arange(P)] = 0.0
+    S[:, j, np.arange(P)] = 0.0
+    v0 = np.matmul(G, S)  # (n, 3, P)
+    bi, bj = _dot3(v0, G[:, :, i]), _dot3(v0, G[:, :, j])
+    c = A[:, i, j]
+    same, opposite = np.abs(bi + bj) + c, np.abs(bi - bj) - c
+    val = _dot3(v0, v0) + A[:, i, i] + A[:, j, j] + 2.0 * np.maximum(same, opposite)
+    p = np.argmax(val, axis=1)
+    rows = np.arange(n)
+    sig = S[rows, :, p]
+    use_same = same[rows, p] >= opposite[rows, p]
+    si = np.copysign(1.0, np.where(use_same, (bi + bj)[rows, p], (bi - bj)[rows, p]))
+    sig[rows, i[p]] = si
+    sig[rows, j[p]] = np.where(use_same, si, -si)
+    best.offer(rows, val[rows, p], sig)
+
+
+def _extra_ties(s: np.ndarray, thr: np.ndarray, pairs: np.ndarray, valid: np.ndarray):
+    """Pair corners where a third column ties: ``(problem, corner)`` indices."""
+    n, m, P = s.shape
+    A = np.abs(s)
+    A[:, pairs[:, 0], np.arange(P)] = np.nan
+    A[:, pairs[:, 1], np.arange(P)] = np.nan
+    return np.nonzero((np.fmin.reduce(A, axis=1) <= thr) & valid)
+
+
+def _plane_corner(D: np.ndarray, grp: np.ndarray):
+    """The normal ``u`` ``(n, 3)`` of a plane group, from its best-conditioned pair, and the tie
+    threshold on ``|d_lᵀu|`` for the columns outside it: the rounding of ``u`` plus the spread
+    of the group's pair corners around ``u`` (its columns are coplanar only up to rounding),
+    ``2(2 max_k |d_kᵀu| + TIE_EPS·eps) / min sin_ik`` over the pairs with ``sin_ik ≥ SIN_DROP``
+    (those below are near-parallel: :func:`_near_parallel`). Also the in-group ``sin`` and pairs."""
+    ij = np.array(list(combinations(range(grp.size), 2)))
+    C = _cross(D[:, :, grp[ij[:, 0]]], D[:, :, grp[ij[:, 1]]])  # (n, 3, q)
+    sin = np.linalg.norm(C, axis=1)
+    k = np.argmax(np.nan_to_num(sin, nan=-1.0), axis=1)
+    top = sin[np.arange(D.shape[0]), k]
+    u = C[np.arange(D.shape[0]), :, k] / top[:, None]
+    off = np.fmax.reduce(np.abs(np.einsum("nr,nrk->nk", u, D[:, :, grp])), axis=1)
+    with np.errstate(invalid="ignore"):
+        valid = np.where(sin >= SIN_DROP, sin, np.nan)
+    small = np.fmin.reduce(valid, axis=1)
+    spread = 2.0 * (2.0 * off + TIE_EPS * EPS) / small
+    thr = TIE_RTOL + TIE_EPS * EPS / top + spread
+    near = [(grp[a], grp[b]) for a, b in ij]
+    return u, np.nan_to_num(thr, nan=np.inf), sin, near
+
+
+def _near_parallel(n: int, m: int, sin: np.ndarray, pairs) -> np.ndarray:
+    """Problems with a column nearly parallel (``sin < SIN_DROP``, zero columns aside) to two
+    others: there a cluster of three near-coincident circles can bound a cell of its own, whose
+    corners are all dropped. With at most one partner per column, every cell keeps a corner."""
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    with np.errstate(invalid="ignore"):
+        near = sin < SIN_DROP  # NaN (a zero column) compares False
+    r, p = np.nonzero(near)
+    deg = np.zeros((n, m), dtype=int)
+    np.add.at(deg, (r, pairs[p, 0]), 1)
+    np.add.at(deg, (r, pairs[p, 1]), 1)
+    return (deg >= 2).any(axis=1)
+
+
+def _tied_cells(G: np.ndarray, rows: np.ndarray, fixed: np.ndarray, tied: np.ndarray,
+                best: _Best) -> np.ndarray:
+    """Every sign choice of the tied columns around a corner (the others ``fixed``): a superset
+    of the cells there. ``rows`` ``(E,)`` the problem of each corner, ``fixed`` ``(E, m)``,
+    ``tied`` ``(E, m)``. Returns the problems with more than ``TIE_MAX`` tied columns."""
+    rows, fixed, tied = _distinct_corners(rows, np.where(tied, 0.0, fixed), tied)
+    count = tied.sum(axis=1)
+    too_many = rows[count > TIE_MAX]
+    for t in np.unique(count[count <= TIE_MAX]):
+        sel = np.flatnonzero(count == t)
+        r, F = rows[sel], fixed[sel]
+        idx = np.nonzero(tied[sel])[1].reshape(sel.size, t)
+        Ge = G[r]
+        Gt = np.take_along_axis(Ge, idx[:, None, :], axis=2)  # (e, 3, t)
+        combos = _all_signs(int(t))  # (2^t, t)
+        V = np.matmul(Ge, F[:, :, None]) + np.matmul(Gt, combos.T)  # (e, 3, 2^t)
+        val = _dot3(V, V)
+        c = np.argmax(val, axis=1)
+        sig = F
+        np.put_along_axis(sig, idx, combos[c], axis=1)
+        best.offer(r, val[np.arange(sel.size), c], sig)
+    return too_many
+
+
+def _distinct_corners(rows, fixed, tied):
+    """Drop repeated tied corners: the pair corners of one cluster of concurrent circles share
+    the problem, the tied set and the fixed signs, hence the candidates."""
+    if rows.size < 2:
+        return rows, fixed, tied
+    m = tied.shape[1]
+    if 2 * m + int(rows.max()).bit_length() < 62:
+        bits = np.int64(1) << np.arange(m, dtype=np.int64)
+        key = (rows.astype(np.int64) << (2 * m)) | ((tied @ bits) << m) | ((fixed > 0) @ bits)
+    else:
+        key = np.concatenate([rows[:, None].view(np.uint8).reshape(rows.size, -1),
+                              np.packbits(tied, axis=1), np.packbits(fixed > 0, axis=1)], axis=1)
+        key = np.ascontiguousarray(key).view(np.dtype((np.void, key.shape[1]))).ravel()
+    _, first = np.unique(key, return_index=True)
+    return rows[first], fixed[first], tied[first]
+
+
+@cache
+def _all_signs(t: int) -> np.ndarray:
+    """All ``2^t`` sign vectors of length ``t`` (read-only, cached)."""
+    out = 1.0 - 2.0 * ((np.arange(2 ** t)[:, None] >> np.arange(t)) & 1)
+    out.setflags(write=False)
+    return out
+
+
+def _plane_cells(G, D, grp, best: _Best, ties: list) -> tuple[np.ndarray, list]:
+    """All ``2^g`` sign choices of a plane group at its normal, the other columns at their sign
+    there; a column outside that ties is added to the tied set (through ``ties``)."""
+    n, _, m = G.shape
+    u, thr, sin, near = _plane_corner(D, grp)
+    so = np.einsum("nr,nrk->nk", u, D)  # (n, m)
+    outside = np.flatnonzero(~np.isin(np.arange(m), grp))
+    fixed = np.copysign(1.0, so)
+    fixed[:, grp] = 0.0
+    with np.errstate(invalid="ignore"):
+        tied_out = np.abs(so[:, outside]) <= thr[:, None]
+    extra = tied_out.any(axis=1)
+    vo = np.einsum("nrk,nk->nr", G, fixed)
+    combos = _all_signs(grp.size)
+    V = vo[:, :, None] + np.matmul(G[:, :, grp], combos.T)  # (n, 3, 2^g)
+    val = _dot3(V, V)
+    c = np.argmax(val, axis=1)
+    sig = fixed.copy()
+    sig[:, grp] = combos[c]
+    best.offer(np.arange(n), val[np.arange(n), c], sig)
+    if extra.any():
+        tied = np.zeros((int(extra.sum()), m), dtype=bool)
+        tied[:, grp] = True
+        tied[:, outside] = tied_out[extra]
+        ties.append((np.flatnonzero(extra), fixed[extra], tied))
+    bad = thr > PLANE_SPREAD_MAX
+    return bad, (sin, near)
 
 
 def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched zonotope vertices for ``Gh`` ``(N, 3, m)``: values, σ, and a mask of problems
-    with unexpected ties or rank below 3 that need :func:`zonotope_max` instead.
+    that need :func:`zonotope_max` instead (genuinely degenerate: a column nearly parallel to
+    two others, more than ``TIE_MAX`` columns through one corner (rank below 3 among them), or a
+    plane group that is not coplanar).
 
     ``planes`` lists groups of columns known to span a plane (e.g. the two struts of a shared
     platform joint and that joint's three coordinates): their circles all meet at the plane's
-    normal, where the cells are enumerated as a planar arrangement.
+    normal, where every sign choice of the group is a candidate.
     """
     N, r, m = Gh.shape
     if r != 3:
         raise ValueError(f"zonotope_max_batch: expected 3 rows, got {r}")
-    in_plane = np.full((m, m), False)
-    for grp in planes:
-        in_plane[np.ix_(grp, grp)] = True
-    pairs = np.array([(i, j) for i, j in combinations(range(m), 2) if not in_plane[i, j]])
-    P = pairs.shape[0]
-    combos = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
-    best = np.zeros(N)
-    sig = np.ones((N, m))
+    planes = [np.asarray(g, dtype=int) for g in planes]
+    pairs = _corner_layout(m, planes)
+    best_all = np.zeros(N)
+    sig_all = np.ones((N, m))
     needs = np.zeros(N, dtype=bool)
-    per = max(1, CHUNK * 16 // max(P, 1))
+    per = max(1, CHUNK_ELEMENTS // max(pairs.shape[0] * m, 1))
     for a in range(0, N, per):
         G = Gh[a:a + per]
         n = G.shape[0]
-        norms = np.linalg.norm(G, axis=1)  # (n, m)
-        hi, hj = G[:, :, pairs[:, 0]], G[:, :, pairs[:, 1]]  # (n, 3, P)
-        U = np.cross(hi, hj, axis=1)
-        un = np.linalg.norm(U, axis=1)  # (n, P)
-        sin = un / np.maximum(norms[:, pairs[:, 0]] * norms[:, pairs[:, 1]], 1e-300)
-        s = np.einsum("nrp,nrk->npk", U, G) / np.maximum(un, 1e-300)[..., None]
-        tied = np.abs(s) <= TIE_RTOL * norms[:, None, :]
-        tied[:, np.arange(P), pairs[:, 0]] = False
-        tied[:, np.arange(P), pairs[:, 1]] = False
-        bad = tied.any(axis=(1, 2)) | (sin < 1e-6).any(axis=1)
-        S0 = np.where(s >= 0, 1.0, -1.0)
-        S0[:, np.arange(P), pairs[:, 0]] = 0.0
-        S0[:, np.arange(P), pairs[:, 1]] = 0.0
-        v0 = np.einsum("nrk,npk->npr", G, S0)  # (n, P, 3)
-        V = (v0[:, :, None, :] + combos[None, None, :, 0, None] * hi.transpose(0, 2, 1)[:, :, None]
-             + combos[None, None, :, 1, None] * hj.transpose(0, 2, 1)[:, :, None])
-        val = np.einsum("npcr,npcr->npc", V, V).reshape(n, P * 4)
-        k = np.argmax(val, axis=1)
-        top = val[np.arange(n), k]
-        p, c = k // 4, k % 4
-        S = S0[np.arange(n), p].copy()
-        S[np.arange(n), pairs[p, 0]] = combos[c, 0]
-        S[np.arange(n), pairs[p, 1]] = combos[c, 1]
+        _, D = _unit_columns(G)
+        best = _Best(n, m)
+        ties = []
+        s, sin, thr = _pair_corners(D, pairs)
+        _four_cells(G, np.matmul(G.transpose(0, 2, 1), G), s, pairs, best)
+        with np.errstate(invalid="ignore"):
+            rr, pp = _extra_ties(s, thr, pairs, sin >= SIN_DROP)
+        if rr.size:
+            se = s[rr, :, pp]  # (E, m)
+            tied = np.abs(se) <= thr[rr, pp][:, None]
+            tied[np.arange(rr.size), pairs[pp, 0]] = True
+            tied[np.arange(rr.size), pairs[pp, 1]] = True
+            ties.append((rr, np.copysign(1.0, se), tied))
+        sins, near_pairs = [sin], [pairs]
+        bad = np.zeros(n, dtype=bool)
         for grp in planes:
-            grp = np.asarray(grp)
-            others = np.setdiff1d(np.arange(m), grp)
-            u = np.cross(G[:, :, grp[0]], G[:, :, grp[1]])
-            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
-            e1 = np.cross(u, np.where(np.abs(u[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-            e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-            e2 = np.cross(u, e1)
-            X = np.stack([np.einsum("nr,nrk->nk", e1, G[:, :, grp]),
-                          np.einsum("nr,nrk->nk", e2, G[:, :, grp])], axis=1)
-            cells, tie = _planar_cells_batch(X)
-            so = np.einsum("nr,nrk->nk", u, G[:, :, others])
-            off = np.abs(np.einsum("nr,nrk->nk", u, G[:, :, grp])) > 1e-8 * norms[:, grp]
-            bad |= tie | (np.abs(so) <= TIE_RTOL * norms[:, others]).any(axis=1) | off.any(axis=1)
-            vo = np.einsum("nrk,nk->nr", G[:, :, others], np.where(so >= 0, 1.0, -1.0))
-            Vc = vo[:, None, :] + np.einsum("nrk,nck->ncr", G[:, :, grp], cells)
-            vc = np.einsum("ncr,ncr->nc", Vc, Vc)
-            kc = np.argmax(vc, axis=1)
-            win = vc[np.arange(n), kc] > top
-            top = np.where(win, vc[np.arange(n), kc], top)
-            S[np.ix_(win, others)] = np.where(so[win] >= 0, 1.0, -1.0)
-            S[np.ix_(win, grp)] = cells[win, kc[win]]
-        best[a:a + per], sig[a:a + per], needs[a:a + per] = top, S, bad
-    return best, sig, needs
+            b, (gsin, gpairs) = _plane_cells(G, D, grp, best, ties)
+            bad |= b
+            sins.append(gsin)
+            near_pairs.append(gpairs)
+        for rows, fixed, tied in ties:
+            bad[_tied_cells(G, rows, fixed, tied, best)] = True
+        bad |= _near_parallel(n, m, np.concatenate(sins, axis=1), np.concatenate(
+            [np.asarray(q).reshape(-1, 2) for q in near_pairs]))
+        sig = best.sig
+        v = np.einsum("nrk,nk->nr", G, sig)
+        best_all[a:a + per], sig_all[a:a + per] = np.einsum("nr,nr->n", v, v), sig
+        needs[a:a + per] = bad
+    return best_all, sig_all, needs
 
 
 def exact_max(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -279,6 +495,8 @@ def exact_max(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarray, np.nda
     if r == 3:
         val, sig, needs = zonotope_max_batch(Gh, planes)
         pad = rounding_pad(Gh)
+        FALLBACKS["batched"] += N
+        FALLBACKS["per_pose"] += int(needs.sum())
         for k in np.flatnonzero(needs):
             val[k], sig[k], tp = zonotope_max(Gh[k])
             pad[k] += tp
