@@ -14,7 +14,6 @@ import hexcert as hc
 from hexcert.bounds import exact
 from hexcert.bounds.presolve import merge_parallel_batch
 from hexcert.errors import reduced_error_matrices
-from hexcert.poses import _planes
 
 REL = 1e-12
 TOL = hc.Tolerances.uniform(0.01)
@@ -52,7 +51,7 @@ def map_problems(target, jitter=0.0, spacing=1.5, seed=0):
     red = reduced_error_matrices(d, p, R, TOL, target)
     ok = ~red.singular
     mc = merge_parallel_batch(red.G[ok] * red.t[ok][:, None, :])
-    planes = [sorted({int(mc.group[c]) for c in g}) for g in _planes(d)]
+    planes = mc.merged_groups(red.planes)
     return mc.Gh, [g for g in planes if len(g) > 2]
 
 

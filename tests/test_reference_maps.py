@@ -2,9 +2,11 @@
 was unified (``tests/data/map-*.csv``: small grids, both targets, uniform ±0.01).
 
 Values agree to 1e-15 relative (the unified core adds the widening parts in one order, and uses
-one formula for a slider's coefficient where two stood before: an ulp), statuses, paths and
-witnesses exactly; the top contributors exactly, except where two contributions are tied to
-rounding (mirror-symmetric struts), where either order is right.
+one formula for a slider's coefficient where two stood before: an ulp), statuses and paths
+exactly. Witnesses and top contributors agree exactly, except where two are tied to rounding:
+two corners of equal value (the 6-3 design's mirror-symmetric poses, where the batched zonotope
+path may pick the other one) or two contributions of mirror-symmetric struts; there either is
+right, and the test checks that the two values agree.
 """
 
 from pathlib import Path
@@ -39,12 +41,18 @@ def test_map_matches_reference(name, target):
                                                              "spin_deg")))
     pc = hc.certify_poses(d, t[["x", "y", "z"]].to_numpy(), R, TOL, target=target)
     signs = np.array(["".join("+" if v > 0 else "-" for v in w) for w in pc.witness])
-    assert (signs == ref["witness"].to_numpy()).all()
+    t_src = np.abs(pc.witness[0]) if len(pc.witness) else None
+    same_witness = signs == ref["witness"].to_numpy()
+    for i in np.flatnonzero(~same_witness):
+        P = hc.error_problem(d, t[["x", "y", "z"]].to_numpy()[i], R[i], TOL, target)
+        old = np.array([1.0 if c == "+" else -1.0 for c in ref["witness"][i]]) * t_src
+        assert abs(P.value(pc.witness[i]) - P.value(old)) <= 1e-14 * P.value(old)
     differ = np.flatnonzero((t[["top1", "top2", "top3"]].to_numpy()
-                             != ref[["top1", "top2", "top3"]].to_numpy()).any(axis=1))
+                             != ref[["top1", "top2", "top3"]].to_numpy()).any(axis=1)
+                            & same_witness)
     for i in differ:  # only at ties: the contributions of both orders agree to rounding
         P = hc.error_problem(d, t[["x", "y", "z"]].to_numpy()[i], R[i], TOL, target)
-        c = hc.certify(P)
+        c = hc.Certificate(0.0, 0.0, pc.witness[i], "exact", "", P.n, P.n, 0.0)
         contrib = dict(zip(P.labels, c.contributions(P)))
         new = [contrib[s[1:]] for s in t.loc[i, ["top1", "top2", "top3"]]]
         old = [contrib[s[1:]] for s in ref.loc[i, ["top1", "top2", "top3"]]]
