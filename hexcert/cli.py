@@ -27,12 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-try:  # Python 3.11+
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib
-
 from . import designs
+from ._compat import tomllib
 from .bounds.core import METHODS
 from .errors import TARGETS, Tolerances
 from .kinematics import FK_METHODS

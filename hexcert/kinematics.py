@@ -21,7 +21,7 @@ equations once; its error is of the order of ``τ``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -81,7 +81,7 @@ def legs(design: Design, p: FloatArray, R: FloatArray, branch: str | None = None
     return Legs(A, sol.base, Ra, q, w, sol.actuators, flags, J)
 
 
-def joint_cone_flags(design: Design, w: FloatArray, R: FloatArray) -> NDArray[np.int_]:
+def joint_cone_flags(design: Design, w: FloatArray, R: FloatArray) -> NDArray[Any]:
     """Flags of poses where a strut leaves its joint cone γ about the joint axes
     (``design.joint_axis_vectors``: base axes in the base frame, platform axes in the platform
     frame)."""

@@ -17,11 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-try:  # Python 3.11+
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib
-
+from ._compat import tomllib
 from .tables import per_point, read_table, summarize
 
 

@@ -186,7 +186,7 @@ def _check_options(spacing, cone_deg, opts: WorkspaceOptions):
 
 
 def _spins(opts: WorkspaceOptions) -> np.ndarray:
-    extra = np.radians(opts.spins_deg) if opts.spin_policy == "first-feasible" else []
+    extra = np.radians(opts.spins_deg) if opts.spin_policy == "first-feasible" else np.zeros(0)
     return np.concatenate([[0.0], extra])
 
 

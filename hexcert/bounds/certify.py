@@ -95,7 +95,8 @@ class Certificate:
             return []
         c = self.contributions(problem)
         order = np.argsort(-c)[:k]
-        return [("+" if self.witness[j] >= 0 else "-") + problem.labels[j] for j in order]
+        labels = tuple(problem.labels or ())
+        return [("+" if self.witness[j] >= 0 else "-") + labels[j] for j in order]
 
 
 def certify(problem: BoxQP, method: str = "auto",
@@ -130,10 +131,10 @@ def certify(problem: BoxQP, method: str = "auto",
     check_option(method, "method", METHODS)
     opts = CertifyOptions() if options is None else options
     start = time.perf_counter()
-    common = dict(n_variables=problem.n, cond=problem.cond, labels=problem.labels)
+    labels = tuple(problem.labels or ())
     if problem.singular:
-        return Certificate(0.0, float("inf"), None, "singular", method, n_reduced=problem.n,
-                           seconds=time.perf_counter() - start, **common)
+        return Certificate(0.0, float("inf"), None, "singular", method, problem.n, problem.n,
+                           time.perf_counter() - start, problem.cond, labels)
     if method != "relaxation" or opts.presolve_relaxation:
         red = presolve(problem, opts.presolve)
     else:
@@ -146,6 +147,7 @@ def certify(problem: BoxQP, method: str = "auto",
     lower = float(widening.lower(problem.value(x)))
     upper = float(widening.upper(float(bound.upper[0])))
     status = str(status_of(lower, upper, bound.certified, opts.exact_rtol)[0])
-    return Certificate(lower, upper, x, status, str(bound.path[0]), n_reduced=Gh.shape[1],
-                       seconds=time.perf_counter() - start, strategy=str(bound.strategy[0]),
-                       solver_status=str(bound.solver_status[0]), **common)
+    return Certificate(lower, upper, x, status, str(bound.path[0]), problem.n, Gh.shape[1],
+                       time.perf_counter() - start, problem.cond, labels,
+                       strategy=str(bound.strategy[0]),
+                       solver_status=str(bound.solver_status[0]))

@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from . import exact
 from .._checks import check_option
+from . import exact
 from .corners import CornerSearchOptions, corner_search, corner_search_batch
 from .presolve import PresolveOptions
 from .relaxation import SOLVERS, RelaxationOptions, sdp_bound, sdp_bound_batch
@@ -148,7 +148,7 @@ def auto_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResult
     ok = exact_applies(Gh.shape[2], rank, options)
     if ok.all():
         return exact_bound(Gh, options, planes, rank)
-    out = _result(*Gh.shape[::2], "relaxation")
+    out = _result(Gh.shape[0], Gh.shape[2], "relaxation")
     for mask, method in ((ok, exact_bound), (~ok, relaxation_bound)):
         if mask.any():
             part = method(Gh[mask], options, planes, rank[mask])
@@ -165,11 +165,11 @@ def relaxation_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> Bound
     out = _result(N, m, "relaxation")
     solver = check_option(options.relaxation.solver, "solver", SOLVERS)
     if solver == "interior-point" or (solver == "auto" and N > 1):
-        rel = sdp_bound_batch(Gh, options.relaxation)
-        _, out.sigma[:] = corner_search_batch(Gh, rel.Y, options.batch_corners)
-        out.upper[:] = rel.upper
-        out.certified[:] = rel.status != "fallback"
-        out.solver_status[:] = np.where(rel.converged, "converged", "not converged")
+        batch = sdp_bound_batch(Gh, options.relaxation)
+        _, out.sigma[:] = corner_search_batch(Gh, batch.Y, options.batch_corners)
+        out.upper[:] = batch.upper
+        out.certified[:] = batch.status != "fallback"
+        out.solver_status[:] = np.where(batch.converged, "converged", "not converged")
         out.strategy[:] = "batch"
         return out
     for k in range(N):
@@ -191,10 +191,10 @@ def exact_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResul
     N, r, m = Gh.shape
     rank = ranks(Gh) if rank is None else rank
     if not exact_applies(m, rank, options).all():
-        k = int(np.flatnonzero(~exact_applies(m, rank, options))[0])
+        first = int(np.flatnonzero(~exact_applies(m, rank, options))[0])
         raise ValueError(f"method: 'exact' needs rank(G) <= {ZONOTOPE_MAX_RANK} or at most "
                          f"{options.enumeration_limit} variables after presolve, got rank "
-                         f"{int(rank[k])} with {m}; use 'relaxation' or 'auto'")
+                         f"{int(rank[first])} with {m}; use 'relaxation' or 'auto'")
     if m == 0:
         return _result(N, m, "exact")
     out = _result(N, m, "exact-zonotope")
@@ -213,8 +213,8 @@ def exact_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResul
         out.upper[zono], out.sigma[zono] = np.sqrt(val) + pad, sig
     else:
         for k in zono:
-            val, out.sigma[k], tp = exact.zonotope_max(Gh[k])
-            out.upper[k] = np.sqrt(val) + (exact.rounding_pad(Gh[k]) + tp)
+            v, out.sigma[k], tp = exact.zonotope_max(Gh[k])
+            out.upper[k] = np.sqrt(v) + (exact.rounding_pad(Gh[k]) + tp)
     return out
 
 

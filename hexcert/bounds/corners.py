@@ -102,7 +102,8 @@ def local_search(Gh: np.ndarray, sigma: np.ndarray, two_flip: bool = True,
             break
         gain2 = gain1[:, None] + gain1[None, :] + 8.0 * np.outer(s, s) * A
         np.fill_diagonal(gain2, -np.inf)
-        j, k = np.unravel_index(int(np.argmax(gain2)), gain2.shape)
+        jk = np.unravel_index(int(np.argmax(gain2)), gain2.shape)
+        j, k = int(jk[0]), int(jk[1])
         if gain2[j, k] > 1e-15 * max(d.sum(), 1e-300):
             s[j], s[k] = -s[j], -s[k]
             continue
@@ -268,13 +269,13 @@ def corner_search_batch(Gh: np.ndarray, Y: np.ndarray | None = None,
     rng = np.random.default_rng(options.seed)
     pools = [_coordinate_batch(Gh, options.max_steps)[:, None, :]]
     _, vecs = np.linalg.eigh(Gh @ Gh.transpose(0, 2, 1))
-    U = [vecs, np.broadcast_to(rng.standard_normal((r, options.n_directions)),
-                               (N, r, options.n_directions))]
+    dirs = [vecs, np.broadcast_to(rng.standard_normal((r, options.n_directions)),
+                                  (N, r, options.n_directions))]
     if Y is not None and options.n_rounding > 0:
         w, V = np.linalg.eigh((Y + Y.transpose(0, 2, 1)) / 2)
         L = V * np.sqrt(np.clip(w, 0, None))[:, None, :]
-        U.append(L @ rng.standard_normal((r, options.n_rounding)))
-    U = np.concatenate(U, axis=2)  # (N, r, K)
+        dirs.append(L @ rng.standard_normal((r, options.n_rounding)))
+    U = np.concatenate(dirs, axis=2)  # (N, r, K)
     starts = _sign(Gh.transpose(0, 2, 1) @ U).transpose(0, 2, 1)  # (N, K, m)
     pools.append(_fixed_point_batch(Gh, starts, options.max_steps))
     S = np.concatenate(pools, axis=1)

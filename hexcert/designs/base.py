@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import abc
 from functools import cached_property
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +49,7 @@ class LegSolution(NamedTuple):
     """``(N, 6)`` strut lengths."""
     actuators: FloatArray
     """``(N, 6)`` actuator values (strut lengths, rail parameters s, ...)."""
-    flags: NDArray[np.int_]
+    flags: NDArray[Any]
     """``(N,)`` reason bits of :mod:`hexcert.flags` (actuator range, no real root)."""
 
 

@@ -17,12 +17,9 @@ from __future__ import annotations
 import math
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
-try:  # Python 3.11+
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as tomllib
-
+from .._compat import tomllib
 from .base import Design
 from .gough_stewart import GoughStewart
 from .guideway import Guideway
@@ -79,7 +76,7 @@ def from_dict(data: dict, source: str = "design") -> Design:
     kind = data.get("type")
     if kind not in TYPES:
         raise ValueError(f"{source}: field 'type' must be one of {sorted(TYPES)}, got {kind!r}")
-    cls = TYPES[kind]
+    cls: Any = TYPES[kind]
     method, required, optional = cls.file_constructor
     name = data.get("name", Path(source).stem)
     if method in data:

@@ -66,10 +66,10 @@ def paired_circle(radius: float, centres_deg, spread_deg: float, z: float = 0.0)
 
 def neighbour_platform_joints(radius: float, beta_deg: float, z: float) -> np.ndarray:
     """Platform joints of Fig. 1: strut 2k+1 to 120°k + 60° - β/2, strut 2k to 120°k - 60° + β/2."""
-    ang = []
+    deg = []
     for k in range(3):
-        ang += [120 * k - 60 + beta_deg / 2, 120 * k + 60 - beta_deg / 2]
-    ang = np.radians(ang)
+        deg += [120 * k - 60 + beta_deg / 2, 120 * k + 60 - beta_deg / 2]
+    ang = np.radians(deg)
     return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(6, z)], axis=1)
 
 
