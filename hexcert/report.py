@@ -1,7 +1,9 @@
 """A self-contained HTML report of a certified error map (figures embedded as PNG).
 
-It shows the design and tolerances, the summary table (the paper's Tables 2 / 4, for the
-witnessed lower and the certified upper bound), cross-sections at x = 0 of the per-point error
+The report is a list of sections (:data:`SECTIONS`), each a function of the run's
+:class:`ReportContext`. It shows the design and tolerances, the summary table (the paper's
+Tables 2 / 4, for the witnessed lower and the certified upper bound), cross-sections at x = 0
+of the per-point error
 (the paper's Figs. 6 and 7) for both bounds and for the gap, a histogram, the worst pose with
 its witness (which error sources, at which signs), and what is certified under which
 assumptions.
@@ -13,12 +15,20 @@ import base64
 import html
 import io
 import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from . import designs
 from ._compat import tomllib
-from .tables import per_point, read_table, summarize
+from .bounds.certify import certify
+from .errors import Tolerances, error_problem
+from .rotations import tilt_azimuth
+from .store import read_table
+from .tables import per_point, summarize
 
 
 def _png(fig) -> str:
@@ -59,16 +69,10 @@ def _histogram(pts):
     return _png(fig)
 
 
-def _worst(table, meta):
+def _worst(ctx: ReportContext):
     """The worst pose, re-certified from the stored configuration, with its full witness."""
-    from . import designs
-    from .bounds.certify import certify
-    from .errors import Tolerances, error_problem
-    from .rotations import tilt_azimuth
-
+    table, meta, design, tol = ctx.table, ctx.meta, ctx.design, ctx.tolerances
     row = table.loc[table["upper"].idxmax()]
-    design = designs.from_dict(tomllib.loads(meta["design_toml"]), meta["design"])
-    tol = Tolerances(**{k: np.array(v) for k, v in meta["tolerances"].items()})
     R = tilt_azimuth(np.radians(row["tilt_deg"]), np.radians(row["azimuth_deg"]),
                      np.radians(row["spin_deg"]))
     p = np.array([row["x"], row["y"], row["z"]])
@@ -92,6 +96,98 @@ def _table_html(df, fmt="{:.4f}") -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
+@dataclass(frozen=True)
+class ReportContext:
+    """What every section of the report reads: the run's configuration, the table, the design."""
+
+    meta: dict
+    table: Any
+    points: Any
+    design: Any
+    tolerances: Any
+
+
+Section = Callable[[ReportContext], str]
+
+
+def _overview(ctx: ReportContext) -> str:
+    meta, table = ctx.meta, ctx.table
+    status = table["status"].value_counts().to_dict()
+    return f"""<h1>Certified {html.escape(meta['target'])} error: {html.escape(meta['design'])}</h1>
+<p>Workspace volume {meta['volume']:g} at grid spacing {float(meta['spacing']):g}, orientation
+cone {meta['cone_deg']:g}° ({table['orientation'].nunique()} orientations),
+{table['point'].nunique()} points, {len(table)} poses. Method <code>{html.escape(meta['method'])}
+</code>; status: {html.escape(', '.join(f'{k} {v}' for k, v in status.items()))}; largest
+relative gap {table['relative_gap'].max():.2e}.</p>"""
+
+
+def _tolerances(ctx: ReportContext) -> str:
+    sources = {k.field for k in ctx.design.source_kinds}
+    rows = "".join(
+        f"<tr><th>{html.escape(k)}</th><td>±{np.max(v):g}"
+        f"{'' if np.min(v) == np.max(v) else f' (min ±{np.min(v):g})'}"
+        f"{'' if k in sources else ' (not a source of this design)'}</td></tr>"
+        for k, v in ctx.meta["tolerances"].items())
+    return f"<h2>Tolerances (half-widths of the box)</h2><table>{rows}</table>"
+
+
+def _summary(ctx: ReportContext) -> str:
+    unit = "rad" if ctx.meta["target"] == "orientation" else "length units"
+    return f"""<h2>Summary over points (error of a point = mean over its orientations)</h2>
+{_table_html(summarize(ctx.table))}
+<p>Units: {unit}. <b>lower</b> is reached by an explicit corner of the tolerance box;
+<b>upper</b> is proved.</p>"""
+
+
+def _figures(ctx: ReportContext) -> str:
+    spacing = float(ctx.meta["spacing"])
+    sections = _section_figure(ctx.points, spacing, ["lower_mean", "upper_mean"],
+                               ["lower bound (witnessed)", "upper bound (certified)"])
+    gap = _section_figure(ctx.points, spacing, ["gap_max"], ["largest gap upper − lower"])
+    hist = _histogram(ctx.points)
+    return f"""<h2>Cross-section x = 0</h2><img src="{sections}" alt="cross-sections of the error at x = 0">
+<h2>Gap between the bounds</h2><img src="{gap}" alt="gap at x = 0">
+<h2>Distribution</h2><img src="{hist}" alt="histogram of the certified error">"""
+
+
+def _worst_pose(ctx: ReportContext) -> str:
+    row, cert, witness = _worst(ctx)
+    wit_rows = "".join(f"<tr><td>{html.escape(lab)}</td><td>{'+' if x >= 0 else '−'}"
+                       f"{abs(x):g}</td><td>{c:.4g}</td></tr>" for lab, x, c in witness)
+    return f"""<h2>Worst pose</h2>
+<p>Tool point ({row['x']:g}, {row['y']:g}, {row['z']:g}), tool axis tilted
+{row['tilt_deg']:.1f}° towards azimuth {row['azimuth_deg']:.1f}°, spin {row['spin_deg']:.1f}°;
+cond(J) = {row['cond_J']:.3g}. Certified interval [{cert.lower:.6g}, {cert.upper:.6g}]
+({html.escape(cert.status)}). The witness corner: each error source at the sign below reaches
+the lower bound; its largest contributions along the error direction:</p>
+<table><tr><th>source</th><th>value</th><th>contribution</th></tr>{wit_rows}</table>"""
+
+
+def _what_is_certified(ctx: ReportContext) -> str:
+    target = html.escape(ctx.meta["target"])
+    return f"""<h2>What is certified</h2><div class="note">
+<p>For every pose listed, no combination of errors inside the tolerance box gives a first-order
+tool {target} error above <b>upper</b>, and the witness corner gives
+<b>lower</b>. "exact" means the two agree to rounding (1e-9 relative): the worst case is known.
+</p><p>Assumptions: the first-order model δΠ = J⁻¹ K x of Jelenkovic &amp; Budin (eq. 7 and 16),
+valid for tolerances small against the design (about 2e-3 of its size for 1 % accuracy);
+every error source independent and anywhere in its box; the controller commands the nominal
+actuators; the workspace is the grid of points reachable for every orientation of the cone,
+and points between grid nodes are not certified.</p></div>
+<p><small>hexcert {html.escape(ctx.meta['hexcert'])}</small></p>"""
+
+
+SECTIONS: list[Section] = [_overview, _tolerances, _summary, _figures, _worst_pose,
+                           _what_is_certified]
+"""The report's sections in order: each renders its HTML from the :class:`ReportContext`; a new
+section is one function added here."""
+
+STYLE = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;
+text-align:right}th{background:#f3f3f3}img{max-width:100%}.note{background:#f7f7e8;
+padding:1em;border-left:4px solid #c9c36a}"""
+
+
 def write_report(result_path, out_path) -> None:
     """Write the HTML report of the result table at ``result_path`` (and its ``.json``)."""
     result_path = Path(result_path)
@@ -102,62 +198,15 @@ def write_report(result_path, out_path) -> None:
     table = read_table(result_path)
     if not len(table):
         raise ValueError(f"{result_path}: the table is empty (empty workspace)")
-    pts = per_point(table)
-    summary = summarize(table)
-    spacing = float(meta["spacing"])
-    sections = _section_figure(pts, spacing, ["lower_mean", "upper_mean"],
-                               ["lower bound (witnessed)", "upper bound (certified)"])
-    gap = _section_figure(pts, spacing, ["gap_max"], ["largest gap upper − lower"])
-    hist = _histogram(pts)
-    row, cert, witness = _worst(table, meta)
-    unit = "rad" if meta["target"] == "orientation" else "length units"
-    guideway = 'type = "guideway"' in meta["design_toml"]
-    not_a_source = "base_joint" if guideway else "slider"
-    tol_rows = "".join(
-        f"<tr><th>{html.escape(k)}</th><td>±{np.max(v):g}"
-        f"{'' if np.min(v) == np.max(v) else f' (min ±{np.min(v):g})'}"
-        f"{' (not a source of this design)' if k == not_a_source else ''}</td></tr>"
-        for k, v in meta["tolerances"].items())
-    status = table["status"].value_counts().to_dict()
-    wit_rows = "".join(f"<tr><td>{html.escape(lab)}</td><td>{'+' if x >= 0 else '−'}"
-                       f"{abs(x):g}</td><td>{c:.4g}</td></tr>" for lab, x, c in witness)
+    design = designs.from_dict(tomllib.loads(meta["design_toml"]), meta["design"])
+    tol = Tolerances(**{k: np.array(v) for k, v in meta["tolerances"].items()})
+    ctx = ReportContext(meta, table, per_point(table), design, tol)
+    body = "\n".join(section(ctx) for section in SECTIONS)
     doc = f"""<!doctype html><html><head><meta charset="utf-8">
 <title>hexcert report: {html.escape(meta['design'])}</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}}
-table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:4px 8px;
-text-align:right}}th{{background:#f3f3f3}}img{{max-width:100%}}.note{{background:#f7f7e8;
-padding:1em;border-left:4px solid #c9c36a}}</style></head><body>
-<h1>Certified {html.escape(meta['target'])} error: {html.escape(meta['design'])}</h1>
-<p>Workspace volume {meta['volume']:g} at grid spacing {spacing:g}, orientation cone
-{meta['cone_deg']:g}° ({table['orientation'].nunique()} orientations),
-{table['point'].nunique()} points, {len(table)} poses. Method <code>{html.escape(meta['method'])}
-</code>; status: {html.escape(', '.join(f'{k} {v}' for k, v in status.items()))}; largest
-relative gap {table['relative_gap'].max():.2e}.</p>
-<h2>Tolerances (half-widths of the box)</h2><table>{tol_rows}</table>
-<h2>Summary over points (error of a point = mean over its orientations)</h2>
-{_table_html(summary)}
-<p>Units: {unit}. <b>lower</b> is reached by an explicit corner of the tolerance box;
-<b>upper</b> is proved.</p>
-<h2>Cross-section x = 0</h2><img src="{sections}" alt="cross-sections of the error at x = 0">
-<h2>Gap between the bounds</h2><img src="{gap}" alt="gap at x = 0">
-<h2>Distribution</h2><img src="{hist}" alt="histogram of the certified error">
-<h2>Worst pose</h2>
-<p>Tool point ({row['x']:g}, {row['y']:g}, {row['z']:g}), tool axis tilted
-{row['tilt_deg']:.1f}° towards azimuth {row['azimuth_deg']:.1f}°, spin {row['spin_deg']:.1f}°;
-cond(J) = {row['cond_J']:.3g}. Certified interval [{cert.lower:.6g}, {cert.upper:.6g}]
-({html.escape(cert.status)}). The witness corner: each error source at the sign below reaches
-the lower bound; its largest contributions along the error direction:</p>
-<table><tr><th>source</th><th>value</th><th>contribution</th></tr>{wit_rows}</table>
-<h2>What is certified</h2><div class="note">
-<p>For every pose listed, no combination of errors inside the tolerance box gives a first-order
-tool {html.escape(meta['target'])} error above <b>upper</b>, and the witness corner gives
-<b>lower</b>. "exact" means the two agree to rounding (1e-9 relative): the worst case is known.
-</p><p>Assumptions: the first-order model δΠ = J⁻¹ K x of Jelenkovic &amp; Budin (eq. 7 and 16),
-valid for tolerances small against the design (see studies/nonlinear_validation for where it
-stops being trustworthy); every error source independent and anywhere in its box; the
-controller commands the nominal actuators; the workspace is the grid of points reachable for
-every orientation of the cone, and points between grid nodes are not certified.</p></div>
-<p><small>hexcert {html.escape(meta['hexcert'])}</small></p></body></html>"""
+<style>{STYLE}</style></head><body>
+{body}
+</body></html>"""
     tmp = Path(str(out_path) + ".tmp")
     tmp.write_text(doc, encoding="utf-8")
     tmp.replace(out_path)
