@@ -28,6 +28,7 @@ the previous ones, slab by slab to bound memory.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from .flags import BELOW_BASE, COLLISION, REASONS, SINGULAR
 from .geometry import jacobian_rows, struts
 from .kinematics import joint_cone_flags
 from .rotations import cone_orientations, tilt_azimuth
+
+if TYPE_CHECKING:
+    from .designs.base import Design
 
 SPIN_POLICIES = ("zero", "first-feasible")
 """Spin 0 only (the paper), or the first of ``spins_deg`` that works."""
@@ -227,13 +231,36 @@ def _grid(lo, hi, h):
     return axes
 
 
-def workspace(design, spacing, cone_deg, options: WorkspaceOptions | None = None,
-              **overrides) -> Workspace:
+def workspace(design: Design, spacing: float, cone_deg: float,
+              options: WorkspaceOptions | None = None, **overrides: Any) -> Workspace:
     """Grid points reachable for every orientation of the cone (see the module docstring).
 
-    Options come from ``options`` and keyword overrides of its fields, e.g.
-    ``workspace(d, 1.0, 20, spin_policy="first-feasible")``. The grid box is found by a coarse
-    pass and grown until no reachable point lies on its boundary layer.
+    Parameters
+    ----------
+    design : Design
+        The hexapod.
+    spacing : float
+        Grid spacing (length units); the plane x = 0 is a grid plane.
+    cone_deg : float
+        Half-angle of the cone of tool axes, degrees, in [0, 90).
+    options : WorkspaceOptions, optional
+        Orientation set, spin policy and constraints; defaults when omitted.
+    **overrides
+        Fields of :class:`WorkspaceOptions` to replace, e.g.
+        ``workspace(d, 1.0, 20, spin_policy="first-feasible")``.
+
+    Returns
+    -------
+    Workspace
+        ``points``, the spins used, ``volume`` (points × spacing³), the grid box and the count
+        of grid points each constraint rejected.
+
+    Raises
+    ------
+    ValueError
+        A bad spacing, cone or option, or a grid of more than ``max_points`` points.
+    TypeError
+        An option that should be a string is not.
     """
     opts = options or WorkspaceOptions()
     bad = set(overrides) - set(WorkspaceOptions.__dataclass_fields__)
@@ -246,59 +273,90 @@ def workspace(design, spacing, cone_deg, options: WorkspaceOptions | None = None
     # Most restrictive orientations (the cone's boundary) first: earlier rejection.
     order = np.argsort(-orients[:, 0], kind="stable")
     spins = _spins(opts)
+    search = _Search(design, h, cone, opts, orients, order, spins)
+    box = search.coarse_box()
+    if isinstance(box, Workspace):
+        return box
+    return search.grow(*box)
 
-    reach = design.reach()
-    ball = (np.full(3, -reach), np.full(3, reach))
-    cells = opts.coarse_cells
-    found = None
-    while found is None:
-        # Coarse pass over the reach ball: a first box. A workspace too thin for this grid is
-        # looked for on finer ones, and at last on the requested grid itself, so that an empty
-        # result always means that the requested grid has no reachable point.
-        coarse = 2 * reach / cells
-        if coarse <= h or (cells + 1) ** 3 > COARSE_MAX_POINTS:
-            coarse = h
-            ax = _grid(*ball, h)
+
+@dataclass(frozen=True)
+class _Search:
+    """The search for the grid box of a workspace: one requested grid and orientation set."""
+
+    design: Any
+    h: float
+    cone: float
+    opts: WorkspaceOptions
+    orients: np.ndarray
+    order: np.ndarray
+    spins: np.ndarray
+
+    def fine(self, ax):
+        return _fine_pass(self.design, ax, self.orients, self.order, self.spins, self.opts)
+
+    def empty(self, n: int) -> Workspace:
+        return _empty(self.design, self.h, self.cone, self.opts, self.orients, n)
+
+    def coarse_box(self):
+        """``(lo, hi, coarse spacing)`` of a first box around the reachable points found by a
+        coarse pass over the reach ball, or the empty workspace.
+
+        A workspace too thin for the coarse grid is looked for on finer ones, and at last on the
+        requested grid itself, so that an empty result always means that the requested grid
+        has no reachable point."""
+        h, opts = self.h, self.opts
+        reach = self.design.reach()
+        ball = (np.full(3, -reach), np.full(3, reach))
+        cells = opts.coarse_cells
+        while True:
+            coarse = 2 * reach / cells
+            if coarse <= h or (cells + 1) ** 3 > COARSE_MAX_POINTS:
+                ax = _grid(*ball, h)
+                n = int(np.prod([a.size for a in ax]))
+                if n > opts.max_points:
+                    raise ValueError(f"spacing: no reachable point found on coarse grids; the "
+                                     f"grid of spacing {h:g} over the reach of the design needs "
+                                     f"{n:,} points, more than max_points = {opts.max_points:,}")
+                found = self.fine(ax)[0]
+                if found.shape[0] == 0:
+                    return self.empty(n)
+                return found.min(axis=0) - h, found.max(axis=0) + h, h
+            ax = _grid(*ball, coarse)
+            cpts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
+            ckeep, _, _, _ = _evaluate(self.design, cpts, self.orients[self.order], self.spins,
+                                       opts)
+            if ckeep.any():
+                found = cpts[ckeep]
+                return found.min(axis=0) - coarse, found.max(axis=0) + coarse, coarse
+            cells *= 2
+
+    def grow(self, lo, hi, coarse) -> Workspace:
+        """The requested grid over the box, grown until no reachable point lies on its boundary
+        layer."""
+        h, opts = self.h, self.opts
+        for _ in range(8):
+            ax = _grid(lo, hi, h)
             n = int(np.prod([a.size for a in ax]))
             if n > opts.max_points:
-                raise ValueError(f"spacing: no reachable point found on coarse grids; the grid "
-                                 f"of spacing {h:g} over the reach of the design needs {n:,} "
-                                 f"points, more than max_points = {opts.max_points:,}")
-            found = _fine_pass(design, ax, orients, order, spins, opts)[0]
-            if found.shape[0] == 0:
-                return _empty(design, h, cone, opts, orients, n)
-            break
-        ax = _grid(*ball, coarse)
-        cpts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
-        ckeep, _, _, _ = _evaluate(design, cpts, orients[order], spins, opts)
-        if ckeep.any():
-            found = cpts[ckeep]
-        cells *= 2
-    lo = found.min(axis=0) - coarse
-    hi = found.max(axis=0) + coarse
-
-    for _ in range(8):
-        ax = _grid(lo, hi, h)
-        n = int(np.prod([a.size for a in ax]))
-        if n > opts.max_points:
-            raise ValueError(f"spacing: a grid at spacing {h} needs {n:,} points, more than "
-                             f"max_points = {opts.max_points:,}; use a larger spacing")
-        result = _fine_pass(design, ax, orients, order, spins, opts)
-        pts = result[0]
-        if pts.shape[0] == 0:
-            return _empty(design, h, cone, opts, orients, n)
-        on_lo = np.isclose(pts.min(axis=0), [a[0] for a in ax])
-        on_hi = np.isclose(pts.max(axis=0), [a[-1] for a in ax])
-        if not (on_lo.any() or on_hi.any()):
-            break
-        lo = lo - coarse * on_lo
-        hi = hi + coarse * on_hi
-    else:
-        raise RuntimeError("workspace: the grid box kept growing; the design's reach is wrong")
-    pts, used, rejected, removed, rflags, rorient = result
-    return Workspace(design, h, cone, opts, pts, used, orients,
-                     (np.array([a[0] for a in ax]), np.array([a[-1] for a in ax])), n,
-                     rejected, removed, rflags, rorient)
+                raise ValueError(f"spacing: a grid at spacing {h} needs {n:,} points, more than "
+                                 f"max_points = {opts.max_points:,}; use a larger spacing")
+            result = self.fine(ax)
+            pts = result[0]
+            if pts.shape[0] == 0:
+                return self.empty(n)
+            on_lo = np.isclose(pts.min(axis=0), [a[0] for a in ax])
+            on_hi = np.isclose(pts.max(axis=0), [a[-1] for a in ax])
+            if not (on_lo.any() or on_hi.any()):
+                break
+            lo = lo - coarse * on_lo
+            hi = hi + coarse * on_hi
+        else:
+            raise RuntimeError("workspace: the grid box kept growing; the design's reach is wrong")
+        pts, used, rejected, removed, rflags, rorient = result
+        return Workspace(self.design, h, self.cone, opts, pts, used, self.orients,
+                         (np.array([a[0] for a in ax]), np.array([a[-1] for a in ax])), n,
+                         rejected, removed, rflags, rorient)
 
 
 def _fine_pass(design, ax, orients, order, spins, opts):
