@@ -99,18 +99,40 @@ def _tolerance_array(value, name: str, per_coordinate: bool) -> np.ndarray:
 class Tolerances:
     """Half-widths of the tolerance box of every error source (``|x_j| ≤ t_j``).
 
-    Each field is a scalar, a per-strut ``(6,)`` array, or (joints) a per-coordinate ``(3,)`` or
-    ``(6, 3)`` array. Base joint tolerances are in the base frame, platform joint tolerances in
-    the platform frame; ``strut_length`` (δq) and ``slider`` (δs) are lengths. For a physical
-    joint shared by two struts (6-3) the larger of the two struts' tolerances is used.
+    Parameters
+    ----------
+    strut_length : float or array_like (6,)
+        δq: strut i longer by x (for a Gough-Stewart platform, the actuator's error).
+    slider : float or array_like (6,)
+        δs: a guideway design's slider x further along its rail, as a length.
+    base_joint, base_joint_centre : float or array_like (3,), (6,) or (6, 3)
+        δb and c: the base joint and its centre moved along base-frame axes.
+    platform_joint, platform_joint_centre : float or array_like (3,), (6,) or (6, 3)
+        δa and d: the platform joint and its centre moved along platform-frame axes. For a
+        physical joint shared by two struts (6-3) the larger of the two struts' tolerances is
+        used.
+
+    A field that is not an error source of a design (``slider`` of a Gough-Stewart platform,
+    ``base_joint`` of the guideway design) is ignored by it (:attr:`hexcert.Design.source_kinds`).
+
+    Raises
+    ------
+    ValueError
+        A negative or non-finite half-width, or an array of another shape.
     """
 
     strut_length: object = 0.0
+    """Per strut, ``(6,)``."""
     slider: object = 0.0
+    """Per strut, ``(6,)``."""
     base_joint: object = 0.0
+    """Per strut and base-frame coordinate, ``(6, 3)``."""
     base_joint_centre: object = 0.0
+    """Per strut and base-frame coordinate, ``(6, 3)``."""
     platform_joint: object = 0.0
+    """Per strut and platform-frame coordinate, ``(6, 3)``."""
     platform_joint_centre: object = 0.0
+    """Per strut and platform-frame coordinate, ``(6, 3)``."""
 
     def __post_init__(self):
         per_coordinate = {k.field: k.rule.per_coordinate for k in KINDS}

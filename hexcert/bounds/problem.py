@@ -24,13 +24,31 @@ PSD_RTOL = 1e-10
 
 @dataclass(frozen=True, eq=False)
 class BoxQP:
-    """``max ‖G x‖ over |x_j| ≤ t_j``; ``labels`` name the variables (e.g. ``db[2].y``).
+    """``max ‖G x‖ over |x_j| ≤ t_j``: the worst-case problem at one pose, or any such problem.
 
-    ``cond`` is the condition number of the Jacobian the problem came from (1 if none);
-    ``singular`` marks a pose where the first-order error is unbounded. ``model_error`` bounds
-    how far ``‖G x‖`` with this computed ``G`` can be from the model's exact value, for every
-    x in the box (for :func:`hexcert.error_problem`: the error of solving with J); certificates
-    add it to the upper bound and take it off the lower one.
+    Parameters
+    ----------
+    G : array_like, shape (r, n)
+        The error matrix (r = 3 for a position or orientation error).
+    t : array_like, shape (n,)
+        Non-negative half-widths of the box.
+    labels : sequence of str, optional
+        Names of the variables (e.g. ``db[2].y``); ``x[j]`` when omitted.
+    cond : float
+        Condition number of the Jacobian the problem came from (1 if none).
+    singular : bool
+        A pose where the first-order error is unbounded (certificates say ``singular``).
+    model_error : float
+        Bound on how far ``‖G x‖`` with this computed G can be from the model's exact value,
+        for every x in the box (for :func:`hexcert.error_problem`: the error of solving with
+        J); certificates add it to the upper bound and take it off the lower one (the
+        ``model`` part of :class:`hexcert.bounds.core.Widening`).
+
+    Raises
+    ------
+    ValueError
+        G not a finite 2-D array, t not finite, negative or of another length, labels of the
+        wrong count, a negative or non-finite model error.
     """
 
     G: np.ndarray
