@@ -25,7 +25,7 @@ import numpy as np
 from . import designs
 from ._compat import tomllib
 from .bounds.certify import certify
-from .errors import Tolerances, error_problem
+from .errors import TARGETS, Tolerances, error_problem
 from .rotations import tilt_azimuth
 from .store import read_table
 from .tables import per_point, summarize
@@ -132,7 +132,8 @@ def _tolerances(ctx: ReportContext) -> str:
 
 
 def _summary(ctx: ReportContext) -> str:
-    unit = "rad" if ctx.meta["target"] == "orientation" else "length units"
+    unit = {"length": "length units"}.get(TARGETS[ctx.meta["target"]].unit,
+                                          TARGETS[ctx.meta["target"]].unit)
     return f"""<h2>Summary over points (error of a point = mean over its orientations)</h2>
 {_table_html(summarize(ctx.table))}
 <p>Units: {unit}. <b>lower</b> is reached by an explicit corner of the tolerance box;
