@@ -12,6 +12,7 @@ worst case. Writes ``results.md`` and ``residual.png``, ``monte_carlo.png``.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -38,34 +39,69 @@ def test_poses(design, k, rng):
     return out
 
 
-def main():
-    args = parse_args(__doc__, Path(__file__).parent)
-    q = args.quick
-    rng = np.random.default_rng(2024)
-    fractions = np.geomspace(1e-4, 1e-1, 4 if q else 7)
-    n_mc = 60 if q else 400
-    out = ["# First-order bounds against the nonlinear truth", "",
-           f"Produced by `{command_line('nonlinear_validation/run.py', q)}`.", "",
-           "The certified interval bounds the *first-order* error `G x`. Here the witness "
-           "corner x* is applied to the real geometry and the perturbed robot's exact pose is "
-           "solved (Newton FK with the nominal actuator commands). The relative difference "
-           "`(‖true error‖ − ‖G x*‖) / ‖G x*‖` is the second-order residual; where it is small "
-           "the certificate speaks for the real robot.", ""]
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What every section reads: the quick/full settings and the one seeded generator, drawn
+    from in the order of the sections."""
+
+    quick: bool
+    """The smaller run (``--quick``)."""
+    out: Path
+    """The output folder (results.md and the figures)."""
+    rng: np.random.Generator
+    """The study's random numbers (seed 2024), shared by the sections in their order."""
+    fractions: np.ndarray
+    """The tolerances swept, as fractions t / size of each design's size."""
+    n_poses: int
+    """Poses per design in the tolerance sweep (the nominal pose and tilted ones)."""
+    n_mc: int
+    """Random corners, and random interior points, of the Monte Carlo run."""
+    k_true: int
+    """How many of the random corners are also solved exactly (nonlinear FK)."""
+
+    @classmethod
+    def from_args(cls, args) -> Setup:
+        q = args.quick
+        n_mc = 60 if q else 400
+        return cls(quick=q, out=args.out, rng=np.random.default_rng(2024),
+                   fractions=np.geomspace(1e-4, 1e-1, 4 if q else 7), n_poses=2 if q else 3,
+                   n_mc=n_mc, k_true=min(n_mc, 40 if q else 100))
+
+
+def header_section(s: Setup) -> list[str]:
+    return ["# First-order bounds against the nonlinear truth", "",
+            f"Produced by `{command_line('nonlinear_validation/run.py', s.quick)}`.", "",
+            "The certified interval bounds the *first-order* error `G x`. Here the witness "
+            "corner x* is applied to the real geometry and the perturbed robot's exact pose is "
+            "solved (Newton FK with the nominal actuator commands). The relative difference "
+            "`(‖true error‖ − ‖G x*‖) / ‖G x*‖` is the second-order residual; where it is small "
+            "the certificate speaks for the real robot.", ""]
+
+
+def witness_residuals(design, poses, t):
+    """Relative residual ``(‖true error‖ − upper) / upper`` at each pose's witness corner under
+    all errors ±t; also the last pose's certificate and true error."""
+    tol = hc.Tolerances.uniform(t)
+    res = []
+    for p, R in poses:
+        P = hc.error_problem(design, p, R, tol)
+        c = hc.certify(P)
+        e = np.linalg.norm(true_error(design, p, R, c.witness))
+        res.append((e - c.upper) / c.upper)
+    return np.array(res), c, e
+
+
+def tolerance_sweep_section(s: Setup) -> tuple[list[str], dict]:
+    """The residual at the witness for each design and tolerance; returns the largest
+    |residual| per tolerance too (design name → list over ``s.fractions``)."""
     rows, curves = [], {}
     for name in DESIGNS:
         d = hc.designs.load(name)
-        poses = test_poses(d, 2 if q else 3, rng)
+        poses = test_poses(d, s.n_poses, s.rng)
         curves[name] = []
-        for frac in fractions:
+        for frac in s.fractions:
             t = frac * d.size
-            tol = hc.Tolerances.uniform(t)
-            res = []
-            for p, R in poses:
-                P = hc.error_problem(d, p, R, tol)
-                c = hc.certify(P)
-                e = np.linalg.norm(true_error(d, p, R, c.witness))
-                res.append((e - c.upper) / c.upper)
-            res = np.array(res)
+            res, c, e = witness_residuals(d, poses, t)
             failed = int(np.sum(~np.isfinite(res)))
             worst = float(np.nanmax(np.abs(res))) if failed < res.size else np.nan
             curves[name].append(worst)
@@ -73,18 +109,24 @@ def main():
                 if failed else ""
             rows.append([name, f"{frac:.0e}", f"{t:.3g}", f"{c.upper:.4g}",
                          f"{e:.4g}" if np.isfinite(e) else "no pose", f"{worst:.1e}{note}"])
-    out += ["## Tolerance sweep", "",
-            md_table(["design", "t / size", "t", "certified (last pose)",
-                      "true error at the witness (last pose)",
-                      "largest |relative residual| over the poses"], rows), ""]
+    lines = ["## Tolerance sweep", "",
+             md_table(["design", "t / size", "t", "certified (last pose)",
+                       "true error at the witness (last pose)",
+                       "largest |relative residual| over the poses"], rows), ""]
+    return lines, curves
+
+
+def second_order_section(s: Setup, curves: dict) -> list[str]:
+    """The slope k of |residual| ≈ k · t / size, and the tolerances up to which first order
+    holds to 1% and 10%."""
     limits, ks = [], {}
     for name in DESIGNS:
         r = np.array(curves[name])
         # residual grows linearly with t: fit r ≈ k·(t/size) on the finite points
-        k = float(np.nanmedian(r / fractions))
+        k = float(np.nanmedian(r / s.fractions))
         ks[name] = k
         limits.append([name, f"{k:.2f}", f"{0.01 / k:.1e}", f"{0.1 / k:.1e}"])
-    out += ["The residual grows in proportion to the tolerance (second order): "
+    return ["The residual grows in proportion to the tolerance (second order): "
             "`|residual| ≈ k · t / size`. First order is trustworthy to 1% below "
             "`t / size = 0.01 / k` and to 10% below `0.1 / k`:", "",
             md_table(["design", "k (median over the sweep)", "1% up to t / size",
@@ -94,62 +136,85 @@ def main():
             "speaks for the real robot. At t / size = 0.1 the perturbed robot can have no "
             "pose at all with the nominal commands: far outside first order.", ""]
 
-    # Monte Carlo at the papers' tolerance
+
+def monte_carlo_design(s: Setup, name: str):
+    """Random corners and interior points of one design's box at a tilted pose: the table row
+    and the two samples of error / certified worst case (corners, interior)."""
+    d = hc.designs.load(name)
+    t = 0.01 * d.size / 50  # the paper's 0.01 on the 50-sized Table 1 design, scaled
+    tol = hc.Tolerances.uniform(t)
+    p, R = test_poses(d, 2, s.rng)[1]
+    P = hc.error_problem(d, p, R, tol)
+    c = hc.certify(P)
+    corners = P.t * s.rng.choice([-1.0, 1.0], size=(s.n_mc, P.n))
+    interior = P.t * s.rng.uniform(-1, 1, size=(s.n_mc, P.n))
+    lin_c = np.linalg.norm(corners @ P.G.T, axis=1) / c.upper
+    lin_i = np.linalg.norm(interior @ P.G.T, axis=1) / c.upper
+    true_c = np.array([np.linalg.norm(true_error(d, p, R, x)) for x in corners[:s.k_true]])
+    gap_true = np.max(np.abs(true_c / c.upper - lin_c[:s.k_true]))
+    row = [name, f"{t:.3g}", f"{c.upper:.4g}",
+           f"{np.median(lin_c):.2f} / {np.quantile(lin_c, 0.95):.2f} / {lin_c.max():.2f}",
+           f"{np.median(lin_i):.2f} / {np.quantile(lin_i, 0.95):.2f} / {lin_i.max():.2f}",
+           f"{gap_true:.1e}"]
+    return row, (lin_c, lin_i)
+
+
+def monte_carlo_section(s: Setup) -> tuple[list[str], dict]:
+    """Monte Carlo at the papers' tolerance; returns the samples too (name → (corners,
+    interior))."""
     mc_rows, hists = [], {}
     for name in DESIGNS:
-        d = hc.designs.load(name)
-        t = 0.01 * d.size / 50  # the paper's 0.01 on the 50-sized Table 1 design, scaled
-        tol = hc.Tolerances.uniform(t)
-        p, R = test_poses(d, 2, rng)[1]
-        P = hc.error_problem(d, p, R, tol)
-        c = hc.certify(P)
-        corners = P.t * rng.choice([-1.0, 1.0], size=(n_mc, P.n))
-        interior = P.t * rng.uniform(-1, 1, size=(n_mc, P.n))
-        lin_c = np.linalg.norm(corners @ P.G.T, axis=1) / c.upper
-        lin_i = np.linalg.norm(interior @ P.G.T, axis=1) / c.upper
-        k_true = min(n_mc, 40 if q else 100)
-        true_c = np.array([np.linalg.norm(true_error(d, p, R, x)) for x in corners[:k_true]])
-        gap_true = np.max(np.abs(true_c / c.upper - lin_c[:k_true]))
-        hists[name] = (lin_c, lin_i)
-        mc_rows.append([name, f"{t:.3g}", f"{c.upper:.4g}",
-                        f"{np.median(lin_c):.2f} / {np.quantile(lin_c, 0.95):.2f} / "
-                        f"{lin_c.max():.2f}",
-                        f"{np.median(lin_i):.2f} / {np.quantile(lin_i, 0.95):.2f} / "
-                        f"{lin_i.max():.2f}", f"{gap_true:.1e}"])
-    out += ["## How far typical errors sit below the worst case", "",
-            f"{n_mc} random corners and {n_mc} random interior points of the tolerance box "
-            "(all errors ±t, the paper's 0.01 scaled by size / 50) at one tilted pose per "
-            "design; errors as fractions of the certified worst case "
-            "(median / 95th percentile / largest seen).", "",
-            md_table(["design", "t", "certified worst case", "random corners",
-                      "random interior points",
-                      "true vs first-order, corners (largest difference)"], mc_rows), "",
-            "A Monte Carlo run of this size never gets near the worst case: its largest "
-            "sample is a fraction of the certified value, and it says nothing about the "
-            "corners it did not draw. The certificate does.", ""]
+        row, hists[name] = monte_carlo_design(s, name)
+        mc_rows.append(row)
+    lines = ["## How far typical errors sit below the worst case", "",
+             f"{s.n_mc} random corners and {s.n_mc} random interior points of the tolerance box "
+             "(all errors ±t, the paper's 0.01 scaled by size / 50) at one tilted pose per "
+             "design; errors as fractions of the certified worst case "
+             "(median / 95th percentile / largest seen).", "",
+             md_table(["design", "t", "certified worst case", "random corners",
+                       "random interior points",
+                       "true vs first-order, corners (largest difference)"], mc_rows), "",
+             "A Monte Carlo run of this size never gets near the worst case: its largest "
+             "sample is a fraction of the certified value, and it says nothing about the "
+             "corners it did not draw. The certificate does.", ""]
+    return lines, hists
+
+
+def figures_section(s: Setup, curves: dict, hists: dict) -> list[str]:
+    """The residual against the tolerance, and the Monte Carlo histograms."""
     plt = pyplot()
-    if plt is not None:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for name in DESIGNS:
-            ax.loglog(fractions, curves[name], "o-", label=name)
-        ax.axhline(0.01, color="grey", ls=":", lw=1)
-        ax.set_xlabel("tolerance t / design size"), ax.set_ylabel("|relative residual|")
-        ax.set_title("true error at the witness vs first order")
-        ax.legend(fontsize=8)
-        save_figure(fig, args.out / "residual.png")
-        fig, axes = plt.subplots(1, len(DESIGNS), figsize=(12, 3.4), sharey=True)
-        for ax, name in zip(axes, DESIGNS):
-            lin_c, lin_i = hists[name]
-            ax.hist(lin_i, bins=30, range=(0, 1), alpha=0.6, label="interior")
-            ax.hist(lin_c, bins=30, range=(0, 1), alpha=0.6, label="corners")
-            ax.axvline(1.0, color="k")
-            ax.set_title(name, fontsize=9), ax.set_xlabel("error / certified worst case")
-        axes[0].legend(fontsize=8)
-        save_figure(fig, args.out / "monte_carlo.png")
-        out += ["![residual](residual.png)", "", "![Monte Carlo](monte_carlo.png)", ""]
-    else:
-        out += [NO_FIGURES, ""]
-    write(args.out / "results.md", "\n".join(out))
+    if plt is None:
+        return [NO_FIGURES, ""]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in DESIGNS:
+        ax.loglog(s.fractions, curves[name], "o-", label=name)
+    ax.axhline(0.01, color="grey", ls=":", lw=1)
+    ax.set_xlabel("tolerance t / design size"), ax.set_ylabel("|relative residual|")
+    ax.set_title("true error at the witness vs first order")
+    ax.legend(fontsize=8)
+    save_figure(fig, s.out / "residual.png")
+    fig, axes = plt.subplots(1, len(DESIGNS), figsize=(12, 3.4), sharey=True)
+    for ax, name in zip(axes, DESIGNS):
+        lin_c, lin_i = hists[name]
+        ax.hist(lin_i, bins=30, range=(0, 1), alpha=0.6, label="interior")
+        ax.hist(lin_c, bins=30, range=(0, 1), alpha=0.6, label="corners")
+        ax.axvline(1.0, color="k")
+        ax.set_title(name, fontsize=9), ax.set_xlabel("error / certified worst case")
+    axes[0].legend(fontsize=8)
+    save_figure(fig, s.out / "monte_carlo.png")
+    return ["![residual](residual.png)", "", "![Monte Carlo](monte_carlo.png)", ""]
+
+
+def main():
+    s = Setup.from_args(parse_args(__doc__, Path(__file__).parent))
+    out = header_section(s)
+    sweep_lines, curves = tolerance_sweep_section(s)
+    out += sweep_lines
+    out += second_order_section(s, curves)
+    mc_lines, hists = monte_carlo_section(s)
+    out += mc_lines
+    out += figures_section(s, curves, hists)
+    write(s.out / "results.md", "\n".join(out))
 
 
 if __name__ == "__main__":
