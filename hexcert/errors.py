@@ -113,12 +113,19 @@ class Tolerances:
         used.
 
     A field that is not an error source of a design (``slider`` of a Gough-Stewart platform,
-    ``base_joint`` of the guideway design) is ignored by it (:attr:`hexcert.Design.source_kinds`).
+    ``base_joint`` of the guideway design) is ignored by it
+    (:attr:`hexcert.Design.source_kinds`).
 
     Raises
     ------
     ValueError
         A negative or non-finite half-width, or an array of another shape.
+
+    **Supported range.** Any finite non-negative half-widths; strings and booleans are not
+    numbers (``TypeError``). Certificates are homogeneous in the tolerances and are computed
+    at unit scale (:mod:`hexcert.bounds.core`, *Scaling*), so every magnitude gives the same
+    relative accuracy, as long as the bounds themselves are normal floats (about ``2.2e-308``
+    to ``1.8e308``): beyond that, certification refuses with ``ValueError``.
     """
 
     strut_length: object = 0.0

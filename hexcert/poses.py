@@ -8,7 +8,9 @@ all together by the chosen method: enumeration of 32 sign vectors for a 6-6 desi
 vertices for the 6-3 design, or the SDP relaxation. Each witness is expanded back through
 both reductions to the original error sources and re-evaluated as ``‖J⁻¹[rows] (K x)‖`` with
 every source; the core's widening adds :func:`hexcert.errors.solve_error`, so that both bounds
-hold for the exact first-order model.
+hold for the exact first-order model. The tolerances are brought to unit scale first (a power
+of two, :class:`hexcert.bounds.core.Scale`): the bounds are homogeneous in them, and the
+widening scales the results back (the argument is in :mod:`hexcert.bounds.core`, *Scaling*).
 """
 
 from __future__ import annotations
@@ -20,10 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._checks import as_poses, check_instance, check_option
-from .bounds.core import METHODS, CertifyOptions, Widening, solve, status_of
+from .bounds.core import METHODS, CertifyOptions, Scale, Widening, cover_underflow, solve, status_of
 from .bounds.presolve import merge_parallel_batch
-from .errors import Tolerances, check_target, inverse_jacobian, reduced_from_legs
+from .errors import Tolerances, check_target, inverse_jacobian, reduced_from_legs, source_widths
 from .kinematics import legs
+from .sources import FIELDS
 
 if TYPE_CHECKING:
     from .designs.base import Design
@@ -125,6 +128,9 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
     check_instance(tolerances, "tolerances", Tolerances)
     p, R, _ = as_poses(positions, rotations)
     opts = options or CertifyOptions()
+    t_sources = source_widths(design, tolerances)
+    scale = Scale.of(t_sources)
+    tolerances = Tolerances(**{k: scale.down(getattr(tolerances, k)) for k in FIELDS})
     labels = tuple(s.label for s in design.error_sources)
     N, n = p.shape[0], len(labels)
     out = PoseCertificates(
@@ -148,11 +154,12 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         merged = merge_parallel_batch(red.G[ok] * red.t[ok][:, None, :])
         planes = [g for g in merged.merged_groups(red.planes) if len(g) > 2]
         bound = solve(merged.Gh, method, opts, planes)
-        x = red.expand(merged.expand(bound.sigma), ok)
-        value, contributions = red.value(x, ok)
+        xs = red.expand(merged.expand(bound.sigma), ok)
+        value, contributions = red.value(xs, ok)
+        x = np.copysign(t_sources, xs)
         assert red.model_error is not None
-        widening = Widening(merge=merged.widening, model=red.model_error[ok])
-        lo, up = widening.lower(value), widening.upper(bound.upper)
+        widening = Widening(merge=merged.widening, model=red.model_error[ok], scale=scale)
+        lo, up = widening.lower(value), widening.upper(cover_underflow(bound.upper))
         idx = idx[ok]
         out.lower[idx], out.upper[idx], out.witness[idx] = lo, up, x
         out.status[idx] = status_of(lo, up, bound.certified, opts.exact_rtol)

@@ -17,7 +17,37 @@ here:
   parallel columns, the factor of a problem given by its matrix, the error of the computed G;
 - **the status rule** (:func:`status_of`): ``"exact"`` when the two bounds agree to
   ``exact_rtol``, ``"certified"`` for a proved gap, ``"fallback"`` where the solver failed and
-  only the cheap bound holds.
+  only the cheap bound holds; a bound that left the range of normal floating-point numbers is
+  refused (``ValueError``), never labelled;
+- **the scaling** (:class:`Scale`, below): every bound is computed on problems brought to unit
+  size by powers of two.
+
+**Scaling: why the certificate holds at any magnitude.** The problem is homogeneous:
+``max ‖(cĜ)σ‖ = c·max ‖Ĝσ‖`` for ``c > 0``, and its witness σ does not change. The rounding
+pads of the methods are derived for the usual model ``fl(a ∘ b) = (a ∘ b)(1 + δ)``, which
+holds only while no intermediate value overflows or falls below the normal range
+(``2^-1022``): ``‖Ĝσ‖²`` of entries ``1e-170`` is zero in floating point, of entries ``1e160``
+is inf, and a bound computed there is no bound. So each problem is multiplied by ``2^-e``,
+``e`` the binary exponent of its largest entry, before any method sees it (:func:`solve`);
+the callers scale their tolerances (or the problem's columns) the same way before the presolve
+(:func:`hexcert.certify`, :func:`hexcert.certify_poses`). Multiplying by a power of two is
+exact, except where an entry becomes subnormal; the scaled problem ``H`` has its largest
+entry in ``[1/2, 1)``, so
+
+- nothing overflows: every product and sum of the methods stays below ``m² r`` or so;
+- a value that underflows contributes an absolute error below ``2^-1074`` per operation, and
+  an entry rounded to a subnormal moves ``‖Hσ‖`` by at most ``√r·m·2^-1075``; far fewer than
+  ``2^100`` of them occur, so together they are below ``2^-900``. The bound on ``max ‖Hσ‖`` is at
+  least ``max_j ‖h_j‖ ≥ 1/2``, and ``2^-900 ≤ 2^-899·U``, far below one unit in the last
+  place of U (``≥ 2^-53·U``): moving U up to the next float (:func:`cover_underflow`)
+  covers them all, and changes a bound by one rounding at most.
+
+The bound is then multiplied back by ``2^e`` (:meth:`Scale.upper`): exact while the result is
+a normal number; a result that would be subnormal is rounded up (``nextafter``), one that
+would exceed the largest float becomes inf — both are still valid bounds, and
+:func:`status_of` refuses them with a ``ValueError`` saying that the problem is outside the
+supported range (bounds of magnitude ``2^-1022 ≈ 2.2e-308`` to ``1.8e308``). A lower bound
+that would be subnormal is rounded towards zero.
 
 Every bound returned by a method already carries its own rounding pad (derived in
 :mod:`hexcert.bounds.exact` and :mod:`hexcert.bounds.relaxation`).
@@ -31,7 +61,7 @@ Every bound returned by a method already carries its own rounding pad (derived i
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +84,62 @@ the sphere of directions)."""
 
 TINY = 1e-300
 """Floor of ``upper`` in the relative status test, so that ``0 ≤ 0`` is exact."""
+
+NORMAL_MIN = float(np.finfo(float).tiny)
+"""The smallest normal float, ``2^-1022``: bounds below it (but not zero) are refused."""
+
+
+
+def cover_underflow(u):
+    """``u`` moved up to the next float: covers every absolute underflow error (below
+    ``2^-900``) of a bound ``u ≥ 2^-800`` computed at unit scale (module docstring,
+    *Scaling*); zero and inf are kept."""
+    u = np.asarray(u, dtype=float)
+    return np.where((u > 0) & np.isfinite(u), np.nextafter(u, np.inf), u)
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Multiplication by ``2^exponent``, exact in floating point barring under- and overflow.
+
+    ``Scale.of(x)`` is the power of two that brings the largest ``|x|`` into ``[1/2, 1)``;
+    :meth:`down` applies its inverse to data, :meth:`upper` and :meth:`lower` bring results
+    back, rounding outwards where the result is no longer a normal number (module docstring).
+
+    >>> s = Scale.of([3e-200, 1e-201])
+    >>> float(s.down(3e-200)) < 1, float(s.upper(s.down(3e-200))) == 3e-200
+    (True, True)
+    """
+
+    exponent: int = 0
+
+    @classmethod
+    def of(cls, values) -> Scale:
+        """The scale of the largest ``|value|`` (0 for none or all zero)."""
+        top = float(np.max(np.abs(values), initial=0.0))
+        return cls(int(np.frexp(top)[1]) if top > 0 and np.isfinite(top) else 0)
+
+    def down(self, x):
+        """``x · 2^-exponent`` (exact where the result is a normal number)."""
+        return np.ldexp(x, -self.exponent)
+
+    def upper(self, x):
+        """``x · 2^exponent``, rounded up where the result is subnormal (inf on overflow)."""
+        with np.errstate(over="ignore"):
+            y = np.ldexp(x, self.exponent)
+        return np.where((np.asarray(x) > 0) & (y < NORMAL_MIN), np.nextafter(y, np.inf), y)
+
+    def lower(self, x):
+        """``x · 2^exponent``, rounded towards zero where the result is subnormal."""
+        with np.errstate(over="ignore"):
+            y = np.ldexp(x, self.exponent)
+        return np.where((y > 0) & (y < NORMAL_MIN), np.nextafter(y, 0.0), y)
+
+
+def batch_exponents(Gh: NDArray[np.float64]) -> NDArray[np.int_]:
+    """The exponent of each problem's largest entry, ``(N,)`` (0 for a zero problem)."""
+    top = np.max(np.abs(Gh), axis=(1, 2), initial=0.0) if Gh.size else np.zeros(Gh.shape[0])
+    return np.where(top > 0, np.frexp(top)[1], 0)
 
 
 @dataclass(frozen=True)
@@ -220,8 +306,21 @@ def exact_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResul
 
 def solve(Gh: NDArray[np.float64], method: str, options: CertifyOptions | None = None,
           planes: Sequence[Sequence[int]] = (), rank=None) -> BoundResult:
-    """Bound every problem of the batch ``Ĝ`` ``(N, r, m)`` by the registered ``method``."""
-    return METHODS[method](Gh, options or CertifyOptions(), planes, rank)
+    """Bound every problem of the batch ``Ĝ`` ``(N, r, m)`` by the registered ``method``.
+
+    Each problem is brought to unit scale first (its largest entry in ``[1/2, 1)``, a power
+    of two) and its bound scaled back, moved up one float (module docstring,
+    *Scaling*, :func:`cover_underflow`): the method's pads then hold whatever the magnitude
+    of ``Ĝ``.
+    """
+    Gh = np.asarray(Gh, dtype=float)
+    e = batch_exponents(Gh)
+    H = np.ldexp(Gh, -e[:, None, None])
+    out = METHODS[method](H, options or CertifyOptions(), planes, rank)
+    with np.errstate(over="ignore"):
+        upper = np.ldexp(cover_underflow(out.upper), e)
+    upper = np.where((out.upper > 0) & (upper < NORMAL_MIN), np.nextafter(upper, np.inf), upper)
+    return replace(out, upper=upper)
 
 
 @dataclass(frozen=True)
@@ -237,29 +336,51 @@ class Widening:
       ``A ⪯ GᵀG + f·I``, so ``max xᵀAx ≤ bound² + f Σ t_j²``; ``factor`` is ``f Σ t_j²``;
     - ``model``: the computed G differs from the model's (the solve with J,
       :func:`hexcert.errors.solve_error`) by at most ``model`` in ``‖Gx‖`` over the box: added
-      to the upper bound and taken off the witness's value.
+      to the upper bound and taken off the witness's value;
+    - ``scale``: the problem was solved at the scale ``2^-exponent`` of the caller's data
+      (:class:`Scale`; every term above is at that scale): both bounds are brought back to the
+      caller's scale, outwards.
     """
 
     merge: float | NDArray[np.float64] = 0.0
     factor: float | NDArray[np.float64] = 0.0
     model: float | NDArray[np.float64] = 0.0
+    scale: Scale = field(default_factory=Scale)
 
     def upper(self, bound):
         """The proved upper bound from a method's bound on the reduced problem."""
         u = bound + self.merge
         if np.any(np.asarray(self.factor) > 0):
             u = np.sqrt(u**2 + self.factor) * (1 + 4 * EPS)
-        return u + self.model
+        return self.scale.upper(u + self.model)
 
     def lower(self, value):
         """The lower bound from the witness's value (recomputed on the original sources)."""
-        return np.maximum(value - self.model, 0.0)
+        return self.scale.lower(np.maximum(value - self.model, 0.0))
 
 
 def status_of(lower, upper, certified, rtol: float) -> NDArray[np.object_]:
     """``"exact"`` where ``upper - lower ≤ rtol · upper``, else ``"certified"``; ``"fallback"``
-    where ``certified`` is false (the solver failed: only the cheap bound holds)."""
+    where ``certified`` is false (the solver failed: only the cheap bound holds).
+
+    Raises ``ValueError`` where a bound is not a normal float (module docstring, *Scaling*):
+    an upper bound that overflowed (inf or NaN), or a nonzero one below ``2^-1022``; the
+    problem is then outside the range the certificate supports.
+    """
     lower, upper = np.atleast_1d(lower), np.atleast_1d(upper)
+    check_range(lower, upper)
     tight = upper - lower <= rtol * np.maximum(upper, TINY)
     out = np.where(tight, "exact", "certified").astype(object)
     return np.where(np.atleast_1d(certified), out, "fallback").astype(object)
+
+
+def check_range(lower, upper) -> None:
+    """Refuse bounds outside the normal floating-point range (see :func:`status_of`)."""
+    bad = ~np.isfinite(upper) | ((upper > 0) & (upper < NORMAL_MIN)) | ~np.isfinite(lower)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"tolerances: the certified bound {float(upper[k]):.3g} (at problem {k}) is outside "
+            f"the range of floating-point numbers ({NORMAL_MIN:.3g} to "
+            f"{np.finfo(float).max:.3g}); scale the tolerances or the problem (e.g. express "
+            "them in another unit)")

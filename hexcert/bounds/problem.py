@@ -49,6 +49,13 @@ class BoxQP:
     ValueError
         G not a finite 2-D array, t not finite, negative or of another length, labels of the
         wrong count, a negative or non-finite model error.
+
+    **Supported range.** Any finite ``G`` and non-negative finite ``t``: :func:`hexcert.certify`
+    brings the problem to unit scale by powers of two, column by column (exact), so the
+    certificate holds at every magnitude; a problem whose maximum ``‖Gx‖`` is not a normal
+    float (below about ``2.2e-308`` but not zero, or above ``1.8e308``) is refused with
+    ``ValueError``, and so is one whose columns and half-widths are too far apart to be scaled
+    (a product of magnitudes beyond ``2^±2000``).
     """
 
     G: np.ndarray
