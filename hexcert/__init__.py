@@ -4,7 +4,7 @@ from . import designs
 from .bounds import BoxQP, Certificate, CertifyOptions, certify, presolve
 from .designs import Design, GoughStewart, Guideway
 from .errors import TARGETS, Tolerances, error_problem
-from .exceptions import UnassembledPoseError
+from .exceptions import InputError, InputTypeError, UnassembledPoseError
 from .kinematics import FKResult, IKResult, forward_kinematics, inverse_kinematics, jacobian
 from .poses import PoseCertificates, certify_poses
 from .rotations import euler_zyx, exp_so3, from_tool_axis, log_so3
@@ -16,6 +16,7 @@ __version__ = "0.1.0"
 __all__ = [
     "BoxQP", "Certificate", "CertifyOptions", "Tolerances", "certify", "error_problem", "presolve",
     "Design", "FKResult", "GoughStewart", "Guideway", "TARGETS", "UnassembledPoseError",
+    "InputError", "InputTypeError",
     "IKResult", "designs", "euler_zyx", "exp_so3",
     "forward_kinematics", "from_tool_axis", "inverse_kinematics", "jacobian", "log_so3",
     "PoseCertificates", "Workspace", "WorkspaceOptions", "certify_poses", "certify_workspace",

@@ -12,8 +12,27 @@
     hexcert compare D1 D2 ... [--tolerance T] [--spacing H] [--cone-deg C]
 
 DESIGN is a built-in name (``hexcert designs``) or a TOML file. Exit codes: 0 done, 2 bad input
-(one line on stderr), 1 failure, 130 interrupted (finished chunks are kept; rerun with
-``--resume``).
+(:class:`hexcert.exceptions.InputError` or a usage error: one line on stderr), 1 failure (any
+other exception: ``hexcert: failed: ...``), 130 interrupted (finished chunks are kept; rerun
+with ``--resume``).
+
+Input policy:
+
+- numbers are numbers: ``--spacing``, ``--tolerance`` and the rest are checked as they are
+  parsed (finite, positive where it matters); in design and tolerance files a string or a
+  boolean where a number is expected is an error (``r_base = "50"``, ``all = true``);
+- a tolerance file must set at least one key; a key that is no error source of the design
+  (``slider`` on a Gough-Stewart platform) is ignored with a warning on stderr, and so is a
+  file whose tolerances are all zero;
+- files are read within the limits of :mod:`hexcert.designs.files` (1 MiB, nesting);
+- ``--jobs`` above the number of cores is lowered to it, with a warning;
+- ``--max-poses`` (default :data:`hexcert.workspace.MAX_POSES`) bounds the poses of a
+  workspace, estimated before the grid is evaluated;
+- an existing ``--out`` / ``--report`` / ``-o`` file is overwritten, and stderr says so
+  (``hexcert: warning: overwriting ...``): reruns and ``--resume`` keep working unattended,
+  and nothing is replaced silently.
+
+Messages are one line: values are shortened and control characters escaped.
 """
 
 from __future__ import annotations
@@ -28,58 +47,89 @@ from pathlib import Path
 import numpy as np
 
 from . import designs
-from ._compat import tomllib
+from ._checks import as_array, printable
 from .bounds.core import METHODS
+from .designs.files import read_toml
 from .errors import TARGETS, Tolerances
+from .exceptions import InputError
 from .kinematics import FK_METHODS
 from .rotations import euler_zyx
 from .sources import FIELDS
 from .store import TABLE_SUFFIXES, PartStore, write_table
 from .tables import certify_workspace, compare, summarize
-from .workspace import SPIN_POLICIES, WorkspaceOptions, workspace
+from .workspace import MAX_ORIENTATIONS, MAX_POSES, SPIN_POLICIES, WorkspaceOptions, workspace
 
 TOLERANCE_KEYS = ("all",) + FIELDS
 """Keys of a tolerance file: every field of :class:`hexcert.Tolerances`, and ``all``."""
 
 
-class BadInput(ValueError):
-    """Raised for input a user can fix; reported as one line with exit code 2."""
+BadInput = InputError
+"""Input a user can fix (the name this module used before :class:`InputError`)."""
 
 
-def read_tolerances(path) -> Tolerances:
-    """Tolerances from a TOML file: keys of :class:`Tolerances`, and ``all`` for the rest."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{path}: cannot read the tolerance file ({exc.__class__.__name__})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise BadInput(f"{path}: not a valid TOML file ({exc})") from exc
-    for key in data:
+def warn(message: str) -> None:
+    """One line on stderr, ``hexcert: warning: ...``."""
+    print(f"hexcert: warning: {printable(message)}", file=sys.stderr)
+
+
+def read_tolerances(path, design=None) -> Tolerances:
+    """Tolerances from a TOML file: keys of :class:`Tolerances`, and ``all`` for the rest.
+
+    Raises :class:`InputError` naming the file and the key for an empty file, an unknown key,
+    a value that is not a number or an array of numbers (strings and booleans are not), or not
+    a valid half-width. With ``design`` (one or several), a key that is no error source of it
+    is reported on stderr (it changes nothing).
+    """
+    src = printable(str(path))
+    data = read_toml(path, "tolerance file")
+    if not data:
+        raise InputError(f"{src}: empty tolerance file; expected at least one of "
+                         f"{', '.join(TOLERANCE_KEYS)}")
+    for key, value in data.items():
         if key not in TOLERANCE_KEYS:
-            raise BadInput(f"{path}: unknown key '{key}'; expected one of "
-                           f"{', '.join(TOLERANCE_KEYS)}")
+            raise InputError(f"{src}: unknown key {printable(repr(key))[:60]}; expected one of "
+                             f"{', '.join(TOLERANCE_KEYS)}")
+        try:
+            as_array(value, key)
+            Tolerances.uniform(value) if key == "all" else Tolerances(**{key: value})
+        except (TypeError, ValueError) as exc:
+            message = printable(str(exc))
+            raise InputError(f"{src}: {message if key in message else key + ': ' + message}"
+                             ) from exc
     base = data.get("all", 0.0)
     fields = {k: data.get(k, base) for k in TOLERANCE_KEYS[1:]}
     try:
-        return Tolerances(**fields)
-    except ValueError as exc:
-        raise BadInput(f"{path}: {exc}") from exc
+        tol = Tolerances(**fields)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{src}: {printable(str(exc))}") from exc
+    used = set(TOLERANCE_KEYS[1:])
+    for d in ([] if design is None else design if isinstance(design, list) else [design]):
+        have = {k.field for k in d.source_kinds}
+        used &= have
+        for key in data:
+            if key != "all" and key not in have and np.any(np.asarray(getattr(tol, key)) > 0):
+                warn(f"{src}: {key} is not an error source of this design ({d.name}); ignored")
+    if all(not np.any(np.asarray(getattr(tol, k)) > 0) for k in used):
+        warn(f"{src}: every tolerance of the design's error sources is zero; every bound "
+             "will be 0")
+    return tol
 
 
 def _tolerances(args) -> Tolerances:
     if args.tolerances and args.tolerance is not None:
-        raise BadInput("--tolerance and --tolerances: give one of them")
+        raise InputError("--tolerance and --tolerances: give one of them")
     if args.tolerances:
-        return read_tolerances(args.tolerances)
+        names = getattr(args, "designs", None) or [getattr(args, "design", None)]
+        return read_tolerances(args.tolerances, [designs.load(n) for n in names if n])
     t = 0.01 if args.tolerance is None else args.tolerance
     if not np.isfinite(t) or t < 0:
-        raise BadInput(f"--tolerance: expected a non-negative number, got {t}")
+        raise InputError(f"--tolerance: expected a non-negative number, got {t}")
     return Tolerances.uniform(t)
 
 
 def _check_writable(path: Path, suffixes) -> None:
-    """Fail before computing when the output cannot be written."""
+    """Fail before computing when the output cannot be written; say on stderr when an
+    existing file will be overwritten (the policy of the module docstring)."""
     if path.suffix not in suffixes:
         raise BadInput(f"{path}: expected a file ending in {' or '.join(suffixes)}")
     parent = path.parent if str(path.parent) else Path(".")
@@ -95,10 +145,53 @@ def _check_writable(path: Path, suffixes) -> None:
         raise BadInput(f"{path}: cannot write there ({exc.strerror})") from exc
     if path.exists() and not os.access(path, os.W_OK):
         raise BadInput(f"{path}: cannot write there (the file is read-only)")
+    if path.is_file():
+        warn(f"overwriting the existing file {path}")
 
 
 def _ws_options(args) -> WorkspaceOptions:
-    return WorkspaceOptions(rings=args.rings, azimuths=args.azimuths, spin_policy=args.spin_policy)
+    return WorkspaceOptions(rings=args.rings, azimuths=args.azimuths, spin_policy=args.spin_policy,
+                            max_poses=args.max_poses)
+
+
+def _number(kind: str):
+    """An argparse type: a finite float, ``kind`` one of ``finite``, ``non-negative``,
+    ``positive`` (argparse turns the ``ValueError`` into a one-line usage error, exit 2)."""
+
+    def parse(text: str) -> float:
+        x = float(text)  # a ValueError is argparse's "invalid float value"
+        if not np.isfinite(x) or (kind == "positive" and x <= 0) or (
+                kind == "non-negative" and x < 0):
+            raise argparse.ArgumentTypeError(f"expected a {kind} number, got {printable(text)[:40]}")
+        return x
+
+    parse.__name__ = "float"
+    return parse
+
+
+def _count(lo: int, hi: int | None = None):
+    """An argparse type: an integer in ``[lo, hi]``."""
+
+    def parse(text: str) -> int:
+        n = int(text)  # a ValueError is argparse's "invalid int value"
+        if n < lo or (hi is not None and n > hi):
+            raise argparse.ArgumentTypeError(
+                f"expected an integer from {lo}" + (f" to {hi:,}" if hi is not None else "")
+                + f", got {n}")
+        return n
+
+    parse.__name__ = "int"
+    return parse
+
+
+def _jobs(text: str) -> int:
+    """``--jobs``: a positive integer, lowered to the number of cores with a warning."""
+    n = _count(1)(text)
+    cores = os.cpu_count() or 1
+    if n > cores:
+        warn(f"--jobs {n}: this machine has {cores} cores; using {cores} workers")
+        return cores
+    return n
 
 
 def cmd_designs(args) -> int:
@@ -231,6 +324,7 @@ class _Parser(argparse.ArgumentParser):
     """Usage errors as one line on stderr with exit code 2 (no usage dump)."""
 
     def error(self, message):
+        message = _one_line(Exception(message))
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -246,7 +340,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("ik", help="inverse kinematics of one pose")
     p.add_argument("design")
     p.add_argument("--position", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--euler-deg", type=float, nargs=3, default=[0, 0, 0],
+    p.add_argument("--euler-deg", type=_number("finite"), nargs=3, default=[0, 0, 0],
                    metavar=("Z", "Y", "X"), help="Rz(z) Ry(y) Rx(x), degrees")
     p.set_defaults(func=cmd_ik)
 
@@ -257,20 +351,25 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_fk)
 
     def grid(p):
-        p.add_argument("--spacing", type=float, default=2.0, help="grid spacing (default 2)")
-        p.add_argument("--cone-deg", type=float, default=20.0,
+        p.add_argument("--spacing", type=_number("positive"), default=2.0,
+                       help="grid spacing (default 2)")
+        p.add_argument("--cone-deg", type=_number("finite"), default=20.0,
                        help="orientation cone half-angle, degrees (default 20)")
-        p.add_argument("--rings", type=int, default=2)
-        p.add_argument("--azimuths", type=int, default=8)
+        p.add_argument("--rings", type=_count(0, MAX_ORIENTATIONS), default=2)
+        p.add_argument("--azimuths", type=_count(1, MAX_ORIENTATIONS), default=8)
         p.add_argument("--spin-policy", choices=SPIN_POLICIES, default="zero")
+        p.add_argument("--max-poses", type=_count(1), default=MAX_POSES,
+                       help="refuse a workspace estimated to have more poses (points × "
+                       f"orientations) than this (default {MAX_POSES:,})")
 
     def run(p):
-        p.add_argument("--tolerance", type=float, default=None,
+        p.add_argument("--tolerance", type=_number("non-negative"), default=None,
                        help="every error source within ±T (default 0.01)")
         p.add_argument("--tolerances", help="a TOML file of tolerances")
         p.add_argument("--target", choices=list(TARGETS), default="position")
         p.add_argument("--method", choices=list(METHODS), default="auto")
-        p.add_argument("--jobs", type=int, default=1, help="worker processes")
+        p.add_argument("--jobs", type=_jobs, default=1,
+                       help="worker processes (at most the number of cores)")
 
     p = sub.add_parser("workspace", help="workspace volume over an orientation cone")
     p.add_argument("design")
@@ -315,12 +414,24 @@ def main(argv=None) -> int:
         print("hexcert: interrupted; finished chunks are kept, rerun with --resume",
               file=sys.stderr)
         return 130
-    except ValueError as exc:
-        print(f"hexcert: error: {exc}", file=sys.stderr)
+    except InputError as exc:
+        print(f"hexcert: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except Exception as exc:  # a failure, not bad input
-        print(f"hexcert: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"hexcert: failed: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
         return 1
+
+
+MESSAGE_CHARS = 400
+"""Longest message printed (a longer one is cut, saying how long it was)."""
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` as one printable line of at most :data:`MESSAGE_CHARS`."""
+    text = printable(str(exc))
+    if len(text) > MESSAGE_CHARS:
+        text = f"{text[:MESSAGE_CHARS]}... ({len(text):,} characters)"
+    return text
 
 
 if __name__ == "__main__":

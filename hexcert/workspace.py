@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._checks import as_scalar, check_option
+from .exceptions import InputError
 from .flags import BELOW_BASE, COLLISION, REASONS, SINGULAR
 from .geometry import jacobian_rows, struts
 from .kinematics import joint_cone_flags
@@ -45,6 +46,19 @@ SPIN_POLICIES = ("zero", "first-feasible")
 """Spin 0 only (the paper), or the first of ``spins_deg`` that works."""
 #: Largest coarse grid evaluated at once when looking for the workspace.
 COARSE_MAX_POINTS = 2_000_000
+MAX_REACH = 1e100
+"""Largest reach of a design whose workspace is searched (lengths beyond it overflow the
+grid's arithmetic long before they mean anything)."""
+MAX_POSES = 5_000_000
+"""Default of ``WorkspaceOptions.max_poses``: most poses (points × orientations) a workspace
+may have. A map holds every pose at once (position, rotation, indices, angles: about
+:data:`POSE_BYTES` each with its table row), so 5 million poses take about 3 GiB."""
+POSE_BYTES = 600
+"""Memory per pose of a certified map, for the estimate in messages (p and R 96 bytes, the
+indices and angles 40, the table's 18 columns and their copies the rest)."""
+MAX_ORIENTATIONS = 1_000
+"""Default of ``WorkspaceOptions.max_orientations``: ``1 + rings × azimuths`` at most (the
+grid search holds a float per grid point and orientation)."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +78,11 @@ class WorkspaceOptions:
     slab_points: int = 400_000
     coarse_cells: int = 48
     keep_removed: bool = False
+    max_poses: int = MAX_POSES
+    """Refuse (``ValueError`` naming the spacing) a workspace whose poses, estimated from the
+    coarse pass before the requested grid is evaluated, exceed this."""
+    max_orientations: int = MAX_ORIENTATIONS
+    """Most orientations (``1 + rings × azimuths``) accepted."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,11 +195,27 @@ def pose_flags(design, points: np.ndarray, R: np.ndarray, opts: WorkspaceOptions
     return flags
 
 
+def _count(value, name: str, lo: int) -> int:
+    """An integer option ``≥ lo`` (``bool`` is not one)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
+    if value < lo:
+        raise InputError(f"{name}: expected an integer of at least {lo}, got {value}")
+    return int(value)
+
+
 def _check_options(spacing, cone_deg, opts: WorkspaceOptions):
     h = as_scalar(spacing, "spacing", positive=True)
     cone = as_scalar(cone_deg, "cone_deg", nonnegative=True)
     if cone >= 90:
-        raise ValueError(f"cone_deg: expected an angle below 90 degrees, got {cone}")
+        raise InputError(f"cone_deg: expected an angle below 90 degrees, got {cone}")
+    rings, az = _count(opts.rings, "rings", 0), _count(opts.azimuths, "azimuths", 1)
+    limit = _count(opts.max_orientations, "max_orientations", 1)
+    _count(opts.max_poses, "max_poses", 1)
+    _count(opts.max_points, "max_points", 1)
+    if 1 + rings * az > limit:
+        raise InputError(f"rings, azimuths: {rings} × {az} gives {1 + rings * az:,} "
+                         f"orientations, more than max_orientations = {limit:,}")
     check_option(opts.spin_policy, "spin_policy", SPIN_POLICIES)
     if opts.strut_diameter is not None:
         as_scalar(opts.strut_diameter, "strut_diameter", positive=True)
@@ -226,7 +261,21 @@ def _evaluate(design, pts, orients, spins, opts):
     return keep, used, first_fail, fail_flags
 
 
+GRID_MAX_POINTS = 2.0**40
+"""Grids of more points are refused before any array is made (the finer limits,
+``max_points`` and ``max_poses``, are checked by the callers)."""
+
+
 def _grid(lo, hi, h):
+    """The grid axes over the box ``[lo, hi]`` at spacing ``h`` (``InputError`` for a grid
+    that cannot be made: too many points, or a box that is not finite)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        counts = np.ceil(np.asarray(hi) / h) - np.floor(np.asarray(lo) / h) + 1
+        total = float(np.prod(counts))
+    if not np.isfinite(total) or total > GRID_MAX_POINTS:
+        raise InputError(f"spacing: a grid at spacing {h:g} over the box {np.min(lo):.3g} to "
+                         f"{np.max(hi):.3g} would have {total:.3g} points; use a larger spacing "
+                         "(or check the design's lengths)")
     axes = [np.arange(np.floor(lo[i] / h), np.ceil(hi[i] / h) + 1) * h for i in range(3)]
     return axes
 
@@ -307,6 +356,10 @@ class _Search:
         has no reachable point."""
         h, opts = self.h, self.opts
         reach = self.design.reach()
+        if not (np.isfinite(reach) and 0 < reach <= MAX_REACH):
+            raise InputError(f"design {self.design.name!r}: its reach {reach:.3g} is outside the "
+                             f"supported range of lengths (up to {MAX_REACH:g}); check its "
+                             "lengths (l_max, radii)")
         ball = (np.full(3, -reach), np.full(3, reach))
         cells = opts.coarse_cells
         while True:
@@ -315,7 +368,7 @@ class _Search:
                 ax = _grid(*ball, h)
                 n = int(np.prod([a.size for a in ax]))
                 if n > opts.max_points:
-                    raise ValueError(f"spacing: no reachable point found on coarse grids; the "
+                    raise InputError(f"spacing: no reachable point found on coarse grids; the "
                                      f"grid of spacing {h:g} over the reach of the design needs "
                                      f"{n:,} points, more than max_points = {opts.max_points:,}")
                 found = self.fine(ax)[0]
@@ -328,8 +381,22 @@ class _Search:
                                        opts)
             if ckeep.any():
                 found = cpts[ckeep]
+                ratio = coarse / h
+                self.check_poses(found.shape[0] * ratio**3 if ratio < 1e100 else np.inf)
                 return found.min(axis=0) - coarse, found.max(axis=0) + coarse, coarse
             cells *= 2
+
+    def check_poses(self, points: float) -> None:
+        """Refuse before the fine pass when about ``points`` workspace points (from the coarse
+        pass: its reachable points times the cell ratio) give more than ``max_poses`` poses."""
+        poses = points * self.orients.shape[0]
+        if poses > self.opts.max_poses:
+            gib = poses * POSE_BYTES / 2**30
+            raise InputError(
+                f"spacing: at spacing {self.h:g} the workspace has about {poses:,.0f} poses "
+                f"({points:,.0f} points × {self.orients.shape[0]} orientations, about "
+                f"{gib:,.1f} GiB), more than max_poses = {self.opts.max_poses:,}; use a larger "
+                "spacing (--spacing) or raise the limit (--max-poses)")
 
     def grow(self, lo, hi, coarse) -> Workspace:
         """The requested grid over the box, grown until no reachable point lies on its boundary
@@ -339,7 +406,7 @@ class _Search:
             ax = _grid(lo, hi, h)
             n = int(np.prod([a.size for a in ax]))
             if n > opts.max_points:
-                raise ValueError(f"spacing: a grid at spacing {h} needs {n:,} points, more than "
+                raise InputError(f"spacing: a grid at spacing {h} needs {n:,} points, more than "
                                  f"max_points = {opts.max_points:,}; use a larger spacing")
             result = self.fine(ax)
             pts = result[0]

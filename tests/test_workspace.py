@@ -171,6 +171,8 @@ def test_bad_workspace_input(kwargs, match):
 
 def test_grid_too_large_says_how_many_points():
     with pytest.raises(ValueError, match=r"needs [\d,]+ points"):
+        workspace(hc.designs.load("jelenkovic2004-table1"), 0.05, 10.0, max_poses=10**12)
+    with pytest.raises(ValueError, match=r"about [\d,]+ poses .* GiB"):
         workspace(hc.designs.load("jelenkovic2004-table1"), 0.05, 10.0)
 
 

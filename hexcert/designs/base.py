@@ -27,7 +27,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .._checks import as_array, check_option
+from .._checks import as_array, as_scalar, check_option
 from ..geometry import coincident_groups, struts
 from ..sources import ErrorSource, SourceKind, build_sources
 
@@ -124,8 +124,8 @@ class Design(abc.ABC):
         object.__setattr__(self, "platform_joints", joints_array(self.platform_joints,
                                                                  "platform_joints"))
         if self.joint_cone_deg is not None:
-            g = float(self.joint_cone_deg)
-            if not (np.isfinite(g) and 0 < g <= 180):
+            g = as_scalar(self.joint_cone_deg, "joint_cone_deg")
+            if not 0 < g <= 180:
                 raise ValueError(
                     f"joint_cone_deg: expected an angle in (0, 180] degrees or None, got {g}")
             object.__setattr__(self, "joint_cone_deg", g)
