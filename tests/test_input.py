@@ -264,3 +264,8 @@ def test_random_bad_files_exit_2_with_one_line(capsys, tmp_path, case):
     code, out, err = run(capsys, *argv)
     line = one_error_line(code, err, field)
     assert str(f) in line or "input.toml" in line
+
+
+def test_tolerance_beyond_the_float_range_exits_2(capsys, tmp_path):
+    code, _, err = run(capsys, *certify_args(tmp_path), "--tolerance", "1e308")
+    one_error_line(code, err, "outside the range")

@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._checks import check_option
+from ..exceptions import InputError
 from . import exact
 from .corners import CornerSearchOptions, corner_search, corner_search_batch
 from .presolve import PresolveOptions
@@ -375,11 +376,13 @@ def status_of(lower, upper, certified, rtol: float) -> NDArray[np.object_]:
 
 
 def check_range(lower, upper) -> None:
-    """Refuse bounds outside the normal floating-point range (see :func:`status_of`)."""
+    """Refuse bounds outside the normal floating-point range (see :func:`status_of`) with an
+    :class:`~hexcert.exceptions.InputError` (a ``ValueError``: the input's magnitude is out of
+    range; the command line exits with code 2)."""
     bad = ~np.isfinite(upper) | ((upper > 0) & (upper < NORMAL_MIN)) | ~np.isfinite(lower)
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        raise ValueError(
+        raise InputError(
             f"tolerances: the certified bound {float(upper[k]):.3g} (at problem {k}) is outside "
             f"the range of floating-point numbers ({NORMAL_MIN:.3g} to "
             f"{np.finfo(float).max:.3g}); scale the tolerances or the problem (e.g. express "
