@@ -55,7 +55,7 @@ from .exceptions import InputError
 from .kinematics import FK_METHODS
 from .rotations import euler_zyx
 from .sources import FIELDS
-from .store import TABLE_SUFFIXES, PartStore, write_table
+from .store import TABLE_SUFFIXES, PartStore, run_lock, table_meta, write_table
 from .tables import certify_workspace, compare, summarize
 from .workspace import MAX_ORIENTATIONS, MAX_POSES, SPIN_POLICIES, WorkspaceOptions, workspace
 
@@ -252,18 +252,21 @@ def cmd_certify(args) -> int:
                            "'hexcert[report]'); or write a .csv") from exc
     parts = out.with_name(out.name + ".parts")
     timings: dict = {}
-    table = certify_workspace(d, tol, args.spacing, args.cone_deg, args.target, args.method,
-                              _ws_options(args), jobs=args.jobs, scheduler=args.scheduler,
-                              parts=parts, resume=args.resume, quiet=args.quiet,
-                              timings=timings)
-    t0 = time.perf_counter()
-    write_table(table, out)
-    meta = dict(table.attrs["config"], volume=table.attrs["volume"], timings=timings)
-    tmp = out.with_name(out.name + ".json.tmp")
-    tmp.write_text(json.dumps(meta, indent=1, default=float))
-    os.replace(tmp, out.with_name(out.name + ".json"))
-    timings["io"] += time.perf_counter() - t0
-    PartStore.remove_folder(parts)
+    with run_lock(parts):  # one run per output, from its chunks to its table
+        table = certify_workspace(d, tol, args.spacing, args.cone_deg, args.target,
+                                  args.method, _ws_options(args), jobs=args.jobs,
+                                  scheduler=args.scheduler, parts=parts, resume=args.resume,
+                                  quiet=args.quiet, timings=timings)
+        t0 = time.perf_counter()
+        write_table(table, out, meta=table_meta(table))  # the configuration inside the table
+        # timings for the performance study; hexcert itself reads the table's own metadata
+        meta = dict(table.attrs["config"], volume=table.attrs["volume"],
+                    run_id=table_meta(table)["run_id"], timings=timings)
+        tmp = out.with_name(out.name + ".json.tmp")
+        tmp.write_text(json.dumps(meta, indent=1, default=float))
+        os.replace(tmp, out.with_name(out.name + ".json"))
+        timings["io"] += time.perf_counter() - t0
+        PartStore.remove_folder(parts)
     if not args.quiet:
         print(f"{d.name}: volume {timings['volume']:g}, {timings['points']} points, "
               f"{timings['poses']} poses; {args.target} error for tolerances "

@@ -14,7 +14,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -190,13 +189,15 @@ padding:1em;border-left:4px solid #c9c36a}"""
 
 
 def write_report(result_path, out_path) -> None:
-    """Write the HTML report of the result table at ``result_path`` (and its ``.json``)."""
+    """Write the HTML report of the result table at ``result_path``; the run's configuration
+    comes from the table file itself (:func:`hexcert.store.read_table`, which also verifies its
+    rows), never from a file beside it."""
     result_path = Path(result_path)
-    meta_path = result_path.with_name(result_path.name + ".json")
-    if not meta_path.exists():
-        raise ValueError(f"{result_path}: its configuration file {meta_path.name} is missing")
-    meta = json.loads(meta_path.read_text())
     table = read_table(result_path)
+    if "config" not in table.attrs or "volume" not in table.attrs:
+        raise ValueError(f"{result_path}: carries no run configuration (not a table written "
+                         "by hexcert certify)")
+    meta = dict(table.attrs["config"], volume=table.attrs["volume"])
     if not len(table):
         raise ValueError(f"{result_path}: the table is empty (empty workspace)")
     design = designs.from_dict(tomllib.loads(meta["design_toml"]), meta["design"])

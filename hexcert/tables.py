@@ -128,9 +128,13 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     scheduler : str or distributed.Client, optional
         A Dask ``distributed`` scheduler, for runs beyond one machine.
     parts : path, optional
-        A folder for finished chunks (:class:`hexcert.store.PartStore`).
+        A folder for finished chunks (:class:`hexcert.store.PartStore`), which hexcert owns:
+        created by it, locked against other runs while this one works, refused if it is a
+        symbolic link or holds files hexcert did not write.
     resume : bool
-        Keep the chunks already in ``parts`` (the folder's configuration must match).
+        Keep the chunks already in ``parts`` that belong to this run identity and verify (a
+        chunk that does not is named on stderr and recomputed); another configuration's
+        folder is refused.
     quiet : bool
         No progress line on stderr.
     timings : dict, optional
@@ -148,8 +152,9 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     TypeError
         ``tolerances`` is not a :class:`Tolerances`, or an option is not a string.
     ValueError
-        A misspelt option, ``jobs`` not a positive integer, a bad grid, or ``resume`` with
-        chunks of another configuration.
+        A misspelt option, ``jobs`` not a positive integer, a bad grid, ``resume`` with
+        chunks of another configuration, ``parts`` in use by another run, or a ``parts``
+        that is not hexcert's own.
     """
     check_instance(tolerances, "tolerances", Tolerances)
     check_option(target, "target", TARGETS)
@@ -161,13 +166,17 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts)
     store = PartStore(parts, config, resume) if parts is not None else None
 
-    t0 = time.perf_counter()
-    ws = workspace(design, spacing, cone_deg, ws_opts)
-    poses = _Poses.of(ws)
-    timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
-                   points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
-    frames = _certify_chunks(design, tolerances, target, method, poses, store, jobs, scheduler,
-                             quiet, timings)
+    try:
+        t0 = time.perf_counter()
+        ws = workspace(design, spacing, cone_deg, ws_opts)
+        poses = _Poses.of(ws)
+        timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
+                       points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
+        frames = _certify_chunks(design, tolerances, target, method, poses, store, jobs,
+                                 scheduler, quiet, timings)
+    finally:
+        if store is not None:
+            store.close()  # the output's lock; the chunks stay
     t2 = time.perf_counter()
     table = pd.concat(frames, ignore_index=True) if frames else _empty_table()
     timings["io"] += time.perf_counter() - t2
@@ -180,7 +189,7 @@ def _certify_chunks(design, tolerances, target, method, poses: _Poses, store, jo
                     quiet, timings) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store)."""
     bounds = poses.chunks()
-    todo = [k for k in range(len(bounds)) if store is None or not store.has(k)]
+    todo = [k for k, (a, b) in enumerate(bounds) if store is None or not store.has(k, b - a)]
     progress = Progress(len(bounds), "certify", quiet)
     progress.update(len(bounds) - len(todo))
     results: dict[int, pd.DataFrame] = {}

@@ -5,6 +5,7 @@ import pytest
 
 from hexcert import tables
 from hexcert.cli import main
+from hexcert.store import read_table
 
 
 def run(capsys, *argv):
@@ -37,7 +38,7 @@ def test_certify_writes_table_summary_and_report(capsys, tmp_path):
                          str(tmp_path / "r.html"), "--quiet")
     assert code == 0, err
     assert "avg" in out and "upper" in out and "exact" in out
-    t = pd.read_csv(out_file)
+    t = read_table(out_file)
     assert len(t) > 0 and set(tables.COLUMNS) <= set(t.columns)
     meta = json.loads((tmp_path / "r.csv.json").read_text())
     assert meta["spacing"] == 6.0 and meta["design"] == "jelenkovic2004-table1"
@@ -133,7 +134,7 @@ def test_interrupt_exits_130_and_keeps_chunks(capsys, tmp_path, monkeypatch):
     calls["off"] = True
     code, out, err = run(capsys, *argv, "--resume")
     assert code == 0, err
-    assert len(pd.read_csv(out_file)) > 0
+    assert len(read_table(out_file)) > 0
 
 
 def test_compare_command(capsys):
@@ -153,7 +154,7 @@ def test_certify_on_a_dask_scheduler(capsys, tmp_path):
     local = tmp_path / "l.csv"
     assert main(["certify", "jelenkovic2004-table1", "--spacing", "8", "--quiet",
                  "--out", str(local)]) == 0
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "d.csv"), pd.read_csv(local))
+    pd.testing.assert_frame_equal(read_table(tmp_path / "d.csv"), read_table(local))
 
 
 def test_readme_python_example_runs():
