@@ -150,12 +150,12 @@ def table_meta(table: pd.DataFrame) -> dict:
     return meta
 
 
-def write_table(df: pd.DataFrame, path, meta: dict | None = None) -> None:
+def write_table(df: pd.DataFrame, path, meta: dict | None = None) -> dict | None:
     """Write ``df`` atomically (a temporary file, then a rename) as Parquet or CSV.
 
     With ``meta`` (JSON values), the file carries them, the row count and :func:`rows_sha256`
     (Parquet key-value metadata, or a CSV header block of ``# key: value`` lines), and
-    :func:`read_table` verifies them. Without it, a plain file.
+    :func:`read_table` verifies them; returns those entries. Without it, a plain file.
     """
     path = Path(path)
     if path.suffix not in TABLE_SUFFIXES:
@@ -182,6 +182,7 @@ def write_table(df: pd.DataFrame, path, meta: dict | None = None) -> None:
                     f.write(f"# {k}: {canonical_json(v)}\n")
             df.to_csv(f, index=False)
     os.replace(tmp, path)
+    return entries
 
 
 def _read_parquet(path: Path) -> tuple[pd.DataFrame, dict | None]:
@@ -432,7 +433,7 @@ class PartStore:
         self._verified: dict[int, pd.DataFrame] = {}
         if self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
             _check_own_folder(self.folder)
-        self._lock = run_lock(self.folder, self.run_id)
+        self._lock: contextlib.AbstractContextManager | None = run_lock(self.folder, self.run_id)
         self._lock.__enter__()
         try:
             self._open(resume)
@@ -533,8 +534,9 @@ class PartStore:
     def put(self, k: int, df: pd.DataFrame) -> None:
         """Keep chunk ``k`` (atomically), and record it in the manifest."""
         path = self._path(k)
-        write_table(df, path, {"run_id": self.run_id, "chunk": k})
-        self._records[f"{k:06d}"] = {"rows": len(df), "rows_sha256": rows_sha256(df),
+        entries = write_table(df, path, {"run_id": self.run_id, "chunk": k})
+        assert entries is not None
+        self._records[f"{k:06d}"] = {"rows": len(df), "rows_sha256": entries["rows_sha256"],
                                      "file_sha256": file_sha256(path), "file": path.name}
         self._write_manifest()
 

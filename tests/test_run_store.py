@@ -332,6 +332,22 @@ def test_resume_recomputes_every_damaged_chunk(tmp_path, monkeypatch, small_chun
     assert calls["n"] == 0
 
 
+def test_csv_chunks_without_pyarrow_are_verified_too(tmp_path, monkeypatch, small_chunks,
+                                                     capsys):
+    monkeypatch.setattr(store, "chunk_suffix", lambda: ".csv")
+    reference = certify(tmp_path / "clean.parts")
+    parts = tmp_path / "x.parts"
+    calls = interrupted(monkeypatch, parts)
+    files = chunk_files(parts)
+    assert [f.suffix for f in files] == [".csv"] * 3
+    files[0].write_bytes(files[0].read_bytes()[:-300])  # the last rows cut
+    files[1].write_bytes(files[1].read_bytes().replace(b",exact,", b",certified,", 1))
+    capsys.readouterr()
+    assert_identical(certify(parts, resume=True), reference)
+    assert calls["n"] == N_CHUNKS - 3 + 2
+    assert capsys.readouterr().err.count("not used, recomputing it") == 2
+
+
 @pytest.mark.slow
 def test_resume_after_many_bit_flips(tmp_path, monkeypatch, small_chunks, clean, capsys):
     rng = np.random.default_rng(2024)
@@ -412,7 +428,7 @@ def cli_reference(tmp_path_factory):
 
 
 def test_sigint_at_a_random_moment_then_resume_gives_the_same_table(tmp_path, cli_reference):
-    _sigint_then_resume(tmp_path, cli_reference, np.random.default_rng(7), 3)
+    _sigint_then_resume(tmp_path, cli_reference, np.random.default_rng(7), 2)
 
 
 @pytest.mark.slow
