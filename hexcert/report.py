@@ -25,6 +25,7 @@ from . import designs
 from ._compat import tomllib
 from .bounds.certify import certify
 from .errors import TARGETS, Tolerances, error_problem
+from .exceptions import InputError
 from .rotations import tilt_azimuth
 from .store import read_table
 from .tables import per_point, summarize
@@ -195,11 +196,11 @@ def write_report(result_path, out_path) -> None:
     result_path = Path(result_path)
     table = read_table(result_path)
     if "config" not in table.attrs or "volume" not in table.attrs:
-        raise ValueError(f"{result_path}: carries no run configuration (not a table written "
+        raise InputError(f"{result_path}: carries no run configuration (not a table written "
                          "by hexcert certify)")
     meta = dict(table.attrs["config"], volume=table.attrs["volume"])
     if not len(table):
-        raise ValueError(f"{result_path}: the table is empty (empty workspace)")
+        raise InputError(f"{result_path}: the table is empty (empty workspace)")
     design = designs.from_dict(tomllib.loads(meta["design_toml"]), meta["design"])
     tol = Tolerances(**{k: np.array(v) for k, v in meta["tolerances"].items()})
     ctx = ReportContext(meta, table, per_point(table), design, tol)

@@ -43,6 +43,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .exceptions import InputError
+
 TABLE_SUFFIXES = (".parquet", ".csv")
 """File endings a result table may have."""
 TABLE_FORMAT = "hexcert-table/1"
@@ -159,7 +161,7 @@ def write_table(df: pd.DataFrame, path, meta: dict | None = None) -> dict | None
     """
     path = Path(path)
     if path.suffix not in TABLE_SUFFIXES:
-        raise ValueError(f"{path}: expected a .parquet or .csv file")
+        raise InputError(f"{path}: expected a .parquet or .csv file")
     tmp = path.with_name(path.name + ".tmp")
     entries = None
     if meta is not None:
@@ -203,7 +205,7 @@ def _read_csv(path: Path) -> tuple[pd.DataFrame, dict | None]:
     while n < len(lines) and lines[n].startswith("# "):
         key, sep, value = lines[n][2:].partition(": ")
         if not sep:
-            raise ValueError(f"line {n + 1} of the header block is not '# key: value'")
+            raise InputError(f"line {n + 1} of the header block is not '# key: value'")
         entries[key] = json.loads(value)
         n += 1
     exact = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
@@ -215,25 +217,25 @@ def _read_csv(path: Path) -> tuple[pd.DataFrame, dict | None]:
 def _read(path: Path) -> tuple[pd.DataFrame, dict | None]:
     """The rows and hexcert's metadata of a table file, checked against each other."""
     if path.suffix not in TABLE_SUFFIXES:
-        raise ValueError(f"{path}: expected a .parquet or .csv file")
+        raise InputError(f"{path}: expected a .parquet or .csv file")
     try:
         df, entries = _read_parquet(path) if path.suffix == ".parquet" else _read_csv(path)
     except FileNotFoundError:
-        raise ValueError(f"{path}: no such result file") from None
+        raise InputError(f"{path}: no such result file") from None
     except Exception as exc:  # any damage: pyarrow, pandas and json each raise their own
-        raise ValueError(f"{path}: cannot read the table, the file is damaged or truncated "
+        raise InputError(f"{path}: cannot read the table, the file is damaged or truncated "
                          f"({_one_line(exc)})") from exc
     if entries is None:
         return df, None
     if entries.get("format") != TABLE_FORMAT or "rows" not in entries \
             or "rows_sha256" not in entries:
-        raise ValueError(f"{path}: its hexcert metadata is incomplete (format, rows and "
+        raise InputError(f"{path}: its hexcert metadata is incomplete (format, rows and "
                          "rows_sha256 expected); the file is damaged or was not written by hexcert")
     if len(df) != entries["rows"]:
-        raise ValueError(f"{path}: holds {len(df)} rows, but {entries['rows']} were written "
+        raise InputError(f"{path}: holds {len(df)} rows, but {entries['rows']} were written "
                          "(a truncated or edited file)")
     if rows_sha256(df) != entries["rows_sha256"]:
-        raise ValueError(f"{path}: its rows differ from those written (row checksum mismatch; "
+        raise InputError(f"{path}: its rows differ from those written (row checksum mismatch; "
                          "an edited or damaged file)")
     return df, entries
 
@@ -253,13 +255,13 @@ def read_table(path) -> pd.DataFrame:
     path = Path(path)
     df, entries = _read(path)
     if entries is None:
-        raise ValueError(f"{path}: carries no hexcert metadata (row count, checksum, "
+        raise InputError(f"{path}: carries no hexcert metadata (row count, checksum, "
                          "configuration); not a result table written by this hexcert")
     for key in ("config", "run_id", "volume"):
         if key in entries:
             df.attrs[key] = entries[key]
     if "config" in entries and entries.get("run_id") != run_id(entries["config"]):
-        raise ValueError(f"{path}: its configuration does not match its run identity "
+        raise InputError(f"{path}: its configuration does not match its run identity "
                          "(an edited file)")
     return df
 
@@ -301,7 +303,7 @@ def _read_lock(path: Path) -> dict | None:
         except json.JSONDecodeError:
             pass
         if time.monotonic() > deadline:
-            raise ValueError(f"{path}: exists but is not a hexcert lock file; it is left "
+            raise InputError(f"{path}: exists but is not a hexcert lock file; it is left "
                              "alone: remove it yourself if it is not needed, or choose "
                              "another output")
         time.sleep(0.05)
@@ -346,7 +348,7 @@ def run_lock(parts, rid: str | None = None) -> Iterator[None]:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
             if path.is_symlink() or not path.is_file():
-                raise ValueError(f"{path}: exists and is not a hexcert lock file; it is left "
+                raise InputError(f"{path}: exists and is not a hexcert lock file; it is left "
                                  "alone") from None
             other = _read_lock(path)
             if other is None:
@@ -360,14 +362,14 @@ def run_lock(parts, rid: str | None = None) -> Iterator[None]:
                     with contextlib.suppress(FileNotFoundError):
                         path.unlink()
                 continue
-            raise ValueError(f"{parts}: another hexcert run is using this output "
+            raise InputError(f"{parts}: another hexcert run is using this output "
                              f"({_describe_lock(other)}); wait for it to finish or choose "
                              "another output") from None
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(json.dumps(info))
         break
     else:
-        raise ValueError(f"{path}: could not take the lock (other runs keep taking it)")
+        raise InputError(f"{path}: could not take the lock (other runs keep taking it)")
     _HELD[key] = token
     try:
         yield
@@ -384,11 +386,11 @@ def run_lock(parts, rid: str | None = None) -> Iterator[None]:
 def _check_own_folder(folder: Path) -> list[str]:
     """The entries of ``folder``, if it is the store's own; else ``ValueError`` naming it."""
     if folder.is_symlink():
-        raise ValueError(f"{folder}: is a symbolic link; hexcert keeps a run's chunks only in a "
+        raise InputError(f"{folder}: is a symbolic link; hexcert keeps a run's chunks only in a "
                          "folder it creates, and leaves this one alone (remove it or choose "
                          "another output)")
     if not folder.is_dir():
-        raise ValueError(f"{folder}: exists and is not a folder; hexcert leaves it alone "
+        raise InputError(f"{folder}: exists and is not a folder; hexcert leaves it alone "
                          "(remove it or choose another output)")
     names = sorted(os.listdir(folder))
     if not names:
@@ -396,12 +398,12 @@ def _check_own_folder(folder: Path) -> list[str]:
     foreign = [n for n in names if not _OWN_NAMES.match(n)
                or not (folder / n).is_file() or (folder / n).is_symlink()]
     if MARKER not in names:
-        raise ValueError(f"{folder}: is not a hexcert run store (no {MARKER} marker) and is not "
+        raise InputError(f"{folder}: is not a hexcert run store (no {MARKER} marker) and is not "
                          f"empty ({', '.join(names[:3])}{', ...' if len(names) > 3 else ''}); "
                          "hexcert deletes nothing it did not write: move it away or choose "
                          "another output")
     if foreign:
-        raise ValueError(f"{folder}: holds files that are not hexcert's "
+        raise InputError(f"{folder}: holds files that are not hexcert's "
                          f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}); "
                          "hexcert deletes nothing it did not write: move them away or choose "
                          "another output")
@@ -453,7 +455,7 @@ class PartStore:
                 prev = old.get("config", {})
                 diff = sorted(k for k in set(prev) | set(self.config)
                               if prev.get(k) != self.config.get(k))
-                raise ValueError(f"resume: the finished chunks in {self.folder} were computed "
+                raise InputError(f"resume: the finished chunks in {self.folder} were computed "
                                  f"with a different {', '.join(diff) or 'run identity'}; rerun "
                                  "without --resume or with the same settings")
             old = None
@@ -477,10 +479,10 @@ class PartStore:
             if not isinstance(m, dict) or m.get("format") != STORE_FORMAT \
                     or not isinstance(m.get("run_id"), str) \
                     or not isinstance(m.get("chunks", {}), dict):
-                raise ValueError("not a manifest of this hexcert version")
+                raise InputError("not a manifest of this hexcert version")
         except (ValueError, UnicodeDecodeError) as exc:
             if resume:
-                raise ValueError(f"{self.manifest_path}: the run store's manifest is corrupt "
+                raise InputError(f"{self.manifest_path}: the run store's manifest is corrupt "
                                  f"({_one_line(exc)}); rerun without --resume to start "
                                  "afresh") from exc
             _warn(f"{self.manifest_path}: corrupt ({_one_line(exc)}); starting afresh")
@@ -500,19 +502,19 @@ class PartStore:
         path = self._path(k)
         rec = self._records.get(f"{k:06d}")
         if rec is not None and file_sha256(path) != rec.get("file_sha256"):
-            raise ValueError("its bytes differ from those written (file checksum)")
+            raise InputError("its bytes differ from those written (file checksum)")
         df, meta = _read(path)
         if meta is None:
-            raise ValueError("it carries no hexcert metadata")
+            raise InputError("it carries no hexcert metadata")
         if meta.get("run_id") != self.run_id:
-            raise ValueError("it belongs to another run")
+            raise InputError("it belongs to another run")
         if meta.get("chunk") != k:
-            raise ValueError(f"it holds chunk {meta.get('chunk')}, not chunk {k}")
+            raise InputError(f"it holds chunk {meta.get('chunk')}, not chunk {k}")
         if rows is not None and len(df) != rows:
-            raise ValueError(f"it holds {len(df)} rows, {rows} expected")
+            raise InputError(f"it holds {len(df)} rows, {rows} expected")
         if rec is not None and (rec.get("rows") != len(df)
                                 or rec.get("rows_sha256") != meta.get("rows_sha256")):
-            raise ValueError("it does not match the manifest")
+            raise InputError("it does not match the manifest")
         return df
 
     def has(self, k: int, rows: int | None = None) -> bool:
@@ -548,7 +550,7 @@ class PartStore:
             return self._load(k, None)
         except ValueError as exc:
             path = self._path(k)
-            raise ValueError(f"{path}: the chunk changed during the run: "
+            raise InputError(f"{path}: the chunk changed during the run: "
                              f"{str(exc).removeprefix(f'{path}: ')}") from exc
 
     def close(self) -> None:

@@ -25,6 +25,7 @@ import pandas as pd
 from ._checks import check_instance, check_option
 from .bounds.core import METHODS
 from .errors import TARGETS, Tolerances
+from .exceptions import InputError
 from .poses import certify_poses
 from .runs import Progress, run_chunks
 from .store import PartStore, read_table, write_table
@@ -160,7 +161,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     check_option(target, "target", TARGETS)
     check_option(method, "method", METHODS)
     if int(jobs) != jobs or jobs < 1:
-        raise ValueError(f"jobs: expected a positive integer, got {jobs}")
+        raise InputError(f"jobs: expected a positive integer, got {jobs}")
     ws_opts = workspace_options or WorkspaceOptions()
     timings = {} if timings is None else timings
     config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts)
