@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from functools import cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -179,16 +180,41 @@ def source_widths(design: Design, tolerances: Tolerances) -> FloatArray:
 def loop_matrix(design: Design, w: FloatArray, R: FloatArray) -> FloatArray:
     """``K`` of ``J δΠ = K x`` for strut directions ``w`` ``(N, 6, 3)``, shape ``(N, 6, n)``:
     column j holds source j's coefficient (its kind's column rule) on the struts it acts on."""
-    wh = in_platform_frame(R, w)
-    sources = design.error_sources
-    coef = {rule.name: rule.coefficient(design, w, wh)
-            for rule in {s.kind.rule for s in sources}}
-    K = np.zeros((w.shape[0], 6, len(sources)))
+    return _loop_matrix(design, w, in_platform_frame(R, w))[0]
+
+
+@cache
+def _loop_layout(sources: tuple) -> tuple[tuple, NDArray[np.int_], NDArray[np.int_]]:
+    """Where each coefficient goes in ``K``: the column rules in order, and for every nonzero
+    entry its flat index in ``K[n]`` (``6 × n``) and in the stacked coefficients ``(6, Q)``
+    (each rule's ``(6,)`` or ``(6, 3)`` block side by side)."""
+    rules = tuple(dict.fromkeys(s.kind.rule for s in sources))
+    offset, q = {}, 0
+    for rule in rules:
+        offset[rule.name] = q
+        q += 3 if rule.per_coordinate else 1
+    n = len(sources)
+    k_idx, c_idx = [], []
     for col, s in enumerate(sources):
-        c = coef[s.kind.rule.name]
+        c = offset[s.kind.rule.name] + max(s.axis, 0)
         for i in s.struts:
-            K[:, i, col] = c[:, i] if s.axis < 0 else c[:, i, s.axis]
-    return K
+            k_idx.append(i * n + col)
+            c_idx.append(i * q + c)
+    return rules, np.array(k_idx, dtype=np.intp), np.array(c_idx, dtype=np.intp)
+
+
+def _loop_matrix(design: Design, w: FloatArray, wh: FloatArray) -> FloatArray:
+    """:func:`loop_matrix` with ``ŵ`` already computed (one scatter of the stacked
+    coefficients), and the stacked coefficients ``C`` ``(N, 6, Q)``."""
+    sources = design.error_sources
+    rules, k_idx, c_idx = _loop_layout(sources)
+    N = w.shape[0]
+    coef = [rule.coefficient(design, w, wh) for rule in rules]
+    C = np.concatenate([np.broadcast_to(c, (N, 6)).reshape(N, 6, 1) if c.ndim == 2
+                        else c.reshape(N, 6, 3) for c in coef], axis=2)
+    K = np.zeros((N, 6 * len(sources)))
+    K[:, k_idx] = C.reshape(N, -1)[:, c_idx]
+    return K.reshape(N, 6, len(sources)), C
 
 
 @dataclass(frozen=True)
@@ -212,16 +238,32 @@ class ErrorMatrices:
 
 
 def inverse_jacobian(J: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """``J⁻¹`` batched, with cond(J); singular rows (cond > SINGULAR_COND) come back NaN."""
+    """``J⁻¹`` batched, with cond(J); singular rows (cond > SINGULAR_COND) come back NaN.
+
+    cond(J) is ``σ₁/σ₆`` from the singular values, as ``np.linalg.cond`` computes it (no copy
+    of the batch where every J is finite and regular)."""
     finite = np.isfinite(J).all(axis=(1, 2))
-    cond = np.full(J.shape[0], np.inf)
-    if finite.any():
-        cond[finite] = np.linalg.cond(J[finite])
+    if finite.all():
+        cond = _cond(J)
+    else:
+        cond = np.full(J.shape[0], np.inf)
+        if finite.any():
+            cond[finite] = _cond(J[finite])
     singular = ~(cond < SINGULAR_COND)
+    if not singular.any():
+        return np.linalg.inv(J), cond, singular
     Jinv = np.full(J.shape, np.nan)
     if (~singular).any():
         Jinv[~singular] = np.linalg.inv(J[~singular])
     return Jinv, cond, singular
+
+
+def _cond(J: FloatArray) -> FloatArray:
+    """``σ₁/σ₆`` of finite ``J`` ``(N, 6, 6)`` (inf where σ₆ = 0), exactly ``np.linalg.cond``."""
+    s = np.linalg.svd(J, compute_uv=False)
+    with np.errstate(all="ignore"):
+        c = s[:, 0] / s[:, -1]
+    return np.where(np.isnan(c), np.inf, c)
 
 
 def solve_error(J: FloatArray, Jinv: FloatArray, K: FloatArray, t: FloatArray,
@@ -234,17 +276,50 @@ def solve_error(J: FloatArray, Jinv: FloatArray, K: FloatArray, t: FloatArray,
     rounding ``γ₆ ‖|J||Jinv|‖``. Over the box ``|(K x)_i| ≤ T_i = Σ_j |K_ij| t_j``, and the
     product ``Jinv[rows] (K x)`` rounds by at most ``γ₆ ‖|Jinv[rows]| T‖``.
     """
+    return _solve_error(J, Jinv, np.abs(K) @ t, rows)
+
+
+def _solve_error(J: FloatArray, Jinv: FloatArray, T: FloatArray, rows: slice) -> FloatArray:
+    """:func:`solve_error` from the box bounds ``T`` ``(N, 6)`` on ``|K x|`` (any computed
+    ``T ≥ Σ_j |K_ij| t_j`` up to its own rounding, which the final ``(1 + γ)`` covers)."""
     eps = np.finfo(float).eps
     gamma = 8 * J.shape[-1] * eps
-    E = J @ Jinv - np.eye(J.shape[-1])
-    e = np.linalg.norm(E, axis=(1, 2)) + gamma * np.linalg.norm(np.abs(J) @ np.abs(Jinv),
-                                                                axis=(1, 2))
-    nJi = np.linalg.norm(Jinv, axis=(1, 2))
+    E = J @ Jinv
+    E[:, np.arange(J.shape[-1]), np.arange(J.shape[-1])] -= 1.0
+    e = _frobenius(E) + gamma * _frobenius(np.abs(J) @ np.abs(Jinv))
+    nJi = _frobenius(Jinv)
     with np.errstate(invalid="ignore", divide="ignore"):
         delta = np.where(e < 0.5, nJi * e / (1 - e), np.inf)
-    T = np.einsum("nik,k->ni", np.abs(K), t)
-    rounding = gamma * np.linalg.norm(np.einsum("nri,ni->nr", np.abs(Jinv[:, rows]), T), axis=1)
+    rounding = gamma * np.linalg.norm(np.matmul(np.abs(Jinv[:, rows]), T[:, :, None])[..., 0],
+                                      axis=1)
     return (delta * np.linalg.norm(T, axis=1) + rounding) * (1 + gamma)
+
+
+def _frobenius(A: FloatArray) -> FloatArray:
+    """Frobenius norms of ``(N, a, b)`` matrices."""
+    A = A.reshape(A.shape[0], -1)
+    return np.sqrt(np.einsum("nk,nk->n", A, A))
+
+
+def _box_bounds(design: Design, C: FloatArray, t: FloatArray) -> FloatArray:
+    """``T_i = Σ_j |K_ij| t_j`` ``(N, 6)`` from the stacked coefficients ``C`` of
+    :func:`_loop_matrix`, without forming ``K``: the entries of ``K`` grouped by strut, each
+    group summed."""
+    order, starts, c_idx, col = _box_layout(design.error_sources)
+    terms = np.abs(C.reshape(C.shape[0], -1)[:, c_idx]) * t[col]
+    return np.add.reduceat(terms, starts, axis=1)
+
+
+@cache
+def _box_layout(sources: tuple):
+    """The entries of ``K`` (:func:`_loop_layout`) sorted by strut: the order, where each
+    strut's entries start, their coefficient index and their source."""
+    _, k_idx, c_idx = _loop_layout(sources)
+    n = len(sources)
+    order = np.argsort(k_idx // n, kind="stable")
+    strut = (k_idx // n)[order]
+    starts = np.searchsorted(strut, np.arange(6))
+    return order, starts, c_idx[order], (k_idx % n)[order]
 
 
 def error_matrices(design: Design, positions, rotations, tolerances: Tolerances,
@@ -345,11 +420,13 @@ class ReducedErrors:
         source on strut i (+1 for a shared joint's, whose merged column is its own)."""
         assert self.merged is not None and self.K is not None and self.t_sources is not None
         K = self.K[rows]
+        n = self.merged.size
         per_strut = self.merged < 6
-        sign = np.ones((K.shape[0], self.merged.size))
+        sign = np.ones((K.shape[0], n))
         cols = np.flatnonzero(per_strut)
-        sign[:, cols] = np.sign(K[:, self.merged[cols], cols])
-        sign = np.where(sign == 0, 1.0, sign)
+        flat = K.reshape(K.shape[0], -1)
+        sign[:, cols] = np.sign(flat[:, self.merged[cols] * n + cols])
+        sign[sign == 0] = 1.0
         return sigma[:, self.merged] * sign * self.t_sources
 
     def value(self, x: FloatArray, rows: slice | NDArray[np.bool_] = slice(None)
@@ -428,9 +505,9 @@ def reduced_from_legs(design: Design, lg: Legs, R: FloatArray, inverse, toleranc
     unassembled = (lg.flags & NO_REAL_ROOT) != 0
     extra: dict[str, Any] = {}
     if with_sources:
-        K = loop_matrix(design, w, R)
+        K, C = _loop_matrix(design, w, wh)
         t_src = source_widths(design, tolerances)
         extra = dict(merged=layout.merged, K=K, Jinv_rows=Jinv[:, rows], t_sources=t_src,
-                     model_error=solve_error(lg.J, Jinv, K, t_src, rows))
+                     model_error=_solve_error(lg.J, Jinv, _box_bounds(design, C, t_src), rows))
     return ReducedErrors(G, t, cond, singular | unassembled, unassembled,
                          len(design.error_sources), layout.planes, **extra)

@@ -16,6 +16,7 @@ widening scales the results back (the argument is in :mod:`hexcert.bounds.core`,
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -81,10 +82,23 @@ class PoseCertificates:
 def top_labels(contributions: NDArray[np.float64], x: NDArray[np.float64], labels: tuple,
                k: int = 3) -> NDArray[np.object_]:
     """Labels of the ``k`` largest contributions per row, with the witness's sign (``+dq[2]``)."""
-    order = np.argsort(-contributions, axis=1)[:, :k]
-    lab = np.array(labels, dtype=object)
-    sign = np.where(np.take_along_axis(x, order, axis=1) >= 0, "+", "-").astype(object)
-    return sign + lab[order]
+    if contributions.shape[1] > k:  # the k largest, then sorted among themselves
+        part = np.argpartition(-contributions, k - 1, axis=1)[:, :k]
+        sub = np.argsort(-np.take_along_axis(contributions, part, axis=1), axis=1, kind="stable")
+        order = np.take_along_axis(part, sub, axis=1)
+    else:
+        order = np.argsort(-contributions, axis=1)[:, :k]
+    signed = _signed_labels(tuple(labels))
+    negative = (np.take_along_axis(x, order, axis=1) < 0).astype(np.intp)
+    return signed[negative, order]
+
+
+@cache
+def _signed_labels(labels: tuple) -> NDArray[np.object_]:
+    """``(2, n)``: ``"+label"`` and ``"-label"`` of every source (built once per layout)."""
+    out = np.array([["+" + lab for lab in labels], ["-" + lab for lab in labels]], dtype=object)
+    out.setflags(write=False)
+    return out
 
 
 def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
@@ -140,27 +154,29 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         n_variables=n, n_reduced=0)
     n_red = 0
     for a in range(0, N, CHUNK):
-        sl = slice(a, a + CHUNK)
+        sl = slice(a, min(a + CHUNK, N))
         lg = legs(design, p[sl], R[sl])
         red = reduced_from_legs(design, lg, R[sl], inverse_jacobian(lg.J), tolerances, rows,
                                 with_sources=True)
-        idx = np.arange(N)[sl]
         out.cond[sl] = red.cond
-        out.status[idx[red.unassembled]] = "unreachable"
+        if red.unassembled.any():
+            out.status[a + np.flatnonzero(red.unassembled)] = "unreachable"
         n_red = red.G.shape[2]
         ok = ~red.singular
         if not ok.any():
             continue
-        merged = merge_parallel_batch(red.G[ok] * red.t[ok][:, None, :])
+        # slices where every pose is regular: no copies of G, K and the outputs
+        at = slice(None) if ok.all() else ok
+        idx = sl if ok.all() else a + np.flatnonzero(ok)
+        merged = merge_parallel_batch(red.G[at] * red.t[at][:, None, :])
         planes = [g for g in merged.merged_groups(red.planes) if len(g) > 2]
         bound = solve(merged.Gh, method, opts, planes)
-        xs = red.expand(merged.expand(bound.sigma), ok)
-        value, contributions = red.value(xs, ok)
+        xs = red.expand(merged.expand(bound.sigma), at)
+        value, contributions = red.value(xs, at)
         x = np.copysign(t_sources, xs)
         assert red.model_error is not None
-        widening = Widening(merge=merged.widening, model=red.model_error[ok], scale=scale)
+        widening = Widening(merge=merged.widening, model=red.model_error[at], scale=scale)
         lo, up = widening.lower(value), widening.upper(cover_underflow(bound.upper))
-        idx = idx[ok]
         out.lower[idx], out.upper[idx], out.witness[idx] = lo, up, x
         out.status[idx] = status_of(lo, up, bound.certified, opts.exact_rtol)
         out.method[idx] = bound.path

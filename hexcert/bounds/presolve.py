@@ -144,14 +144,25 @@ class BatchReduction:
 def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOptions()
                          ) -> BatchReduction:
     """Merge the columns of ``Gh`` (scaled, ``G diag(t)``) that are parallel in every problem of
-    the batch: the merged column is ``u Σ_j |ĝ_j·u|`` along the first column's direction u."""
+    the batch: the merged column is ``u Σ_j |ĝ_j·u|`` along the first column's direction u.
+
+    A pair can only pass the test at every problem if it passes at the first one: all pairs are
+    screened there in one vectorised pass, with twice the tolerance plus 64 eps (so that no
+    rounding of the screen can drop a pair the full test would accept), and only the survivors
+    are tested on the whole batch. The groups, the merged columns and the widening are those of
+    testing every pair on the whole batch (:func:`_merge_candidates`)."""
     N, r, m = Gh.shape
     norms = np.linalg.norm(Gh, axis=1)  # (N, m)
     U = Gh / np.where(norms > 0, norms, 1.0)[:, None, :]
+    # an empty batch passes every test (as testing every pair on it would)
+    cand = (_merge_candidates(Gh[:1], U[:1], norms[:1], options.parallel_rtol) if N
+            else np.ones((m, m), dtype=bool))
     group = np.full(m, -1)
     refs: list[int] = []
     for j in range(m):
         for k, i in enumerate(refs):
+            if not cand[i, j]:
+                continue
             alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
             resid = np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
             if np.all((resid <= options.parallel_rtol * norms[:, j]) & (norms[:, i] > 0)):
@@ -170,3 +181,16 @@ def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOpti
         sign[:, j] = np.where(alpha >= 0, 1.0, -1.0)
         out[:, :, group[j]] += np.abs(alpha)[:, None] * U[:, :, i]
     return BatchReduction(out, group, sign, widening)
+
+
+def _merge_candidates(Gh: np.ndarray, U: np.ndarray, norms: np.ndarray, rtol: float
+                      ) -> np.ndarray:
+    """``(m, m)``: pairs ``(i, j)`` that pass the parallel test with tolerance ``2·rtol`` at every
+    problem of ``Gh`` (one or a few), in one vectorised pass; a superset of the pairs the exact
+    test of :func:`merge_parallel_batch` accepts there (its rounding, a few eps·‖ĝ_j‖, is
+    covered by the doubled tolerance plus ``64 eps``)."""
+    alpha = np.einsum("nri,nrj->nij", U, Gh)  # (n, m_i, m_j)
+    resid = np.linalg.norm(Gh[:, :, None, :] - alpha[:, None] * U[:, :, :, None], axis=1)
+    tol = (2 * rtol + 64 * np.finfo(float).eps) * norms[:, None, :]
+    ok = (resid <= tol) & (norms[:, :, None] > 0)
+    return ok.all(axis=0)
