@@ -27,7 +27,7 @@ from .bounds.core import METHODS
 from .errors import TARGETS, Tolerances
 from .exceptions import InputError
 from .poses import certify_poses
-from .runs import Progress, run_chunks
+from .runs import LocalPool, Progress, run_chunks
 from .store import PartStore, read_table, write_table
 from .workspace import Workspace, WorkspaceOptions, workspace
 
@@ -167,15 +167,21 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts)
     store = PartStore(parts, config, resume) if parts is not None else None
 
+    # the workers start (and receive the design once) while the workspace is computed
+    shared = (design, tolerances, target, method)
+    pool = None
     try:
+        if jobs > 1 and scheduler is None:
+            pool = LocalPool(jobs, shared)
         t0 = time.perf_counter()
         ws = workspace(design, spacing, cone_deg, ws_opts)
         poses = _Poses.of(ws)
         timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
                        points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
-        frames = _certify_chunks(design, tolerances, target, method, poses, store, jobs,
-                                 scheduler, quiet, timings)
+        frames = _certify_chunks(shared, poses, store, jobs, scheduler, pool, quiet, timings)
     finally:
+        if pool is not None:
+            pool.close()
         if store is not None:
             store.close()  # the output's lock; the chunks stay
     t2 = time.perf_counter()
@@ -186,9 +192,10 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     return table
 
 
-def _certify_chunks(design, tolerances, target, method, poses: _Poses, store, jobs, scheduler,
-                    quiet, timings) -> list[pd.DataFrame]:
-    """Every chunk's rows, computed on the chosen backend (or read back from the store)."""
+def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
+                    timings) -> list[pd.DataFrame]:
+    """Every chunk's rows, computed on the chosen backend (or read back from the store): the
+    workers get ``shared`` (design, tolerances, target, method) once and each chunk's poses."""
     bounds = poses.chunks()
     todo = [k for k, (a, b) in enumerate(bounds) if store is None or not store.has(k, b - a)]
     progress = Progress(len(bounds), "certify", quiet)
@@ -198,22 +205,18 @@ def _certify_chunks(design, tolerances, target, method, poses: _Poses, store, jo
     io_time = 0.0
 
     def args(k):
-        return (design, tolerances, target, method) + poses.chunk(*bounds[k])
+        return poses.chunk(*bounds[k])
 
-    for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler):
+    for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler, shared, pool):
         if store is not None:
             t = time.perf_counter()
             store.put(k, df)
             io_time += time.perf_counter() - t
-        else:
-            results[k] = df
+        results[k] = df  # kept: only the chunks of an earlier run are read back
         progress.update()
     timings["bounds"] = time.perf_counter() - t1 - io_time
     t2 = time.perf_counter()
-    if store is not None:
-        frames = [store.get(k) for k in range(len(bounds))]
-    else:
-        frames = [results[k] for k in range(len(bounds))]
+    frames = [results[k] if k in results else store.get(k) for k in range(len(bounds))]
     timings["io"] = io_time + time.perf_counter() - t2
     return frames
 

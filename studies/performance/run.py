@@ -1,8 +1,9 @@
 """Benchmarks of the bounds and the kinematics, each against a baseline in the same run.
 
-    python studies/performance/run.py [--quick] [--out DIR]
+    python studies/performance/run.py [--quick] [--out DIR] [--only SECTION]
 
-Writes ``results.md``. Times are medians over repeats on this machine (2 cores, noisy):
+Writes ``results.md``; ``--only SECTION`` runs one section of :data:`SECTIONS` alone and writes
+``results-SECTION.md``. Times are medians over repeats on this machine (2 cores, noisy):
 read the ratios, not the digits.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -159,6 +161,9 @@ def main():
             ]), ""]
     out += workspace_section(args.quick)
     out += end_to_end_section(args.quick)
+    out += exact_pipeline_section(args.quick)
+    out += relaxation_section(args.quick)
+    out += main_job_section(args.quick)
     write(args.out / "results.md", "\n".join(out))
 
 
@@ -237,5 +242,296 @@ def end_to_end_section(quick):
             "command).", ""]
 
 
+# --- The exact pipeline before it was sped up, kept as the baseline of the pipeline sections ---
+
+def _inverse_jacobian_previous(J):
+    """``np.linalg.cond`` (an SVD) on a masked copy, then ``np.linalg.inv`` on another."""
+    from hexcert.kinematics import SINGULAR_COND
+
+    finite = np.isfinite(J).all(axis=(1, 2))
+    cond = np.full(J.shape[0], np.inf)
+    if finite.any():
+        cond[finite] = np.linalg.cond(J[finite])
+    singular = ~(cond < SINGULAR_COND)
+    Jinv = np.full(J.shape, np.nan)
+    if (~singular).any():
+        Jinv[~singular] = np.linalg.inv(J[~singular])
+    return Jinv, cond, singular
+
+
+def _loop_matrix_previous(design, w, R):
+    """A Python loop over the 60-78 columns."""
+    from hexcert.geometry import in_platform_frame
+
+    wh = in_platform_frame(R, w)
+    sources = design.error_sources
+    coef = {rule.name: rule.coefficient(design, w, wh) for rule in {s.kind.rule for s in sources}}
+    K = np.zeros((w.shape[0], 6, len(sources)))
+    for col, s in enumerate(sources):
+        c = coef[s.kind.rule.name]
+        for i in s.struts:
+            K[:, i, col] = c[:, i] if s.axis < 0 else c[:, i, s.axis]
+    return K
+
+
+def _solve_error_previous(J, Jinv, K, t, rows):
+    eps = np.finfo(float).eps
+    gamma = 8 * J.shape[-1] * eps
+    E = J @ Jinv - np.eye(J.shape[-1])
+    e = np.linalg.norm(E, axis=(1, 2)) + gamma * np.linalg.norm(np.abs(J) @ np.abs(Jinv),
+                                                                axis=(1, 2))
+    nJi = np.linalg.norm(Jinv, axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        delta = np.where(e < 0.5, nJi * e / (1 - e), np.inf)
+    T = np.einsum("nik,k->ni", np.abs(K), t)
+    rounding = gamma * np.linalg.norm(np.einsum("nri,ni->nr", np.abs(Jinv[:, rows]), T), axis=1)
+    return (delta * np.linalg.norm(T, axis=1) + rounding) * (1 + gamma)
+
+
+def _merge_previous(Gh, parallel_rtol=1e-10):
+    """Every pair of columns tested on the whole batch (a Python double loop)."""
+    from hexcert.bounds.presolve import BatchReduction
+
+    N, r, m = Gh.shape
+    norms = np.linalg.norm(Gh, axis=1)
+    U = Gh / np.where(norms > 0, norms, 1.0)[:, None, :]
+    group = np.full(m, -1)
+    refs = []
+    for j in range(m):
+        for k, i in enumerate(refs):
+            alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
+            resid = np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
+            if np.all((resid <= parallel_rtol * norms[:, j]) & (norms[:, i] > 0)):
+                group[j] = k
+                break
+        else:
+            group[j] = len(refs)
+            refs.append(j)
+    out = np.zeros((N, r, len(refs)))
+    sign = np.ones((N, m))
+    widening = np.zeros(N)
+    for j in range(m):
+        i = refs[group[j]]
+        alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
+        widening += np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
+        sign[:, j] = np.where(alpha >= 0, 1.0, -1.0)
+        out[:, :, group[j]] += np.abs(alpha)[:, None] * U[:, :, i]
+    return BatchReduction(out, group, sign, widening)
+
+
+def certify_poses_previous(design, positions, rotations, tolerances, target="position",
+                           method="auto"):
+    """``certify_poses`` as it was: the functions above, masked copies of K for the witness's
+    value, a full argsort for the top contributors. Same results, for the timing baseline."""
+    from dataclasses import replace
+
+    from hexcert._checks import as_poses
+    from hexcert.bounds.core import CertifyOptions, Widening, solve, status_of
+    from hexcert.errors import check_target, reduced_from_legs, source_widths
+    from hexcert.kinematics import legs
+    from hexcert.sources import merged_layout
+
+    rows = check_target(target)
+    p, R, _ = as_poses(positions, rotations)
+    opts = CertifyOptions()
+    labels = tuple(s.label for s in design.error_sources)
+    N, n = p.shape[0], len(labels)
+    lower, upper = np.zeros(N), np.full(N, np.inf)
+    status = np.full(N, "singular", dtype=object)
+    path = np.full(N, "exact-enumeration", dtype=object)
+    cond, witness = np.full(N, np.inf), np.zeros((N, n))
+    top = np.full((N, 3), "", dtype=object)
+    lab = np.array(labels, dtype=object)
+    for a in range(0, N, 4096):
+        sl = slice(a, a + 4096)
+        lg = legs(design, p[sl], R[sl])
+        inv = _inverse_jacobian_previous(lg.J)
+        red = reduced_from_legs(design, lg, R[sl], inv, tolerances, rows)
+        K = _loop_matrix_previous(design, lg.w, R[sl])
+        t_src = source_widths(design, tolerances)
+        red = replace(red, merged=merged_layout(design).merged, K=K, Jinv_rows=inv[0][:, rows],
+                      t_sources=t_src,
+                      model_error=_solve_error_previous(lg.J, inv[0], K, t_src, rows))
+        idx = np.arange(N)[sl]
+        cond[sl] = red.cond
+        status[idx[red.unassembled]] = "unreachable"
+        ok = ~red.singular
+        if not ok.any():
+            continue
+        merged = _merge_previous(red.G[ok] * red.t[ok][:, None, :])
+        planes = [g for g in merged.merged_groups(red.planes) if len(g) > 2]
+        bound = solve(merged.Gh, method, opts, planes)
+        x = red.expand(merged.expand(bound.sigma), ok)
+        value, contributions = red.value(x, ok)
+        widening = Widening(merge=merged.widening, model=red.model_error[ok])
+        lo, up = widening.lower(value), widening.upper(bound.upper)
+        idx = idx[ok]
+        lower[idx], upper[idx], witness[idx] = lo, up, x
+        status[idx] = status_of(lo, up, bound.certified, opts.exact_rtol)
+        path[idx] = bound.path
+        order = np.argsort(-contributions, axis=1)[:, :3]
+        sign = np.where(np.take_along_axis(x, order, axis=1) >= 0, "+", "-").astype(object)
+        top[idx] = sign + lab[order]
+    return lower, upper, status, witness, top
+
+
+def map_poses(name, spacing, n=None):
+    """The poses of the design's workspace map (cone 20°), the first ``n`` of them."""
+    d = hc.designs.load(name)
+    p, R, _, _ = hc.workspace(d, spacing, 20.0).poses()
+    return d, p[:n], R[:n]
+
+
+def _alternating(fns, reps):
+    """Median seconds of each function, run in turn ``reps`` times (so that the load of the
+    shared machine falls on all of them alike)."""
+    ts = [[] for _ in fns]
+    for _ in range(reps):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            ts[k].append(time.perf_counter() - t0)
+    return [float(np.median(t)) for t in ts]
+
+
+def _check_same(d, p, R, target):
+    """The new pipeline gives the previous one's results (before timing them)."""
+    pc = certify_poses(d, p, R, TOL, target)
+    lo, up, status, witness, top = certify_poses_previous(d, p, R, TOL, target)
+    assert np.array_equal(pc.lower, lo) and np.array_equal(pc.upper, up)
+    assert (pc.status == status).all() and np.array_equal(pc.witness, witness)
+
+
+def exact_pipeline_section(quick):
+    """``certify_poses`` (method auto, the exact path) on workspace-map poses, against the
+    previous implementation in the same run: the Table 1 map at spacing 2 (Gough-Stewart,
+    enumeration of 32 corners) and 5,000 poses of the 6-3 map at spacing 0.5 (zonotope)."""
+    cases = [("jelenkovic2004-table1", 4.0 if quick else 2.0, None, "position"),
+             ("jelenkovic2004-table1", 4.0 if quick else 2.0, None, "orientation"),
+             ("wang-xu-6-3", 0.5, 5000, "position"), ("wang-xu-6-3", 0.5, 5000, "orientation")]
+    rows = []
+    reps = 3 if quick else 7
+    for name, h, n, target in cases:
+        d, p, R = map_poses(name, h, n)
+        _check_same(d, p, R, target)
+        t_new, t_old = _alternating([partial(certify_poses, d, p, R, TOL, target),
+                                     partial(certify_poses_previous, d, p, R, TOL, target)], reps)
+        rows.append([name, f"{h:g}", target, f"{p.shape[0]:,}", f"{p.shape[0] / t_old:,.0f}",
+                     f"{p.shape[0] / t_new:,.0f}", f"{t_old / t_new:.2f}×"])
+        print(rows[-1], file=sys.stderr)
+    return ["## Exact pipeline on workspace-map poses", "",
+            "`certify_poses(design, p, R, Tolerances.uniform(0.01))`, method auto, on the poses of "
+            "the workspace map (cone 20°), witnesses re-evaluated with every source and the model "
+            "error pad included. Baseline: the previous implementation (`certify_poses_previous` "
+            "in this script: masked copies of K, `np.linalg.cond` on a copy, the loop matrix "
+            "column by column, the merge testing every pair of columns on the whole batch, a "
+            "full argsort), checked to give the same bounds, statuses and witnesses before it "
+            f"is timed. Medians of {reps} runs taken in turn.", "",
+            md_table(["design", "spacing", "target", "poses", "previous (poses/s)",
+                      "now (poses/s)", "ratio"], rows), ""]
+
+
+def relaxation_section(quick):
+    """``method="relaxation"`` batched over map poses (numpy interior-point SDP bound and the
+    batched corner search) against cvxpy + Clarabel pose by pose."""
+    rows = []
+    n_batch, n_single = (500, 40) if quick else (3000, 200)
+    for name, h in (("wang-xu-6-3", 0.5), ("jelenkovic2004-table1", 2.0)):
+        d, p, R = map_poses(name, h)
+        step = max(1, p.shape[0] // n_batch)
+        pb, Rb = p[::step][:n_batch], R[::step][:n_batch]
+        for target in ("position", "orientation"):
+            certify_poses(d, pb[:50], Rb[:50], TOL, target, method="relaxation")
+            t_batch = _alternating([partial(certify_poses, d, pb, Rb, TOL, target,
+                                            method="relaxation")], 3)[0]
+            ps, Rs = pb[:n_single], Rb[:n_single]
+            hc.certify(hc.error_problem(d, ps[0], Rs[0], TOL, target), "relaxation")
+            t0 = time.perf_counter()
+            for i in range(ps.shape[0]):
+                hc.certify(hc.error_problem(d, ps[i], Rs[i], TOL, target), "relaxation")
+            t_single = (time.perf_counter() - t0) / ps.shape[0]
+            rate = pb.shape[0] / t_batch
+            rows.append([name, target, f"{pb.shape[0]:,}", f"{rate:,.0f}", ps.shape[0],
+                         f"{1 / t_single:,.0f}", f"{rate * t_single:.0f}×"])
+            print(rows[-1], file=sys.stderr)
+    return ["## Relaxation path, batched over map poses", "",
+            "`certify_poses(..., method=\"relaxation\")` on poses spread over the workspace map "
+            "(6-3 at spacing 0.5, Table 1 at spacing 2), against `certify(error_problem(...), "
+            "\"relaxation\")` pose by pose (cvxpy + Clarabel).", "",
+            md_table(["design", "target", "poses (batched)", "batched (poses/s)",
+                      "poses (one by one)", "one by one (poses/s)", "ratio"], rows), ""]
+
+
+def main_job_section(quick):
+    """The main job at spacing 1 from the command line, --jobs 1 and --jobs 2 taken in turn."""
+    import json
+    import subprocess
+    import tempfile
+
+    h = "2" if quick else "1"
+    reps = 1 if quick else 3
+    ts = {"1": [], "2": []}
+    meta = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(reps):
+            for jobs in ("1", "2"):
+                out = Path(tmp) / f"t{jobs}.parquet"
+                cmd = [sys.executable, "-m", "hexcert.cli", "certify", "jelenkovic2004-table1",
+                       "--tolerance", "0.01", "--spacing", h, "--out", str(out), "--quiet",
+                       "--jobs", jobs]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                ts[jobs].append(time.perf_counter() - t0)
+                meta[jobs] = json.loads(Path(str(out) + ".json").read_text())["timings"]
+        import pandas as pd
+
+        same = pd.read_parquet(Path(tmp) / "t1.parquet").equals(
+            pd.read_parquet(Path(tmp) / "t2.parquet"))
+    med = {j: float(np.median(v)) for j, v in ts.items()}
+    rows = [[j, f"{med[j]:.2f}", f"{min(ts[j]):.2f}", f"{meta[j]['workspace']:.2f}",
+             f"{meta[j]['bounds']:.2f}", f"{meta[j]['io']:.2f}"] for j in ("1", "2")]
+    print(rows, file=sys.stderr)
+    return ["## The main job at spacing 1, --jobs 1 and --jobs 2", "",
+            f"`hexcert certify jelenkovic2004-table1 --tolerance 0.01 --spacing {h} --out "
+            f"t.parquet --jobs N` ({meta['1']['poses']:,} poses), wall time of the whole command, "
+            f"median of {reps} runs taken in turn; the two tables are "
+            f"{'identical' if same else 'DIFFERENT'}. With --jobs 2 the workers start while "
+            "the workspace is computed, get the design once, and are sent the poses of each "
+            "chunk.", "",
+            md_table(["--jobs", "wall time (s), median", "best", "workspace (s)", "bounds (s)",
+                      "I/O (s)"], rows), "",
+            f"--jobs 2 against --jobs 1: {med['1'] / med['2']:.2f}×.", ""]
+
+
+SECTIONS = {"exact-pipeline": exact_pipeline_section, "relaxation": relaxation_section,
+            "main-job": main_job_section, "workspace": workspace_section,
+            "end-to-end": end_to_end_section}
+"""Sections that ``--only`` runs alone."""
+
+
+def _only():
+    """``--only SECTION`` taken off the command line (``_common.parse_args`` knows no more)."""
+    if "--only" not in sys.argv:
+        return None
+    k = sys.argv.index("--only")
+    name = sys.argv[k + 1] if k + 1 < len(sys.argv) else ""
+    del sys.argv[k:k + 2]
+    if name not in SECTIONS:
+        raise SystemExit(f"--only: expected one of {', '.join(SECTIONS)}, got {name!r}")
+    return name
+
+
+def run_only(name):
+    args = parse_args(__doc__, Path(__file__).parent)
+    text = ["# Performance: " + name, "",
+            f"Produced by `{command_line('performance/run.py', args.quick)} --only {name}` on a "
+            "2-core machine shared with other work; read the ratios.", ""]
+    write(args.out / f"results-{name}.md", "\n".join(text + SECTIONS[name](args.quick)))
+
+
 if __name__ == "__main__":
-    main()
+    only = _only()
+    if only is None:
+        main()
+    else:
+        run_only(only)
