@@ -310,6 +310,27 @@ def _box_bounds(design: Design, C: FloatArray, t: FloatArray) -> FloatArray:
     return np.add.reduceat(terms, starts, axis=1)
 
 
+def _source_signs(design: Design, C: FloatArray, merged: NDArray[np.int_]) -> FloatArray:
+    """``(N, n)`` sign of each per-strut source's coefficient (``K[merged_j, j]``) read from the
+    stacked coefficients ``C``; +1 where zero and for the sources of a shared joint."""
+    cols, c_idx = _sign_layout(design.error_sources, tuple(merged.tolist()))
+    sign = np.ones((C.shape[0], merged.size))
+    sign[:, cols] = np.sign(np.take(C.reshape(C.shape[0], -1), c_idx, axis=1))
+    sign[sign == 0] = 1.0
+    return sign
+
+
+@cache
+def _sign_layout(sources: tuple, merged: tuple):
+    """The per-strut sources and, for each, its entry in the stacked coefficients."""
+    _, k_idx, c_idx = _loop_layout(sources)
+    n = len(sources)
+    where = {int(k): int(c) for k, c in zip(k_idx, c_idx)}
+    cols = [j for j in range(n) if merged[j] < 6]
+    return np.array(cols, dtype=np.intp), np.array([where[merged[j] * n + j] for j in cols],
+                                                   dtype=np.intp)
+
+
 @cache
 def _box_layout(sources: tuple):
     """The entries of ``K`` (:func:`_loop_layout`) sorted by strut: the order, where each
@@ -412,6 +433,9 @@ class ReducedErrors:
     """``(n,)`` the original half-widths."""
     model_error: FloatArray | None = None
     """``(N,)`` :func:`solve_error` of the poses."""
+    source_signs: FloatArray | None = None
+    """``(N, n)`` the sign of each per-strut source's coefficient on its strut (+1 where it is
+    zero, and for a shared joint's sources), as :meth:`expand` applies it."""
 
     def expand(self, sigma: FloatArray, rows: slice | NDArray[np.bool_] = slice(None)
                ) -> FloatArray:
@@ -419,13 +443,15 @@ class ReducedErrors:
         ``(N', m)`` at the poses ``rows``: ``x_j = σ_merged(j) · sign(K_ij) · t_j`` for a
         source on strut i (+1 for a shared joint's, whose merged column is its own)."""
         assert self.merged is not None and self.K is not None and self.t_sources is not None
+        if self.source_signs is not None:
+            return sigma[:, self.merged] * self.source_signs[rows] * self.t_sources
         K = self.K[rows]
         n = self.merged.size
         per_strut = self.merged < 6
         sign = np.ones((K.shape[0], n))
         cols = np.flatnonzero(per_strut)
         flat = K.reshape(K.shape[0], -1)
-        sign[:, cols] = np.sign(flat[:, self.merged[cols] * n + cols])
+        sign[:, cols] = np.sign(np.take(flat, self.merged[cols] * n + cols, axis=1))
         sign[sign == 0] = 1.0
         return sigma[:, self.merged] * sign * self.t_sources
 
@@ -508,6 +534,7 @@ def reduced_from_legs(design: Design, lg: Legs, R: FloatArray, inverse, toleranc
         K, C = _loop_matrix(design, w, wh)
         t_src = source_widths(design, tolerances)
         extra = dict(merged=layout.merged, K=K, Jinv_rows=Jinv[:, rows], t_sources=t_src,
-                     model_error=_solve_error(lg.J, Jinv, _box_bounds(design, C, t_src), rows))
+                     model_error=_solve_error(lg.J, Jinv, _box_bounds(design, C, t_src), rows),
+                     source_signs=_source_signs(design, C, layout.merged))
     return ReducedErrors(G, t, cond, singular | unassembled, unassembled,
                          len(design.error_sources), layout.planes, **extra)

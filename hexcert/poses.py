@@ -32,7 +32,7 @@ from .sources import FIELDS
 if TYPE_CHECKING:
     from .designs.base import Design
 
-CHUNK = 4096
+CHUNK = 2048
 """Poses certified together (bounds the memory of one batch)."""
 
 STATUSES = ("exact", "certified", "fallback", "singular", "unreachable")

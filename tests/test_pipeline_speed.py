@@ -8,6 +8,8 @@ widening bit for bit, the same ``K``, cond(J) and ``J⁻¹`` as numpy, a model-e
 to rounding, and tables that do not depend on ``--jobs``.
 """
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -118,6 +120,13 @@ def test_pipeline_pieces_match_previous_on_map_poses(name, spacing, target):
     assert np.allclose(red.model_error, old, rtol=1e-12, atol=0)
     Gh = red.G * red.t[:, None, :]
     assert_same_merge(merge_parallel_batch(Gh), merge_reference(Gh))
+    # the witness's signs read from the coefficients, as from K
+    sigma = np.where(np.random.default_rng(0).random((p.shape[0], red.G.shape[2])) < 0.5, -1.0,
+                     1.0)
+    from_K = dataclasses.replace(red, source_signs=None)
+    assert np.array_equal(red.expand(sigma), from_K.expand(sigma))
+    assert np.array_equal(red.expand(sigma[::2], slice(None, None, 2)),
+                          from_K.expand(sigma[::2], slice(None, None, 2)))
 
 
 def test_merge_matches_previous_with_parallel_zero_and_nearly_parallel_columns():
