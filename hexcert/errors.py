@@ -203,7 +203,7 @@ def _loop_layout(sources: tuple) -> tuple[tuple, NDArray[np.int_], NDArray[np.in
     return rules, np.array(k_idx, dtype=np.intp), np.array(c_idx, dtype=np.intp)
 
 
-def _loop_matrix(design: Design, w: FloatArray, wh: FloatArray) -> FloatArray:
+def _loop_matrix(design: Design, w: FloatArray, wh: FloatArray) -> tuple[FloatArray, FloatArray]:
     """:func:`loop_matrix` with ``ŵ`` already computed (one scatter of the stacked
     coefficients), and the stacked coefficients ``C`` ``(N, 6, Q)``."""
     sources = design.error_sources
@@ -340,6 +340,8 @@ def _box_layout(sources: tuple):
     order = np.argsort(k_idx // n, kind="stable")
     strut = (k_idx // n)[order]
     starts = np.searchsorted(strut, np.arange(6))
+    # every design has a source on every strut (δq at least): no empty group for reduceat
+    assert np.all(np.diff(np.append(starts, strut.size)) > 0), "a strut without error sources"
     return order, starts, c_idx[order], (k_idx % n)[order]
 
 

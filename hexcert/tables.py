@@ -53,9 +53,10 @@ def _chunk_table(design, tolerances, target, method, points, R, pi, oi, tilt, az
         "point": pi, "orientation": oi,
         "tilt_deg": np.degrees(tilt), "azimuth_deg": np.degrees(az), "spin_deg": np.degrees(spin),
         "lower": pc.lower, "upper": pc.upper, "gap": pc.gap, "relative_gap": pc.relative_gap,
-        "status": pc.status.astype(str), "method": pc.method.astype(str), "cond_J": pc.cond,
-        "top1": pc.top[:, 0].astype(str), "top2": pc.top[:, 1].astype(str),
-        "top3": pc.top[:, 2].astype(str),
+        # object arrays of str: pandas makes them its string columns without a round trip
+        # through fixed-width numpy strings
+        "status": pc.status, "method": pc.method, "cond_J": pc.cond,
+        "top1": pc.top[:, 0], "top2": pc.top[:, 1], "top3": pc.top[:, 2],
     })
     return df
 
