@@ -498,8 +498,8 @@ def main_job_section(quick):
             f"{'identical' if same else 'DIFFERENT'}. With --jobs 2 the workers start while "
             "the workspace is computed, get the design once, and are sent the poses of each "
             "chunk.", "",
-            md_table(["--jobs", "wall time (s), median", "best", "workspace (s)", "bounds (s)",
-                      "I/O (s)"], rows), "",
+            md_table(["--jobs", "wall time (s), median", "best", "workspace (s, last run)",
+                      "bounds (s, last run)", "I/O (s, last run)"], rows), "",
             f"--jobs 2 against --jobs 1: {med['1'] / med['2']:.2f}×.", ""]
 
 
