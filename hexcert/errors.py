@@ -251,7 +251,7 @@ def inverse_jacobian(J: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.
             cond[finite] = _cond(J[finite])
     singular = ~(cond < SINGULAR_COND)
     if not singular.any():
-        return np.linalg.inv(J), cond, singular
+        return np.linalg.inv(J).astype(float, copy=False), cond, singular
     Jinv = np.full(J.shape, np.nan)
     if (~singular).any():
         Jinv[~singular] = np.linalg.inv(J[~singular])

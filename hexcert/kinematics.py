@@ -64,20 +64,20 @@ class Legs:
     """``(N, 6)`` actuator values."""
     flags: NDArray[np.int_]
     """``(N,)`` reason bits (:mod:`hexcert.flags`)."""
-    J: FloatArray | None
-    """``(N, 6, 6)`` the Jacobian, or None when not asked for."""
+    J: FloatArray
+    """``(N, 6, 6)`` the Jacobian; ``(N, 0, 0)`` when not asked for."""
 
 
 def legs(design: Design, p: FloatArray, R: FloatArray, branch: str | None = None,
          jacobian: bool = True) -> Legs:
     """Leg geometry of ``design`` at checked, batched poses ``p`` ``(N, 3)``, ``R`` ``(N, 3, 3)``;
-    ``J`` is None unless ``jacobian``."""
+    ``J`` is empty unless ``jacobian``."""
     Ra = platform_in_base(R, design.platform_joints)
     A = p[:, None, :] + Ra
     sol = design.solve_legs(A, branch)
     q, w = struts(A, sol.base)
     flags = sol.flags | joint_cone_flags(design, w, R)
-    J = jacobian_rows(Ra, w) if jacobian else None
+    J = jacobian_rows(Ra, w) if jacobian else np.empty((p.shape[0], 0, 0))
     return Legs(A, sol.base, Ra, q, w, sol.actuators, flags, J)
 
 

@@ -95,7 +95,7 @@ class Workspace:
     failing orientation gave) and ``removed_orientation``.
     """
 
-    design: object
+    design: Any
     spacing: float
     cone_deg: float
     options: WorkspaceOptions

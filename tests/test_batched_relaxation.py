@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import hexcert as hc
-from hexcert.bounds import exact
+from hexcert.bounds import core, exact
 from hexcert.bounds.corners import corner_search_batch
 from hexcert.bounds.relaxation import (
     certified_bound,
@@ -23,6 +23,14 @@ from .conftest import DESIGNS, random_poses
 
 TOL = hc.Tolerances.uniform(0.01)
 
+
+
+def exact_max(Gh):
+    """The exact maximum ``‖Ĝσ‖²`` by the core's exact path, its corner and the bound's pad."""
+    b = core.solve(Gh, "exact")
+    V = np.einsum("nrm,nm->nr", Gh, b.sigma)
+    val = np.einsum("nr,nr->n", V, V)
+    return val, b.sigma, b.upper - np.sqrt(val)
 
 def real_instances(n_per_design=40, seed=0):
     rng = np.random.default_rng(seed)
@@ -56,7 +64,7 @@ def _check_against_clarabel(Gh, rtol=1e-6, two_sided=True):
 def test_matches_clarabel_on_hexapods(name):
     Gh = REAL[name]
     res = _check_against_clarabel(Gh)
-    val, _, pad = exact.exact_max(Gh)
+    val, _, pad = exact_max(Gh)
     assert np.all(res.upper >= np.sqrt(val) - pad)
 
 
@@ -126,7 +134,7 @@ def test_never_below_the_exact_maximum(Gh):
 def test_corner_search_reaches_the_maximum_on_hexapods():
     hits = []
     for g in REAL.values():
-        v, _, pad = exact.exact_max(g)
+        v, _, pad = exact_max(g)
         c, s = corner_search_batch(g, sdp_bound_batch(g).Y)
         assert np.all(np.abs(s) == 1)
         np.testing.assert_allclose(c, np.linalg.norm(np.einsum("nrk,nk->nr", g, s), axis=1) ** 2)

@@ -11,13 +11,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import hexcert as hc
-from hexcert.bounds import exact
+from hexcert.bounds import core, exact
 from hexcert.bounds.presolve import merge_parallel_batch
 from hexcert.errors import reduced_error_matrices
 
 REL = 1e-12
 TOL = hc.Tolerances.uniform(0.01)
 
+
+
+def exact_max(Gh):
+    """The exact maximum ``‖Ĝσ‖²`` by the core's exact path, its corner and the bound's pad."""
+    b = core.solve(Gh, "exact")
+    V = np.einsum("nrm,nm->nr", Gh, b.sigma)
+    val = np.einsum("nr,nr->n", V, V)
+    return val, b.sigma, b.upper - np.sqrt(val)
 
 def value(Gh, sig):
     v = np.einsum("nrk,nk->nr", Gh, sig)
@@ -92,10 +100,10 @@ def test_exact_max_counts_fallbacks():
     Gh[0, :, 1] = Gh[0, :, 0]
     Gh[0, :, 2] = -2 * Gh[0, :, 0]  # a column with two parallel partners: degenerate
     before = dict(exact.FALLBACKS)
-    val, sig, pad = exact.exact_max(Gh)
+    bound = core.solve(Gh, "exact")
     assert exact.FALLBACKS["batched"] - before["batched"] == 50
     assert exact.FALLBACKS["per_pose"] - before["per_pose"] == 1
-    assert np.allclose(val, [exact.zonotope_max(g)[0] for g in Gh], rtol=REL)
+    assert np.allclose(value(Gh, bound.sigma), [exact.zonotope_max(g)[0] for g in Gh], rtol=REL)
 
 
 # --- degenerate instances --------------------------------------------------------------------
@@ -138,7 +146,7 @@ def test_degenerate_instances_match_brute_force(seed, kind, m):
     assert np.all(np.abs(val[ok] - truth[ok]) <= REL * scale[ok])
     assert np.all(np.abs(value(Gh, sig)[ok] - val[ok]) <= REL * scale[ok])
     assert np.all(val <= truth + REL * scale)
-    ev, _, _ = exact.exact_max(Gh)
+    ev = value(Gh, core.solve(Gh, "exact").sigma)
     assert np.all(np.abs(ev - truth) <= REL * scale)
 
 
@@ -169,7 +177,7 @@ def test_exactly_tied_symmetric_instance():
     G = np.concatenate([G, np.eye(3), -np.eye(3)[:, :1]], axis=1)[None]
     truth, _ = exact.enumerate_max(G)
     assert check_batch(G, max_needs=1) in (0, 1)
-    val, _, _ = exact.exact_max(G)
+    val, _, _ = exact_max(G)
     assert val[0] == pytest.approx(truth[0], rel=REL)
 
 

@@ -293,6 +293,8 @@ def exact_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResul
     zono = np.flatnonzero(~enum)
     if zono.size > 1 and r == 3:
         val, sig, needs = exact.zonotope_max_batch(Gh[zono], planes)
+        exact.FALLBACKS["batched"] += zono.size
+        exact.FALLBACKS["per_pose"] += int(needs.sum())
         pad = exact.rounding_pad(Gh[zono])
         for k in np.flatnonzero(needs):
             val[k], sig[k], tp = exact.zonotope_max(Gh[zono[k]])

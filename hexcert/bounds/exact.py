@@ -33,7 +33,7 @@ The batched path (:func:`zonotope_max_batch`) uses the same corners, from unit c
 - *Degenerate* problems are flagged (``needs``) for :func:`zonotope_max`: a column with two
   near-parallel partners (three near-coincident circles can bound a cell of their own), more
   than ``TIE_MAX`` tied columns at one corner (e.g. rank below 3), a plane group whose spread
-  exceeds ``PLANE_SPREAD_MAX``. ``exact_max`` counts them in ``FALLBACKS``.
+  exceeds ``PLANE_SPREAD_MAX``. The certification core counts them in ``FALLBACKS``.
 
 Values are evaluated on ``Ĝ`` itself; ``rounding_pad`` bounds the floating-point error. The
 batched path ranks the candidates by ``‖v₀‖² + ‖ĝ_i‖² + ‖ĝ_j‖² + 2(±v₀ᵀĝ_i ± v₀ᵀĝ_j ± ĝ_iᵀĝ_j)``
@@ -56,7 +56,7 @@ MAX_ENUMERATE = 22
 TIE_RTOL = 1e-9
 #: Singular values below ``RANK_RTOL·σ₁`` count as zero when projecting onto the range of Ĝ.
 RANK_RTOL = 1e-12
-#: Problems solved by ``exact_max`` on the batched zonotope path, and how many of them fell
+#: Problems solved on the batched zonotope path (by :mod:`hexcert.bounds.core`), and how many of them fell
 #: back to the per-problem :func:`zonotope_max` (reset it to count a run).
 FALLBACKS = {"batched": 0, "per_pose": 0}
 #: Rounding allowance, in units of eps, on the tie tests of the batched corners.
@@ -347,7 +347,7 @@ def _near_parallel(n: int, m: int, sin: np.ndarray, pairs) -> np.ndarray:
     deg = np.zeros((n, m), dtype=int)
     np.add.at(deg, (r, pairs[p, 0]), 1)
     np.add.at(deg, (r, pairs[p, 1]), 1)
-    return (deg >= 2).any(axis=1)
+    return np.asarray((deg >= 2).any(axis=1))
 
 
 def _tied_cells(G: np.ndarray, rows: np.ndarray, fixed: np.ndarray, tied: np.ndarray,
@@ -425,7 +425,7 @@ def _plane_cells(G, D, grp, best: _Best, ties: list) -> tuple[np.ndarray, list]:
         tied[:, outside] = tied_out[extra]
         ties.append((np.flatnonzero(extra), fixed[extra], tied))
     bad = thr > PLANE_SPREAD_MAX
-    return bad, (sin, near)
+    return bad, [sin, near]
 
 
 def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -479,32 +479,3 @@ def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarra
         best_all[a:a + per], sig_all[a:a + per] = np.einsum("nr,nr->n", v, v), sig
         needs[a:a + per] = bad
     return best_all, sig_all, needs
-
-
-def exact_max(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact ``max ‖Ĝσ‖²`` for a batch ``(N, r, m)`` by the cheaper exact path.
-
-    Returns values ``(N,)``, maximising σ ``(N, m)`` and an additive pad ``(N,)`` (on ``‖Ĝσ‖``)
-    covering rounding and rank truncation. Raises ``ValueError`` when neither path applies
-    (rank above 3 and m above ``MAX_ENUMERATE``). ``planes``: see :func:`zonotope_max_batch`.
-    """
-    N, r, m = Gh.shape
-    if m <= 10 or (m <= MAX_ENUMERATE and r > 3):
-        val, sig = enumerate_max(Gh)
-        return val, sig, rounding_pad(Gh)
-    if r == 3:
-        val, sig, needs = zonotope_max_batch(Gh, planes)
-        pad = rounding_pad(Gh)
-        FALLBACKS["batched"] += N
-        FALLBACKS["per_pose"] += int(needs.sum())
-        for k in np.flatnonzero(needs):
-            val[k], sig[k], tp = zonotope_max(Gh[k])
-            pad[k] += tp
-        return val, sig, pad
-    val = np.empty(N)
-    sig = np.empty((N, m))
-    pad = rounding_pad(Gh)
-    for k in range(N):
-        val[k], sig[k], tp = zonotope_max(Gh[k])
-        pad[k] += tp
-    return val, sig, pad

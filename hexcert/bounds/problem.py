@@ -60,7 +60,7 @@ class BoxQP:
 
     G: np.ndarray
     t: np.ndarray
-    labels: tuple | None = None
+    labels: tuple = ()
     cond: float = 1.0
     singular: bool = False
     model_error: float = 0.0
@@ -84,7 +84,7 @@ class BoxQP:
             raise ValueError(f"G, t: expected G with {t.shape[0]} columns (one per half-width), "
                              f"got shape {G.shape}")
         labels = self.labels
-        if labels is None:
+        if labels is None or (len(labels) == 0 and t.shape[0] > 0):
             labels = tuple(f"x[{j}]" for j in range(t.shape[0]))
         labels = tuple(str(s) for s in labels)
         if len(labels) != t.shape[0]:

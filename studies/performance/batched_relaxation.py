@@ -6,7 +6,7 @@ On poses of the workspace maps of the 6-3 built-in (m = 15, spacing 0.5) and of 
 design (m = 6, spacing 2): times ``sdp_bound_batch`` + ``corner_search_batch`` against
 ``sdp_bound`` + ``corner_search`` pose by pose (medians over repeats, 2 shared cores: read
 the ratios), the largest relative difference to Clarabel's bound, and the fraction of poses
-where the lower bound equals the exact maximum (``exact_max``). Prints a Markdown table.
+where the lower bound equals the exact maximum (``core.solve(Gh, "exact")``). Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from math import radians
 import numpy as np
 
 import hexcert as hc
+from hexcert.bounds import core
 from hexcert.bounds.corners import corner_search, corner_search_batch
-from hexcert.bounds.exact import exact_max
 from hexcert.bounds.relaxation import sdp_bound, sdp_bound_batch
 from hexcert.errors import reduced_error_matrices
 from hexcert.rotations import tilt_azimuth
@@ -66,7 +66,8 @@ def run(n: int = 5000, n_single: int = 300, repeats: int = 3) -> list[list]:
             ref.append(rel.upper)
         ref = np.array(ref)
         diff = (res.upper[:n_single] - ref) / ref  # < 0: the batched bound is tighter
-        exact, _, _ = exact_max(Gh)
+        V = np.einsum("nrm,nm->nr", Gh, core.solve(Gh, "exact").sigma)
+        exact = np.einsum("nr,nr->n", V, V)
         at_max = np.mean(vals >= exact * (1 - 1e-12))
         above = np.sum(vals > exact * (1 + 1e-12))
         below_exact = np.sum(res.upper < np.sqrt(exact) * (1 - 1e-12))
