@@ -8,6 +8,10 @@
                     [--target position|orientation] [--method auto|relaxation|exact]
                     [--jobs N] [--scheduler ADDRESS] [--resume] --out FILE.parquet|FILE.csv
                     [--report report.html] [--quiet]
+                    [--distribution uniform|normal [--sigma-factor K] [--spec S]]
+    hexcert allocate DESIGN --max-error E [--cost FILE.toml | --scale] [--fix FIELD=VALUE ...]
+                    [--limit FIELD=LO:HI ...] [--spacing H] [--cone-deg C] [--target ...]
+                    [--out TOLERANCES.toml]
     hexcert report FILE -o report.html
     hexcert compare D1 D2 ... [--tolerance T] [--spacing H] [--cone-deg C]
 
@@ -252,11 +256,24 @@ def cmd_certify(args) -> int:
                            "'hexcert[report]'); or write a .csv") from exc
     parts = out.with_name(out.name + ".parts")
     timings: dict = {}
+    stats_opts = None
+    if args.distribution is not None:
+        from .statistics import StatisticsOptions
+
+        if not np.isfinite(args.sigma_factor) or args.sigma_factor <= 0:
+            raise BadInput(f"--sigma-factor: expected a positive number, got {args.sigma_factor}")
+        stats_opts = StatisticsOptions(sigma_factor=args.sigma_factor)
+    elif args.spec is not None:
+        raise BadInput("--spec: needs --distribution uniform or normal")
+    if args.spec is not None and not (np.isfinite(args.spec) and args.spec >= 0):
+        raise BadInput(f"--spec: expected a non-negative error limit, got {args.spec}")
     with run_lock(parts):  # one run per output, from its chunks to its table
         table = certify_workspace(d, tol, args.spacing, args.cone_deg, args.target,
                                   args.method, _ws_options(args), jobs=args.jobs,
                                   scheduler=args.scheduler, parts=parts, resume=args.resume,
-                                  quiet=args.quiet, timings=timings)
+                                  quiet=args.quiet, timings=timings,
+                                  statistics=args.distribution, spec=args.spec,
+                                  statistics_options=stats_opts)
         t0 = time.perf_counter()
         write_table(table, out, meta=table_meta(table))  # the configuration inside the table
         # timings for the performance study; hexcert itself reads the table's own metadata
@@ -277,6 +294,9 @@ def cmd_certify(args) -> int:
         counts = table["status"].value_counts().to_dict()
         print("status: " + ", ".join(f"{k} {v}" for k, v in counts.items())
               + f"; largest relative gap {table['relative_gap'].max():.2e}")
+        _print_budget(d, tol, table, args.target)
+        if args.distribution is not None:
+            _print_statistics(table, args.distribution, args.sigma_factor, args.spec)
     else:
         print("empty workspace: nothing to certify")
     if not args.quiet:
@@ -290,6 +310,112 @@ def cmd_certify(args) -> int:
             print(f"wrote {args.report}")
     elif args.report:
         print("no report written: the workspace is empty", file=sys.stderr)
+    return 0
+
+
+def _print_budget(design, tol: Tolerances, table, target: str) -> None:
+    """The tolerance budget: each field's share of the certified worst case."""
+    from .budget import budget_table
+
+    b = budget_table(design, tol, table, target)
+    print("budget at the worst pose (share of the worst case at its witness, sensitivity "
+          "d upper/d t) and over the map:")
+    print(b[["width", "contribution", "share", "sensitivity", "mean_share"]].to_string(
+        float_format=lambda v: f"{v:.4g}"))
+
+
+def _print_statistics(table, distribution: str, k: float, spec) -> None:
+    """The statistical view, labelled so, beside the certified worst case."""
+    law = "uniform on their boxes" if distribution == "uniform" else f"normal, ±t = {k:g} sigma"
+    print(f"statistical (errors independent, {law}; not certified): RMS avg "
+          f"{table['rms'].mean():.4g}, max {table['rms'].max():.4g}; 95 % quantile max "
+          f"{table['q95'].max():.4g} (±{table['q95_err'].max():.2g}); 99.73 % quantile max "
+          f"{table['q9973'].max():.4g} (±{table['q9973_err'].max():.2g}); certified worst case "
+          f"{table['upper'].max():.4g}")
+    if spec is not None:
+        print(f"statistical: chance that the error exceeds {spec:g}: largest over poses "
+              f"{table['p_exceed'].max():.3g} (99 % upper bound {table['p_exceed_hi'].max():.3g}),"
+              f" mean {table['p_exceed'].mean():.3g}")
+
+
+def read_cost(path) -> dict:
+    """Cost weights from a TOML file: field of :class:`Tolerances` → positive weight."""
+    path = Path(path)
+    data = read_toml(path, "cost file")
+    for key, value in data.items():
+        if key not in FIELDS:
+            raise BadInput(f"{path}: unknown field '{key}'; expected one of {', '.join(FIELDS)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise BadInput(f"{path}: the weight of '{key}' must be a number, got {value!r}")
+        if not value > 0:
+            raise BadInput(f"{path}: the weight of '{key}' must be positive, got {value}")
+    return {k: float(v) for k, v in data.items()}
+
+
+def _assignments(items, option: str) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise BadInput(f"{option} {item}: expected FIELD=VALUE")
+        if key not in FIELDS:
+            raise BadInput(f"{option} {item}: unknown field '{key}'; expected one of "
+                           f"{', '.join(FIELDS)}")
+        out[key] = value
+    return out
+
+
+def _number(text: str, option: str) -> float:
+    try:
+        return float(text)
+    except ValueError as exc:
+        raise BadInput(f"{option}: expected a number, got '{text}'") from exc
+
+
+def cmd_allocate(args) -> int:
+    from .allocation import allocate
+    from .budget import budget_table
+
+    d = designs.load(args.design)
+    if not (np.isfinite(args.max_error) and args.max_error > 0):
+        raise BadInput(f"--max-error: expected a positive error limit, got {args.max_error}")
+    if args.cost and args.scale:
+        raise BadInput("--cost and --scale: give one of them")
+    cost = "scale" if args.scale else (read_cost(args.cost) if args.cost else None)
+    fixed = {k: _number(v, f"--fix {k}") for k, v in _assignments(args.fix, "--fix").items()}
+    for k, v in fixed.items():
+        if not (np.isfinite(v) and v >= 0):
+            raise BadInput(f"--fix {k}: expected a non-negative half-width, got {v}")
+    limits = {}
+    for k, v in _assignments(args.limit, "--limit").items():
+        a, sep, b = v.partition(":")
+        if not sep:
+            raise BadInput(f"--limit {k}={v}: expected FIELD=LO:HI (either may be empty)")
+        limits[k] = (_number(a, f"--limit {k}") if a else None,
+                     _number(b, f"--limit {k}") if b else None)
+    if args.out:
+        _check_writable(Path(args.out), (".toml",))
+    a = allocate(d, args.max_error, args.spacing, args.cone_deg, args.target, cost=cost,
+                 fixed=fixed, limits=limits, workspace_options=_ws_options(args), jobs=args.jobs)
+    print(f"{d.name}: {args.target} error at most {args.max_error:g} on {a.poses} poses "
+          f"(spacing {args.spacing:g}, cone {args.cone_deg:g}°)")
+    print(a.summary().to_string(float_format=lambda v: f"{v:.6g}"))
+    kind = "1/common scale" if cost == "scale" else "sum of weight / half-width"
+    print(f"cost ({kind}): {a.cost:.6g}; re-certified worst case {a.worst:.6g} "
+          f"({a.worst / args.max_error:.6f} of the limit)")
+    print(f"cutting planes: {a.rounds} rounds, {a.constraints} cone constraints; time "
+          f"{a.seconds['total']:.1f} s (map {a.seconds['map']:.1f}, solve "
+          f"{a.seconds['solve']:.1f}, screening {a.seconds['screen']:.1f}, re-certification "
+          f"{a.seconds['certify']:.1f})")
+    b = budget_table(d, a.tolerances, a.table, args.target)
+    print("budget of the allocation at its worst pose:")
+    print(b[["width", "share", "sensitivity"]].to_string(float_format=lambda v: f"{v:.4g}"))
+    if args.out:
+        lines = [f"# hexcert allocate {args.design} --max-error {args.max_error:g}: "
+                 f"re-certified worst case {a.worst:.6g}"]
+        lines += [f"{k} = {a.widths[k]!r}" for k in a.widths]
+        Path(args.out).write_text("\n".join(lines) + "\n", encoding="utf-8")
+        print(f"wrote {args.out}")
     return 0
 
 
@@ -389,7 +515,30 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="result table (.parquet or .csv)")
     p.add_argument("--report", help="also write an HTML report")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--distribution", choices=["uniform", "normal"], default=None,
+                   help="also the statistical view: errors uniform on their boxes, or normal")
+    p.add_argument("--sigma-factor", type=float, default=3.0,
+                   help="normal errors: the tolerance is K standard deviations (default 3)")
+    p.add_argument("--spec", type=float, default=None,
+                   help="statistical: the chance that the error exceeds S")
     p.set_defaults(func=cmd_certify)
+
+    p = sub.add_parser("allocate", help="cheapest tolerances with the worst case below a limit")
+    p.add_argument("design")
+    grid(p)
+    p.add_argument("--max-error", type=float, required=True,
+                   help="the limit E on the certified worst case at every pose")
+    p.add_argument("--cost", help="TOML file of weights c (cost = sum of c / half-width)")
+    p.add_argument("--scale", action="store_true",
+                   help="the largest common scale of all tolerances instead of a cost")
+    p.add_argument("--fix", action="append", metavar="FIELD=VALUE",
+                   help="keep a tolerance field at this half-width")
+    p.add_argument("--limit", action="append", metavar="FIELD=LO:HI",
+                   help="bounds on a field's half-width (what a shop can make)")
+    p.add_argument("--target", choices=list(TARGETS), default="position")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (re-certification)")
+    p.add_argument("--out", help="write the allocated tolerances (TOML, for --tolerances)")
+    p.set_defaults(func=cmd_allocate)
 
     p = sub.add_parser("report", help="HTML report of a result table")
     p.add_argument("file")

@@ -164,6 +164,54 @@ the lower bound; its largest contributions along the error direction:</p>
 <table><tr><th>source</th><th>value</th><th>contribution</th></tr>{wit_rows}</table>"""
 
 
+def _budget_and_statistics(ctx: ReportContext) -> str:
+    """The tolerance budget (a bar chart of each field's share of the worst case, at the worst
+    pose and on average over the map) and, when the run has it, the statistical view."""
+    from .budget import SHARE_COLUMNS, budget_table
+
+    if not all(c in ctx.table.columns for c in SHARE_COLUMNS):
+        return ""
+    import matplotlib.pyplot as plt
+
+    b = budget_table(ctx.design, ctx.tolerances, ctx.table, ctx.meta["target"])
+    fig, ax = plt.subplots(figsize=(7, 0.5 * len(b) + 1.2))
+    y = np.arange(len(b))
+    ax.barh(y - 0.2, b["share"], 0.4, label="at the worst pose", color="#3b6ea8")
+    ax.barh(y + 0.2, b["mean_share"], 0.4, label="mean over the map", color="#c9c36a")
+    ax.set_yticks(y, list(b.index)), ax.invert_yaxis()
+    ax.set_xlabel("share of the certified worst case (at its witness)"), ax.legend()
+    fig.tight_layout()
+    img = _png(fig)
+    out = f"""<h2>Tolerance budget</h2><img src="{img}" alt="each tolerance field's share of the
+worst case">{_table_html(b, "{:.4g}")}
+<p><b>share</b>: the field's part of the worst case at the witness corner of the worst pose
+(the shares add up to 1); <b>sensitivity</b>: ∂upper/∂t, the growth of the worst case per unit
+of the field's half-width; <b>mean_share</b> over every pose of the map; <b>largest_on</b>: the
+fraction of poses where the field contributes most.</p>"""
+    stats = ctx.meta.get("statistics")
+    if stats and "rms" in ctx.table.columns:
+        t = ctx.table
+        law = ("independent, uniform on their boxes" if stats["distribution"] == "uniform"
+               else f"independent, normal with ±t = {stats['sigma_factor']:g} σ")
+        rows = [("certified worst case (upper)", t["upper"].mean(), t["upper"].max(), ""),
+                ("RMS error (exact)", t["rms"].mean(), t["rms"].max(), "0"),
+                ("95 % quantile", t["q95"].mean(), t["q95"].max(), f"{t['q95_err'].max():.2g}"),
+                ("99.73 % quantile", t["q9973"].mean(), t["q9973"].max(),
+                 f"{t['q9973_err'].max():.2g}")]
+        if "p_exceed" in t.columns:
+            rows.append((f"P(error > {stats['spec']:g})", t["p_exceed"].mean(),
+                         t["p_exceed"].max(), f"≤ {t['p_exceed_hi'].max():.2g}"))
+        body = "".join(f"<tr><th>{html.escape(n)}</th><td>{a:.4g}</td><td>{m:.4g}</td>"
+                       f"<td>{html.escape(e)}</td></tr>" for n, a, m, e in rows)
+        out += f"""<h2>Statistical view (not certified)</h2><div class="note"><p>With the
+errors {law}: these describe random errors, not the worst case, which only <b>upper</b>
+bounds. Quantiles from {stats['samples']} draws per pose, error bars at
+{100 * stats['confidence']:g} % confidence.</p></div>
+<table><tr><th></th><th>mean over poses</th><th>max over poses</th><th>error bar</th></tr>
+{body}</table>"""
+    return out
+
+
 def _what_is_certified(ctx: ReportContext) -> str:
     target = html.escape(ctx.meta["target"])
     return f"""<h2>What is certified</h2><div class="note">
@@ -179,7 +227,7 @@ and points between grid nodes are not certified.</p></div>
 
 
 SECTIONS: list[Section] = [_overview, _tolerances, _summary, _figures, _worst_pose,
-                           _what_is_certified]
+                           _budget_and_statistics, _what_is_certified]
 """The report's sections in order: each renders its HTML from the :class:`ReportContext`; a new
 section is one function added here."""
 

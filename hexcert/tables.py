@@ -24,6 +24,7 @@ import pandas as pd
 
 from ._checks import check_instance, check_option
 from .bounds.core import METHODS
+from .budget import SHARE_COLUMNS, share_columns
 from .errors import TARGETS, Tolerances
 from .exceptions import InputError
 from .poses import certify_poses
@@ -39,14 +40,16 @@ __all__ = ["COLUMNS", "certify_workspace", "compare", "per_point", "read_table",
 
 COLUMNS = ["x", "y", "z", "point", "orientation", "tilt_deg", "azimuth_deg", "spin_deg",
            "lower", "upper", "gap", "relative_gap", "status", "method", "cond_J",
-           "top1", "top2", "top3"]
-"""The columns of a certified table, in order."""
+           "top1", "top2", "top3", *SHARE_COLUMNS]
+"""The columns of a certified table, in order (with ``statistics=``, also the statistical
+columns of :data:`hexcert.statistics.STAT_COLUMNS`)."""
 CHUNK_ROWS = 8192
 """Rows of one chunk: the unit of parallel work and of resumption."""
 
 
-def _chunk_table(design, tolerances, target, method, points, R, pi, oi, tilt, az, spin):
-    """Certify one chunk of poses and return its rows (runs in a worker)."""
+def _chunk_table(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az, spin):
+    """Certify one chunk of poses and return its rows (runs in a worker); ``stats`` (a dict of
+    :func:`hexcert.statistics.pose_statistics` arguments) adds the statistical columns."""
     pc = certify_poses(design, points, R, tolerances, target, method)
     df = pd.DataFrame({
         "x": points[:, 0], "y": points[:, 1], "z": points[:, 2],
@@ -57,7 +60,14 @@ def _chunk_table(design, tolerances, target, method, points, R, pi, oi, tilt, az
         # through fixed-width numpy strings
         "status": pc.status, "method": pc.method, "cond_J": pc.cond,
         "top1": pc.top[:, 0], "top2": pc.top[:, 1], "top3": pc.top[:, 2],
+        **share_columns(design, points, R, tolerances, target, pc),
     })
+    if stats is not None:
+        from .statistics import pose_statistics
+
+        st = pose_statistics(design, points, R, tolerances, target, **stats)
+        for name, col in st.columns().items():
+            df[name] = col
     return df
 
 
@@ -106,7 +116,9 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
                       cone_deg: float = 20.0, target: str = "position", method: str = "auto",
                       workspace_options: WorkspaceOptions | None = None, jobs: int = 1,
                       scheduler: Any = None, parts=None, resume: bool = False,
-                      quiet: bool = True, timings: dict | None = None) -> pd.DataFrame:
+                      quiet: bool = True, timings: dict | None = None,
+                      statistics: str | None = None, spec: float | None = None,
+                      statistics_options=None) -> pd.DataFrame:
     """One row per (workspace point, orientation) with the certified interval.
 
     Parameters
@@ -142,12 +154,22 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     timings : dict, optional
         Receives the seconds spent in the workspace, the bounds and I/O, and the volume,
         point and pose counts.
+    statistics : {"uniform", "normal"}, optional
+        Also the statistical view (:mod:`hexcert.statistics`): ``rms`` (exact), ``q95``,
+        ``q9973`` and their error bars ``q95_err``, ``q9973_err``, with every source uniform
+        on its box or normal with ``±t = k σ``. Statistical, not certified.
+    spec : float, optional
+        With ``statistics``: also ``p_exceed`` (and ``p_exceed_hi``), the chance that the
+        error exceeds ``spec``.
+    statistics_options : hexcert.statistics.StatisticsOptions, optional
+        Draws, confidence, seed and ``k`` of the statistical view.
 
     Returns
     -------
     pandas.DataFrame
-        The columns of :data:`COLUMNS`; ``attrs["config"]`` (:func:`run_config`) and
-        ``attrs["volume"]``.
+        The columns of :data:`COLUMNS` (the budget ``share_<field>``: each tolerance field's
+        fraction of ``lower`` at the witness); ``attrs["config"]`` (:func:`run_config`),
+        ``attrs["volume"]`` and, with ``statistics``, ``attrs["statistics"]``.
 
     Raises
     ------
@@ -166,10 +188,20 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     ws_opts = workspace_options or WorkspaceOptions()
     timings = {} if timings is None else timings
     config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts)
+    stats = None
+    if statistics is not None:
+        from .statistics import DISTRIBUTIONS, StatisticsOptions
+
+        check_option(statistics, "statistics", DISTRIBUTIONS)
+        st_opts = statistics_options or StatisticsOptions()
+        stats = {"distribution": statistics, "spec": spec, "options": st_opts}
+        config["statistics"] = {"distribution": statistics, "spec": spec, **asdict(st_opts)}
+    elif spec is not None:
+        raise InputError("spec: needs statistics='uniform' or 'normal'")
     store = PartStore(parts, config, resume) if parts is not None else None
 
     # the workers start (and receive the design once) while the workspace is computed
-    shared = (design, tolerances, target, method)
+    shared = (design, tolerances, target, method, stats)
     pool = None
     try:
         if jobs > 1 and scheduler is None:
@@ -190,13 +222,16 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     timings["io"] += time.perf_counter() - t2
     table.attrs["config"] = config
     table.attrs["volume"] = ws.volume
+    if stats is not None:
+        table.attrs["statistics"] = config["statistics"]
     return table
 
 
 def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
                     timings) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
-    workers get ``shared`` (design, tolerances, target, method) once and each chunk's poses."""
+    workers get ``shared`` (design, tolerances, target, method, statistics) once and each
+    chunk's poses."""
     bounds = poses.chunks()
     todo = [k for k, (a, b) in enumerate(bounds) if store is None or not store.has(k, b - a)]
     progress = Progress(len(bounds), "certify", quiet)

@@ -1,0 +1,77 @@
+"""The tolerance budget: shares add up to the worst case, sensitivities are the derivatives."""
+
+import numpy as np
+import pytest
+
+import hexcert as hc
+from hexcert.budget import SHARE_COLUMNS, map_budget, pose_budget
+from hexcert.errors import error_problem
+from hexcert.sources import FIELDS
+
+from .conftest import random_poses
+
+
+def test_shares_add_up_to_the_worst_case_at_the_witness(design):
+    p, R = random_poses(design, 40, np.random.default_rng(1))
+    tol = hc.Tolerances(0.01, 0.02, 0.005, 0.01, 0.015, 0.002)
+    pc = hc.certify_poses(design, p, R, tol)
+    for by in ("field", "strut", "source"):
+        b = pose_budget(design, p, R, tol, by=by, certificates=pc)
+        np.testing.assert_allclose(b.contribution.sum(axis=1), b.worst, rtol=1e-12, atol=1e-15)
+        # the witness's value is the certified lower bound (up to the model error)
+        np.testing.assert_allclose(b.worst, pc.lower, rtol=1e-9)
+        assert (b.contribution >= -1e-12).all()  # the maximising corner: no source works against
+        np.testing.assert_allclose(b.share.sum(axis=1), 1.0, rtol=1e-12)
+
+
+def test_budget_matches_a_single_problem_loop(design):
+    p, R = random_poses(design, 5, np.random.default_rng(2))
+    tol = hc.Tolerances.uniform(0.01)
+    b = pose_budget(design, p, R, tol, by="source")
+    for k in range(len(p)):
+        prob = error_problem(design, p[k], R[k], tol)
+        cert = hc.certify(prob, "exact")
+        np.testing.assert_allclose(b.worst[k], cert.lower, rtol=1e-9)
+        np.testing.assert_allclose(np.sort(b.contribution[k]), np.sort(cert.contributions(prob)),
+                                   atol=1e-12)
+
+
+def test_sensitivity_is_the_derivative_of_the_worst_case(design):
+    p, R = random_poses(design, 3, np.random.default_rng(3))
+    base = dict.fromkeys(FIELDS, 0.01)
+    tol = hc.Tolerances(**base)
+    b = pose_budget(design, p, R, tol)
+    up0 = hc.certify_poses(design, p, R, tol).upper
+    h = 1e-7
+    for k, f in enumerate(FIELDS):
+        if f not in {s.field for s in design.source_kinds}:
+            continue
+        up = hc.certify_poses(design, p, R, hc.Tolerances(**dict(base, **{f: 0.01 + h}))).upper
+        np.testing.assert_allclose((up - up0) / h, b.sensitivity[:, k], rtol=1e-4, atol=1e-6)
+
+
+def test_table1_worst_pose_budget_is_spread_over_the_joints():
+    """Regression of the issue: ``top1`` names a strut length everywhere, yet the strut lengths
+    carry about 14 % of the worst case and each joint field 21-22 %."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    b = pose_budget(d, [0.0, 0.0, 35.0], np.eye(3), hc.Tolerances.uniform(0.01))
+    share = dict(zip(b.groups, b.share[0]))
+    assert share["strut_length"] < share["base_joint"] and share["slider"] == 0
+    assert sum(share.values()) == pytest.approx(1.0)
+
+
+def test_table_has_share_columns_and_map_budget():
+    d = hc.designs.load("jelenkovic2004-table1")
+    t = hc.certify_workspace(d, hc.Tolerances.uniform(0.01), spacing=8)
+    assert all(c in t.columns for c in SHARE_COLUMNS)
+    np.testing.assert_allclose(t[list(SHARE_COLUMNS)].sum(axis=1), 1.0, rtol=1e-10)
+    mb = map_budget(t)
+    assert "slider" not in mb.index and mb.loc["strut_length", "at_worst"] < 0.2
+    bt = hc.budget_table(d, hc.Tolerances.uniform(0.01), t)
+    assert bt["share"].sum() == pytest.approx(1.0)
+
+
+def test_bad_grouping():
+    d = hc.designs.load("jelenkovic2004-table1")
+    with pytest.raises(ValueError, match="by"):
+        pose_budget(d, [0, 0, 35.0], np.eye(3), hc.Tolerances.uniform(0.01), by="kind")
