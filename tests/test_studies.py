@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ["wang_xu_6_3", "jelenkovic2004", "nonlinear_validation", "design_comparison",
-         "relaxation_gap"]
+         "relaxation_gap", "tolerance_allocation"]
 
 
 @pytest.mark.slow
