@@ -327,12 +327,12 @@ def allocate(design: Design, max_error: float, spacing: float = 2.0, cone_deg: f
         fixed_part = np.einsum("nrf,f->nr", V, full(np.zeros(len(free))))
         A = V[:, :, free_idx].reshape(-1, len(free))
         expr = cp.reshape(A @ tau_free, (V.shape[0], 3), order="C") + fixed_part
-        cons = [cp.SOC(np.full(V.shape[0], E), expr, axis=1)]
+        cons: list[Any] = [cp.SOC(np.full(V.shape[0], E), expr, axis=1)]
         cons += [tau_free >= lo, tau_free <= np.where(np.isfinite(hi), hi, 1e300)]
         if scale_cost:
             alpha = cp.Variable(pos=True)
             cons.append(u == alpha)
-            objective = cp.Maximize(alpha)
+            objective: Any = cp.Maximize(alpha)
         else:
             objective = cp.Minimize(cp.sum(cp.multiply(c / (unit * t_ref_free), cp.inv_pos(u))))
         prob = cp.Problem(objective, cons)
@@ -355,8 +355,8 @@ def allocate(design: Design, max_error: float, spacing: float = 2.0, cone_deg: f
     table = None
     for _ in range(3):
         if W > target_E:
-            alpha = (target_E - W_lo) / (W - W_lo)
-            tau = lo + alpha * (tau - lo)
+            shrink = (target_E - W_lo) / (W - W_lo)
+            tau = lo + shrink * (tau - lo)
         tol = _tolerances(design_fields, names, full(tau), shapes)
         t0 = time.perf_counter()
         table = certify_workspace(design, tol, spacing, cone_deg, target, "auto", ws_opts,

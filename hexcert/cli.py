@@ -365,7 +365,7 @@ def _assignments(items, option: str) -> dict:
     return out
 
 
-def _number(text: str, option: str) -> float:
+def _option_number(text: str, option: str) -> float:
     try:
         return float(text)
     except ValueError as exc:
@@ -382,7 +382,7 @@ def cmd_allocate(args) -> int:
     if args.cost and args.scale:
         raise BadInput("--cost and --scale: give one of them")
     cost = "scale" if args.scale else (read_cost(args.cost) if args.cost else None)
-    fixed = {k: _number(v, f"--fix {k}") for k, v in _assignments(args.fix, "--fix").items()}
+    fixed = {k: _option_number(v, f"--fix {k}") for k, v in _assignments(args.fix, "--fix").items()}
     for k, v in fixed.items():
         if not (np.isfinite(v) and v >= 0):
             raise BadInput(f"--fix {k}: expected a non-negative half-width, got {v}")
@@ -391,8 +391,8 @@ def cmd_allocate(args) -> int:
         a, sep, b = v.partition(":")
         if not sep:
             raise BadInput(f"--limit {k}={v}: expected FIELD=LO:HI (either may be empty)")
-        limits[k] = (_number(a, f"--limit {k}") if a else None,
-                     _number(b, f"--limit {k}") if b else None)
+        limits[k] = (_option_number(a, f"--limit {k}") if a else None,
+                     _option_number(b, f"--limit {k}") if b else None)
     if args.out:
         _check_writable(Path(args.out), (".toml",))
     a = allocate(d, args.max_error, args.spacing, args.cone_deg, args.target, cost=cost,

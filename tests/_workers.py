@@ -10,7 +10,8 @@ REAL_CHUNK = tables._chunk_table
 def dying_chunk(*args):
     """Kill the worker process on chunks from point 40 on while the flag file exists."""
     flag = os.environ.get("HEXCERT_TEST_KILL_FLAG", "")
-    if flag and os.path.exists(flag) and int(args[6][0]) >= 40:
+    # args: design, tolerances, target, method, statistics, points, R, point index, ...
+    if flag and os.path.exists(flag) and int(args[7][0]) >= 40:
         os._exit(1)
     return REAL_CHUNK(*args)
 
