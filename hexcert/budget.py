@@ -165,8 +165,12 @@ def share_columns(design: Design, positions, rotations, tolerances: Tolerances, 
                   certificates: PoseCertificates) -> dict[str, FloatArray]:
     """``share_<field>`` for every field of :class:`hexcert.Tolerances`: the field's
     fraction of the witness's value (0 for fields that are not sources of the design)."""
-    b = pose_budget(design, positions, rotations, tolerances, target, "field", certificates)
-    share = b.share
+    pc = certificates
+    if pc.value is None or pc.field_contribution is None:  # certificates built by hand
+        share = pose_budget(design, positions, rotations, tolerances, target, "field", pc).share
+    else:
+        w = pc.value[:, None]
+        share = np.where(w > 0, pc.field_contribution / np.where(w > 0, w, 1.0), 0.0)
     return {c: share[:, k] for k, c in enumerate(SHARE_COLUMNS)}
 
 

@@ -66,6 +66,12 @@ class PoseCertificates:
     """Number of original sources."""
     n_reduced: int
     """Variables the core bounded (after both reductions)."""
+    value: NDArray[np.float64] | None = None
+    """``(N,)`` the witness's ``‖Gx‖`` on every source, before the model widening (0 where
+    singular or unreachable)."""
+    field_contribution: NDArray[np.float64] | None = None
+    """``(N, 6)`` each field of :class:`hexcert.Tolerances`' contribution ``Σ (g_j x_j)·e`` at
+    the witness, in the order of :data:`hexcert.sources.FIELDS`; they add up to ``value``."""
 
     @property
     def gap(self) -> NDArray[np.float64]:
@@ -152,7 +158,10 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         lower=np.zeros(N), upper=np.full(N, np.inf), status=np.full(N, "singular", dtype=object),
         method=np.full(N, "exact-enumeration", dtype=object), cond=np.full(N, np.inf),
         witness=np.zeros((N, n)), top=np.full((N, 3), "", dtype=object), labels=labels,
-        n_variables=n, n_reduced=0)
+        n_variables=n, n_reduced=0, value=np.zeros(N), field_contribution=np.zeros((N, 6)))
+    assert out.value is not None and out.field_contribution is not None
+    by_field = np.zeros((n, len(FIELDS)))
+    by_field[np.arange(n), [FIELDS.index(s.kind.field) for s in design.error_sources]] = 1.0
     n_red = 0
     for a in range(0, N, CHUNK):
         sl = slice(a, min(a + CHUNK, N))
@@ -182,6 +191,8 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         out.status[idx] = status_of(lo, up, bound.certified, opts.exact_rtol)
         out.method[idx] = bound.path
         out.top[idx] = top_labels(contributions, x, labels)
+        out.value[idx] = value
+        out.field_contribution[idx] = contributions @ by_field
         n_red = merged.Gh.shape[2]
     return PoseCertificates(out.lower, out.upper, out.status, out.method, out.cond, out.witness,
-                            out.top, labels, n, n_red)
+                            out.top, labels, n, n_red, out.value, out.field_contribution)

@@ -75,3 +75,23 @@ def test_bad_grouping():
     d = hc.designs.load("jelenkovic2004-table1")
     with pytest.raises(ValueError, match="by"):
         pose_budget(d, [0, 0, 35.0], np.eye(3), hc.Tolerances.uniform(0.01), by="kind")
+
+
+@pytest.mark.parametrize("target", ["position", "orientation"])
+@pytest.mark.parametrize("name", ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"])
+def test_share_columns_from_the_certificates_equal_the_budget(name, target):
+    # the table's share columns come from the contributions certify_poses already computed;
+    # they must be the budget's shares, computed again from the witnesses
+    from hexcert.budget import pose_budget, share_columns
+
+    d = hc.designs.load(name)
+    rng = np.random.default_rng(11)
+    p, R = random_poses(d, 40, rng)
+    tol = hc.Tolerances(strut_length=0.01, base_joint=0.02, slider=0.004,
+                        platform_joint_centre=[0.01, 0.02, 0.005])
+    pc = hc.certify_poses(d, p, R, tol, target=target)
+    fast = share_columns(d, p, R, tol, target, pc)
+    slow = pose_budget(d, p, R, tol, target, "field", pc).share
+    for k, col in enumerate(fast):
+        np.testing.assert_allclose(fast[col], slow[:, k], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(pc.field_contribution.sum(axis=1), pc.value, rtol=1e-13)
