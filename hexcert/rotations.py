@@ -96,6 +96,20 @@ def euler_zyx(z, y, x) -> np.ndarray:
     return rot_z(z) @ rot_y(y) @ rot_x(x)
 
 
+def euler_zyx_angles(R) -> np.ndarray:
+    """The angles ``(z, y, x)`` (radians) of ``R = Rz(z) @ Ry(y) @ Rx(x)``, ``y`` in
+    ``[-π/2, π/2]``; the inverse of :func:`euler_zyx` away from ``y = ±π/2``.
+
+    >>> np.degrees(euler_zyx_angles(euler_zyx(*np.radians([60, 45, 30])))).round(6)
+    array([60., 45., 30.])
+    """
+    R = np.asarray(R, dtype=float)
+    y = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    z = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    x = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    return np.stack([z, y, x], axis=-1)
+
+
 def from_tool_axis(axis, spin=0.0) -> np.ndarray:
     """Rotation whose z column is the unit tool ``axis`` ``(..., 3)``, then spun by ``spin`` rad.
 

@@ -142,13 +142,18 @@ def file_sha256(path) -> str:
 # --- tables ------------------------------------------------------------------------------------
 
 def table_meta(table: pd.DataFrame) -> dict:
-    """The metadata a result table carries into its file: configuration, run id, volume."""
+    """The metadata a result table carries into its file: configuration, run id, volume, units
+    and, where the command line added it, the run's provenance (command, versions, date, input
+    checksums, the specification)."""
     meta: dict[str, Any] = {}
     if "config" in table.attrs:
         meta["config"] = table.attrs["config"]
         meta["run_id"] = run_id(table.attrs["config"])
     if "volume" in table.attrs:
         meta["volume"] = float(table.attrs["volume"])
+    for key in ("units", "provenance"):
+        if key in table.attrs:
+            meta[key] = table.attrs[key]
     return meta
 
 
@@ -243,8 +248,9 @@ def _read(path: Path) -> tuple[pd.DataFrame, dict | None]:
 def read_table(path) -> pd.DataFrame:
     """Read a result table written by hexcert and verify it.
 
-    Returns the table with ``attrs["config"]`` (the run's configuration), ``attrs["run_id"]``
-    and ``attrs["volume"]`` where the file holds them.
+    Returns the table with ``attrs["config"]`` (the run's configuration), ``attrs["run_id"]``,
+    ``attrs["volume"]``, ``attrs["units"]``, ``attrs["provenance"]`` and
+    ``attrs["rows_sha256"]`` where the file holds them.
 
     Raises
     ------
@@ -257,7 +263,7 @@ def read_table(path) -> pd.DataFrame:
     if entries is None:
         raise InputError(f"{path}: carries no hexcert metadata (row count, checksum, "
                          "configuration); not a result table written by this hexcert")
-    for key in ("config", "run_id", "volume"):
+    for key in ("config", "run_id", "volume", "units", "provenance", "rows_sha256"):
         if key in entries:
             df.attrs[key] = entries[key]
     if "config" in entries and entries.get("run_id") != run_id(entries["config"]):

@@ -85,6 +85,14 @@ def run_config(design: Design, tolerances: Tolerances, spacing: float, cone_deg:
             "chunk_rows": CHUNK_ROWS}
 
 
+def units_of(design: Design, target: str) -> dict:
+    """The units of a table: ``length`` (the design's, of ``x, y, z`` and the tolerances),
+    ``angle`` (of the ``*_deg`` columns), ``error`` (of ``lower``, ``upper``, ``gap``: the
+    design's length for the position, ``rad`` for the orientation) and the ``target``."""
+    return {"length": design.units, "angle": "deg", "target": target,
+            "error": design.units if TARGETS[target].unit == "length" else TARGETS[target].unit}
+
+
 @dataclass(frozen=True)
 class _Poses:
     """The flattened (point, orientation) poses of a workspace, cut into chunks."""
@@ -169,7 +177,8 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     pandas.DataFrame
         The columns of :data:`COLUMNS` (the budget ``share_<field>``: each tolerance field's
         fraction of ``lower`` at the witness); ``attrs["config"]`` (:func:`run_config`),
-        ``attrs["volume"]`` and, with ``statistics``, ``attrs["statistics"]``.
+        ``attrs["volume"]``, ``attrs["units"]`` (:func:`units_of`) and, with ``statistics``,
+        ``attrs["statistics"]``.
 
     Raises
     ------
@@ -222,6 +231,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     timings["io"] += time.perf_counter() - t2
     table.attrs["config"] = config
     table.attrs["volume"] = ws.volume
+    table.attrs["units"] = units_of(design, target)
     if stats is not None:
         table.attrs["statistics"] = config["statistics"]
     return table

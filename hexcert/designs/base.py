@@ -21,6 +21,7 @@ its registration in :mod:`hexcert.designs.files`:
 from __future__ import annotations
 
 import abc
+import re
 from functools import cached_property
 from typing import Any, ClassVar, NamedTuple
 
@@ -60,6 +61,10 @@ def joints_array(value, name: str) -> FloatArray:
     return arr
 
 
+UNIT_NAME = re.compile(r"[^\W\d][\w.µ/-]{0,15}")
+"""What a unit name may be: a word of at most 16 characters starting with a letter."""
+
+
 class Design(abc.ABC):
     """Common part of a design: platform joints ``a_i`` (platform frame, origin at the tool point).
 
@@ -79,6 +84,9 @@ class Design(abc.ABC):
     name: str
     home_position: FloatArray | None
     joint_axes: str
+    units: str
+    """The length unit of every length of the design and of its results (``"mm"``, ``"in"``,
+    any name); angles are in degrees in files and on the command line, radians in code."""
 
     file_type: ClassVar[str]
     """The ``type`` of the design file (``"gough-stewart"``)."""
@@ -136,6 +144,9 @@ class Design(abc.ABC):
         check_option(self.joint_axes, "joint_axes", JOINT_AXES)
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
+        if not isinstance(self.units, str) or not UNIT_NAME.fullmatch(self.units):
+            raise ValueError(f"units: expected the name of a length unit (such as 'mm', 'in', "
+                             f"'m'), got {self.units!r}")
 
     # -- geometry -------------------------------------------------------------------------
     @cached_property

@@ -38,7 +38,7 @@ from .guideway import Guideway
 
 TYPES: dict[str, type[Design]] = {}
 """Design types by their file ``type``; :func:`register` adds one."""
-COMMON = ("type", "name", "description")
+COMMON = ("type", "name", "description", "units")
 MAX_FILE_BYTES = 1 << 20
 """Largest design or tolerance file read (1 MiB)."""
 MAX_DEPTH = 32
@@ -176,7 +176,8 @@ def from_dict(data: dict, source: str = "design") -> Design:
             if not isinstance(params, dict):
                 raise InputError(f"{source}: field '{method}' must be a table")
             _check_keys(params, required + optional, required, f"{source} [{method}]")
-            return getattr(cls, method)(**params, name=name)
+            units = {"units": data["units"]} if "units" in data else {}
+            return getattr(cls, method)(**params, name=name, **units)
         required, optional = cls.file_fields
         _check_keys(data, COMMON + required + optional, required, source)
         fields = {k: data[k] for k in required + optional if k in data}
@@ -198,17 +199,18 @@ def _check_keys(data: dict, allowed, required, source: str) -> None:
             raise InputError(f"{source}: missing field '{key}'")
 
 
-def _fmt(value) -> str:
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _plain(value):
+    """A design attribute as TOML data: arrays as nested lists of floats, finite numbers."""
     if hasattr(value, "tolist"):
         value = value.tolist()
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+        return [_plain(v) for v in value]
+    if isinstance(value, str):
+        return value
     x = float(value)
     if not math.isfinite(x):
         raise ValueError(f"cannot write the non-finite number {x} to TOML")
-    return repr(x)
+    return x
 
 
 def write_toml(design: Design, path) -> None:
@@ -217,11 +219,21 @@ def write_toml(design: Design, path) -> None:
 
 
 def toml_text(design: Design) -> str:
-    """The design file text of ``design`` (explicit geometry)."""
+    """The design file text of ``design`` (explicit geometry), written by ``tomli-w``."""
+    import tomli_w
+
     required, optional = design.file_fields
-    lines = [f"type = {_fmt(design.file_type)}", f"name = {_fmt(design.name)}"]
+    data: dict[str, Any] = {"type": design.file_type, "name": design.name}
     for key in required + optional:
         value = getattr(design, key)
         if value is not None:
-            lines.append(f"{key} = {_fmt(value)}")
-    return "\n".join(lines) + "\n"
+            data[key] = _plain(value)
+    return tomli_w.dumps(data)
+
+
+def builtin_text(name: str) -> str:
+    """The design file of the built-in design ``name``, as shipped (with its comments)."""
+    if name not in names():
+        raise InputError(f"design: unknown built-in design {shown(name)}; expected one of "
+                         f"{', '.join(names())}")
+    return (resources.files(__package__) / "builtin" / f"{name}.toml").read_text(encoding="utf-8")

@@ -85,14 +85,15 @@ class GoughStewart(Design):
     name: str = "gough-stewart"
     home_position: np.ndarray | None = field(default=None)
     joint_axes: str = "vertical"
+    units: str = "mm"
 
     file_type: ClassVar[str] = "gough-stewart"
     file_fields: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]] = (
         ("base_joints", "platform_joints", "l_min", "l_max"),
-        ("joint_cone_deg", "home_position", "joint_axes"))
+        ("joint_cone_deg", "home_position", "joint_axes", "units"))
     file_constructor: ClassVar[tuple[str, tuple[str, ...], tuple[str, ...]]] = (
         "from_radii", ("r_base", "r_platform", "alpha_deg", "beta_deg", "l_min", "l_max"),
-        ("joint_cone_deg", "l_tool", "joint_axes"))
+        ("joint_cone_deg", "l_tool", "joint_axes", "units"))
     actuator_label: ClassVar[str] = "strut lengths"
     source_kinds: ClassVar[tuple[SourceKind, ...]] = (
         STRUT_LENGTH, BASE_JOINT, BASE_JOINT_CENTRE, PLATFORM_JOINT, PLATFORM_JOINT_CENTRE)
@@ -114,7 +115,8 @@ class GoughStewart(Design):
 
     @classmethod
     def from_radii(cls, r_base, r_platform, alpha_deg, beta_deg, l_min, l_max,
-                   joint_cone_deg=None, l_tool=0.0, name="gough-stewart", joint_axes="vertical"):
+                   joint_cone_deg=None, l_tool=0.0, name="gough-stewart", joint_axes="vertical",
+                   units="mm"):
         """The first paper's Table 1 parameterisation (see the module docstring for the layout)."""
         r1 = as_scalar(r_base, "r_base", positive=True)
         r2 = as_scalar(r_platform, "r_platform", positive=True)
@@ -128,7 +130,7 @@ class GoughStewart(Design):
         return cls(base_joints=paired_circle(r1, (0, 120, 240), alpha),
                    platform_joints=neighbour_platform_joints(r2, beta, -tool),
                    l_min=l_min, l_max=l_max, joint_cone_deg=joint_cone_deg, name=name,
-                   joint_axes=joint_axes)
+                   joint_axes=joint_axes, units=units)
 
     # -- the design contract (hexcert.designs.base) --------------------------------------------
     def base_points(self) -> np.ndarray:

@@ -75,14 +75,15 @@ class Guideway(Design):
     home_position: np.ndarray | None = field(default=None)
     joint_axes: str = "vertical"
     branch: str = "low"
+    units: str = "mm"
 
     file_type: ClassVar[str] = "guideway"
     file_fields: ClassVar[tuple[tuple[str, ...], tuple[str, ...]]] = (
         ("rail_start", "rail_end", "strut_length", "platform_joints"),
-        ("joint_cone_deg", "home_position", "branch", "joint_axes"))
+        ("joint_cone_deg", "home_position", "branch", "joint_axes", "units"))
     file_constructor: ClassVar[tuple[str, tuple[str, ...], tuple[str, ...]]] = (
         "from_params", ("r11", "r12", "h", "d", "r_platform", "strut_length", "beta_deg"),
-        ("joint_cone_deg", "l_tool", "joint_axes"))
+        ("joint_cone_deg", "l_tool", "joint_axes", "units"))
     actuator_label: ClassVar[str] = "rail parameters s"
     source_kinds: ClassVar[tuple[SourceKind, ...]] = (
         STRUT_LENGTH, SLIDER, BASE_JOINT_CENTRE, PLATFORM_JOINT, PLATFORM_JOINT_CENTRE)
@@ -102,7 +103,8 @@ class Guideway(Design):
 
     @classmethod
     def from_params(cls, r11, r12, h, d, r_platform, strut_length, beta_deg,
-                    joint_cone_deg=None, l_tool=0.0, name="guideway", joint_axes="vertical"):
+                    joint_cone_deg=None, l_tool=0.0, name="guideway", joint_axes="vertical",
+                    units="mm"):
         """The first paper's Table 3 parameterisation (see the module docstring)."""
         r11 = as_scalar(r11, "r11", positive=True)
         r12 = as_scalar(r12, "r12", positive=True)
@@ -117,7 +119,8 @@ class Guideway(Design):
                    rail_end=parallel_rail_pairs(r12, d / 2, h),
                    strut_length=strut_length,
                    platform_joints=neighbour_platform_joints(r2, beta, -tool),
-                   joint_cone_deg=joint_cone_deg, name=name, joint_axes=joint_axes)
+                   joint_cone_deg=joint_cone_deg, name=name, joint_axes=joint_axes,
+                   units=units)
 
     @property
     def rails(self) -> np.ndarray:
