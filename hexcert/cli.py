@@ -1,24 +1,28 @@
 """The ``hexcert`` command line.
 
-    hexcert designs
+    hexcert designs [--show NAME]
     hexcert ik DESIGN --position X Y Z [--euler-deg Z Y X]
     hexcert fk DESIGN --actuators A1 .. A6 [--method newton|incremental]
     hexcert workspace DESIGN [--spacing H] [--cone-deg C]
     hexcert certify DESIGN [--tolerance T | --tolerances FILE.toml] [--spacing H] [--cone-deg C]
                     [--target position|orientation] [--method auto|relaxation|exact]
                     [--jobs N] [--scheduler ADDRESS] [--resume] --out FILE.parquet|FILE.csv
-                    [--report report.html] [--quiet]
-                    [--distribution uniform|normal [--sigma-factor K] [--spec S]]
+                    [--report report.html] [--spec E] [--angle-unit deg|urad] [--json]
+                    [--distribution uniform|normal [--sigma-factor K]] [--quiet]
     hexcert allocate DESIGN --max-error E [--cost FILE.toml | --scale] [--fix FIELD=VALUE ...]
                     [--limit FIELD=LO:HI ...] [--spacing H] [--cone-deg C] [--target ...]
                     [--out TOLERANCES.toml]
-    hexcert report FILE -o report.html
-    hexcert compare D1 D2 ... [--tolerance T] [--spacing H] [--cone-deg C]
+    hexcert report FILE [-o report.html] [--spec E] [--pdf [FILE.pdf]] [--json]
+    hexcert compare D1 D2 ... [--tolerance T] [--spacing H] [--cone-deg C] [--out FILE]
+
+Also ``python -m hexcert``. Lengths are in the design's unit (its ``units`` key, ``mm`` for the
+built-in designs), angles in degrees, orientation errors in degrees or µrad (``--angle-unit``).
 
 DESIGN is a built-in name (``hexcert designs``) or a TOML file. Exit codes: 0 done, 2 bad input
 (:class:`hexcert.exceptions.InputError` or a usage error: one line on stderr), 1 failure (any
-other exception: ``hexcert: failed: ...``), 130 interrupted (finished chunks are kept; rerun
-with ``--resume``).
+other exception: ``hexcert: failed: ...``; ``ik``: the pose is not reachable; ``fk``: no
+convergence), 3 the certified worst case exceeds ``--spec``, 130 interrupted (finished chunks
+are kept; rerun with ``--resume``).
 
 Input policy:
 
@@ -42,8 +46,12 @@ Messages are one line: values are shortened and control characters escaped.
 from __future__ import annotations
 
 import argparse
+import datetime
+import hashlib
 import json
 import os
+import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -57,7 +65,7 @@ from .designs.files import read_toml
 from .errors import TARGETS, Tolerances
 from .exceptions import InputError
 from .kinematics import FK_METHODS
-from .rotations import euler_zyx
+from .rotations import euler_zyx, euler_zyx_angles
 from .sources import FIELDS
 from .store import TABLE_SUFFIXES, PartStore, run_lock, table_meta, write_table
 from .tables import certify_workspace, compare, summarize
@@ -198,10 +206,28 @@ def _jobs(text: str) -> int:
     return n
 
 
+FEW_POINTS = 300
+"""A map with fewer grid points than this is coarse: the command line warns."""
+DEPENDENCIES = ("numpy", "scipy", "pandas", "cvxpy", "clarabel", "pyarrow", "matplotlib",
+                "jinja2", "plotly", "tomli_w", "tqdm")
+"""Packages whose versions a result table records."""
+
+
+def num(x: float, digits: int = 4) -> str:
+    """A number in plain notation (no exponent): :func:`hexcert.report.num`."""
+    from .report import num as _num
+
+    return _num(x, digits)
+
+
 def cmd_designs(args) -> int:
+    if args.show:
+        sys.stdout.write(designs.files.builtin_text(args.show))
+        return 0
     for name in designs.names():
         d = designs.load(name)
-        print(f"{name:24s} {type(d).__name__:12s} size {d.size:g}")
+        print(f"{name:24s} {type(d).__name__:12s} size {num(d.size)} {d.units}")
+    print("hexcert designs --show NAME prints a design's file, to start your own from")
     return 0
 
 
@@ -209,15 +235,24 @@ def cmd_ik(args) -> int:
     d = designs.load(args.design)
     R = euler_zyx(*np.radians(args.euler_deg))
     ik = d.inverse_kinematics(args.position, R)
-    print(f"{d.actuator_label}: " + " ".join(f"{v:.6f}" for v in ik.actuators))
+    unit = "" if d.actuator_label.startswith("rail") else f" ({d.units})"
+    print(f"{d.actuator_label}{unit}: " + " ".join(f"{v:.6f}" for v in ik.actuators))
     print("reachable" if ik.reachable else f"not reachable: {ik.reasons}")
-    return 0
+    return 0 if ik.reachable else 1
 
 
 def cmd_fk(args) -> int:
     d = designs.load(args.design)
+    lo, hi = d.actuator_range()
+    a = np.asarray(args.actuators, dtype=float)
+    out = np.flatnonzero((a < lo) | (a > hi))
+    if out.size:
+        warn(f"actuators {', '.join(str(i + 1) for i in out)} outside the stroke "
+             f"[{num(lo)}, {num(hi)}] of {d.name}; the pose cannot be reached")
     fk = d.forward_kinematics(args.actuators, method=args.method)
-    print("position: " + " ".join(f"{v:.9f}" for v in fk.position))
+    print(f"position ({d.units}): " + " ".join(f"{v:.9f}" for v in fk.position))
+    print("euler zyx (deg): " + " ".join(
+        f"{v:.6f}" for v in np.degrees(euler_zyx_angles(fk.rotation))))
     print("rotation: " + " ".join(f"{v:.9f}" for v in fk.rotation.ravel()))
     print(f"converged: {bool(fk.converged)}, iterations {int(fk.iterations)}, "
           f"residual {float(fk.residual):.2e}")
@@ -227,9 +262,9 @@ def cmd_fk(args) -> int:
 def cmd_workspace(args) -> int:
     d = designs.load(args.design)
     ws = workspace(d, args.spacing, args.cone_deg, _ws_options(args))
-    print(f"{d.name}: {ws.points.shape[0]} points at spacing {ws.spacing:g}, "
-          f"volume {ws.volume:g}, {ws.orientations.shape[0]} orientations "
-          f"(cone {ws.cone_deg:g}°)")
+    print(f"{d.name}: {ws.points.shape[0]} points at spacing {num(ws.spacing)} {d.units}, "
+          f"volume {num(ws.volume)} {d.units}³, {ws.orientations.shape[0]} orientations "
+          f"(cone {num(ws.cone_deg)}°)")
     for reason, n in ws.rejected.items():
         print(f"  rejected by {reason}: {n} grid points")
     if args.out:
@@ -263,17 +298,22 @@ def cmd_certify(args) -> int:
         if not np.isfinite(args.sigma_factor) or args.sigma_factor <= 0:
             raise BadInput(f"--sigma-factor: expected a positive number, got {args.sigma_factor}")
         stats_opts = StatisticsOptions(sigma_factor=args.sigma_factor)
-    elif args.spec is not None:
-        raise BadInput("--spec: needs --distribution uniform or normal")
-    if args.spec is not None and not (np.isfinite(args.spec) and args.spec >= 0):
-        raise BadInput(f"--spec: expected a non-negative error limit, got {args.spec}")
+    # --spec is in the unit shown; the statistical chance of exceeding it is computed in the
+    # table's (radians for orientation)
+    stats_spec = None
+    if args.distribution is not None and args.spec is not None:
+        from .report import Display
+        from .tables import units_of
+
+        stats_spec = args.spec / Display.of(units_of(d, args.target), args.angle_unit).factor
     with run_lock(parts):  # one run per output, from its chunks to its table
         table = certify_workspace(d, tol, args.spacing, args.cone_deg, args.target,
                                   args.method, _ws_options(args), jobs=args.jobs,
                                   scheduler=args.scheduler, parts=parts, resume=args.resume,
                                   quiet=args.quiet, timings=timings,
-                                  statistics=args.distribution, spec=args.spec,
+                                  statistics=args.distribution, spec=stats_spec,
                                   statistics_options=stats_opts)
+        table.attrs["provenance"] = provenance(args, d, tol)
         t0 = time.perf_counter()
         write_table(table, out, meta=table_meta(table))  # the configuration inside the table
         # timings for the performance study; hexcert itself reads the table's own metadata
@@ -284,33 +324,105 @@ def cmd_certify(args) -> int:
         os.replace(tmp, out.with_name(out.name + ".json"))
         timings["io"] += time.perf_counter() - t0
         PartStore.remove_folder(parts)
-    if not args.quiet:
-        print(f"{d.name}: volume {timings['volume']:g}, {timings['points']} points, "
-              f"{timings['poses']} poses; {args.target} error for tolerances "
-              f"{_describe(tol)}")
-    if len(table):
-        s = summarize(table)
+    ctx = _context(table, args) if len(table) else None
+    if args.json:
+        print(json.dumps(_summary_json(ctx, out, args), indent=1))
+    elif ctx is not None:
+        _print_headline(ctx)
+    if timings["points"] < FEW_POINTS:
+        warn(f"the map has only {timings['points']} grid points (fewer than {FEW_POINTS}); "
+             "its worst case may miss the workspace's: use a smaller --spacing")
+    if not args.quiet and not args.json:
+        print(f"{d.name}: volume {num(timings['volume'])} {d.units}³, {timings['points']} "
+              f"points, {timings['poses']} poses; {args.target} error for tolerances "
+              f"{_describe(tol)} {d.units}")
+    if len(table) and not args.json:
+        s = summarize(table) * ctx.display.factor
+        print(f"per-point mean over orientations ({ctx.display.unit}):")
         print(s.to_string(float_format=lambda v: f"{v:.4f}"))
         counts = table["status"].value_counts().to_dict()
         print("status: " + ", ".join(f"{k} {v}" for k, v in counts.items())
               + f"; largest relative gap {table['relative_gap'].max():.2e}")
         _print_budget(d, tol, table, args.target)
         if args.distribution is not None:
-            _print_statistics(table, args.distribution, args.sigma_factor, args.spec)
-    else:
+            _print_statistics(table, args.distribution, args.sigma_factor, stats_spec)
+    elif not len(table):
         print("empty workspace: nothing to certify")
-    if not args.quiet:
+    if not args.quiet and not args.json:
         print(f"time: workspace {timings['workspace']:.2f} s, bounds {timings['bounds']:.2f} s, "
               f"I/O {timings['io']:.2f} s; wrote {out}")
     if args.report and len(table):
         from .report import write_report
 
         write_report(out, args.report)
-        if not args.quiet:
+        if not args.quiet and not args.json:
             print(f"wrote {args.report}")
     elif args.report:
         print("no report written: the workspace is empty", file=sys.stderr)
-    return 0
+    return 3 if ctx is not None and ctx.spec is not None and _failed(ctx) else 0
+
+
+def provenance(args, design, tol: Tolerances) -> dict:
+    """What a table records beside its configuration: the command line, the versions of
+    hexcert and its dependencies, the date, SHA-256 of the inputs, the specification."""
+    from importlib import metadata
+
+    from . import __version__
+    from .designs.files import toml_text
+
+    versions = {"hexcert": __version__, "python": platform.python_version()}
+    for name in DEPENDENCIES:
+        try:
+            versions[name] = metadata.version(name.replace("_", "-"))
+        except metadata.PackageNotFoundError:
+            pass
+    sha = {"design file": _sha(toml_text(design).encode()),
+           "tolerances": _sha(json.dumps(tol.to_dict(), sort_keys=True, default=float).encode())}
+    for what, path in (("design source", getattr(args, "design", None)),
+                       ("tolerance file", getattr(args, "tolerances", None))):
+        if path and Path(path).is_file():
+            sha[what] = _sha(Path(path).read_bytes())
+    argv = getattr(args, "argv", None)
+    return {"command": "hexcert " + shlex.join(sys.argv[1:] if argv is None else argv),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "versions": versions, "inputs_sha256": sha, "spec": getattr(args, "spec", None),
+            "angle_unit": getattr(args, "angle_unit", None), "host": platform.node()}
+
+
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _context(table, args):
+    from .report import context_of
+
+    return context_of(table, getattr(args, "spec", None), getattr(args, "angle_unit", None))
+
+
+def _failed(ctx) -> bool:
+    return bool(ctx.table["upper"].max() * ctx.display.factor > ctx.spec)
+
+
+def _print_headline(ctx) -> None:
+    """The certified worst case, its units and the verdict: the first lines of the output."""
+    t, d = ctx.table, ctx.display
+    w = t.loc[t["upper"].idxmax()]
+    print(f"worst case: {ctx.meta['target']} error {d(w['upper'])} {d.unit} (certified over "
+          f"{len(t):,} poses; witnessed {d(t['lower'].max())} {d.unit}) at ({num(w['x'])}, "
+          f"{num(w['y'])}, {num(w['z'])}) {ctx.units['length']}, tilt {w['tilt_deg']:.1f}°")
+    if ctx.spec is not None:
+        verdict = "FAIL: may exceed it" if _failed(ctx) else "PASS"
+        print(f"specification {num(ctx.spec)} {d.unit}: {verdict}")
+
+
+def _summary_json(ctx, out, args) -> dict:
+    from .report import summary
+
+    data = summary(ctx) if ctx is not None else {"poses": 0}
+    data["table"] = str(out)
+    if getattr(args, "report", None):
+        data["report"] = str(args.report)
+    return data
 
 
 def _print_budget(design, tol: Tolerances, table, target: str) -> None:
@@ -427,25 +539,51 @@ def _describe(tol: Tolerances) -> str:
 
 
 def cmd_report(args) -> int:
-    from .report import write_report
+    from .report import summary, write_pdf, write_report
 
     src = Path(args.file)
     if not src.exists():
         raise BadInput(f"{src}: no such result file")
-    _check_writable(Path(args.output), (".html",))
-    write_report(src, args.output)
-    print(f"wrote {args.output}")
-    return 0
+    output = Path(args.output) if args.output else src.with_suffix(".html")
+    _check_writable(output, (".html",))
+    pdf = None if args.pdf is None else (src.with_suffix(".pdf") if args.pdf is True
+                                         else Path(args.pdf))
+    if pdf is not None:
+        _check_writable(pdf, (".pdf",))
+    ctx = write_report(src, output, spec=args.spec, angle_unit=args.angle_unit)
+    if pdf is not None:
+        write_pdf(output, pdf)
+    if args.json:
+        print(json.dumps(dict(summary(ctx), report=str(output)), indent=1))
+    else:
+        _print_headline(ctx)
+        print(f"wrote {output}" + (f" and {pdf}" if pdf else ""))
+    return 3 if ctx.spec is not None and _failed(ctx) else 0
 
 
 def cmd_compare(args) -> int:
     ds = [designs.load(n) for n in args.designs]
     tol = _tolerances(args)
+    if args.out:
+        _check_writable(Path(args.out), TABLE_SUFFIXES)
     df = compare(ds, tol, args.spacing, args.cone_deg, args.target, args.method,
                  _ws_options(args), jobs=args.jobs)
+    units = sorted({d.units for d in ds})
+    err = units[0] if args.target == "position" else "rad"
+    print(f"units: lengths {', '.join(units)}, volumes {', '.join(u + '³' for u in units)}, "
+          f"{args.target} errors {err}")
     cols = ["design", "volume", "points", "lower_avg", "upper_avg", "upper_max", "upper_worst",
             "max_relative_gap"]
-    print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(df[cols].to_string(index=False, formatters={
+        c: (lambda v: f"{v:.2e}") if c == "max_relative_gap" else num
+        for c in cols if df[c].dtype.kind == "f"}))
+    if args.out:
+        out = Path(args.out)
+        df.attrs["units"] = {"length": units[0] if len(units) == 1 else units, "error": err,
+                             "target": args.target}
+        write_table(df, out, meta={"units": df.attrs["units"],
+                                   "provenance": provenance(args, ds[0], tol)})
+        print(f"wrote {out}")
     return 0
 
 
@@ -457,98 +595,177 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+LENGTH = "in the design's length unit (its 'units' key; mm for the built-in designs)"
+"""How an option's help names the unit of a length."""
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="hexcert", description="Certified worst-case error bounds "
-                 "for hexapods over their workspace.")
+    ap = _Parser(prog="hexcert", description="Certified worst-case tool-point error of a "
+                 "hexapod (Stewart platform) over its tolerance box, at every pose of its "
+                 "workspace. Lengths are in the design's unit (mm for the built-in designs), "
+                 "angles in degrees.", epilog="Run 'hexcert COMMAND --help' for the options "
+                 "of a command. Exit codes: 0 done, 1 failed, 2 bad input, 3 the worst case "
+                 "exceeds --spec, 130 interrupted.")
     from . import __version__
 
-    ap.add_argument("--version", action="version", version=f"hexcert {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
-    sub.add_parser("designs", help="list the built-in designs").set_defaults(func=cmd_designs)
+    ap.add_argument("--version", action="version", version=f"hexcert {__version__}",
+                    help="print hexcert's version and exit")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                            help="one of the commands below")
 
-    p = sub.add_parser("ik", help="inverse kinematics of one pose")
-    p.add_argument("design")
-    p.add_argument("--position", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
+    def design_arg(p):
+        p.add_argument("design", metavar="DESIGN", help="a built-in design name (hexcert "
+                       "designs) or a design TOML file")
+
+    p = sub.add_parser("designs", help="list the built-in designs, or print one's file",
+                       description="List the built-in designs (their size in their length "
+                       "unit), or print one's TOML file to start your own design from.")
+    p.add_argument("--show", metavar="NAME", choices=designs.names(),
+                   help="print the TOML file of the built-in design NAME (one of "
+                   f"{', '.join(designs.names())}); lengths in its 'units', angles in degrees")
+    p.set_defaults(func=cmd_designs)
+
+    p = sub.add_parser("ik", help="inverse kinematics of one pose",
+                       description="Actuator values of one pose; exits 1 if the pose is not "
+                       "reachable.")
+    design_arg(p)
+    p.add_argument("--position", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"),
+                   help=f"tool point in the base frame, {LENGTH}")
     p.add_argument("--euler-deg", type=_number("finite"), nargs=3, default=[0, 0, 0],
-                   metavar=("Z", "Y", "X"), help="Rz(z) Ry(y) Rx(x), degrees")
+                   metavar=("Z", "Y", "X"), help="orientation Rz(z) Ry(y) Rx(x), in degrees "
+                   "(default 0 0 0)")
     p.set_defaults(func=cmd_ik)
 
-    p = sub.add_parser("fk", help="forward kinematics from the nominal pose")
-    p.add_argument("design")
-    p.add_argument("--actuators", type=float, nargs=6, required=True)
-    p.add_argument("--method", choices=FK_METHODS, default="newton")
+    p = sub.add_parser("fk", help="forward kinematics from the nominal pose",
+                       description="The pose of given actuator values, by Newton's method from "
+                       "the nominal pose; a warning for values outside the stroke.")
+    design_arg(p)
+    p.add_argument("--actuators", type=float, nargs=6, required=True,
+                   metavar=("A1", "A2", "A3", "A4", "A5", "A6"),
+                   help=f"strut lengths 1-6 {LENGTH}, or a guideway design's rail "
+                   "parameters s in [0, 1] (no unit)")
+    p.add_argument("--method", choices=FK_METHODS, default="newton",
+                   help="newton (default) or incremental (the rod-increment baseline)")
     p.set_defaults(func=cmd_fk)
 
     def grid(p):
         p.add_argument("--spacing", type=_number("positive"), default=2.0,
-                       help="grid spacing (default 2)")
+                       help=f"grid spacing of the workspace, {LENGTH} (default 2)")
         p.add_argument("--cone-deg", type=_number("finite"), default=20.0,
-                       help="orientation cone half-angle, degrees (default 20)")
-        p.add_argument("--rings", type=_count(0, MAX_ORIENTATIONS), default=2)
-        p.add_argument("--azimuths", type=_count(1, MAX_ORIENTATIONS), default=8)
-        p.add_argument("--spin-policy", choices=SPIN_POLICIES, default="zero")
+                       help="half-angle of the cone of tool axes, in degrees (default 20)")
+        p.add_argument("--rings", type=_count(0, MAX_ORIENTATIONS), default=2,
+                       help="rings of tilted tool axes in the cone (a count; default 2)")
+        p.add_argument("--azimuths", type=_count(1, MAX_ORIENTATIONS), default=8,
+                       help="tool axes per ring (a count; default 8)")
+        p.add_argument("--spin-policy", choices=SPIN_POLICIES, default="zero",
+                       help="how the spin about the tool axis is chosen (default zero)")
         p.add_argument("--max-poses", type=_count(1), default=MAX_POSES,
                        help="refuse a workspace estimated to have more poses (points × "
-                       f"orientations) than this (default {MAX_POSES:,})")
+                       f"orientations, a count) than this (default {MAX_POSES:,})")
 
     def run(p):
         p.add_argument("--tolerance", type=_number("non-negative"), default=None,
-                       help="every error source within ±T (default 0.01)")
-        p.add_argument("--tolerances", help="a TOML file of tolerances")
-        p.add_argument("--target", choices=list(TARGETS), default="position")
-        p.add_argument("--method", choices=list(METHODS), default="auto")
+                       help=f"every error source within ±T, {LENGTH} (default 0.01)")
+        p.add_argument("--tolerances", metavar="FILE.toml", help="a TOML file of tolerances "
+                       f"(keys of hexcert.Tolerances and 'all'), {LENGTH}")
+        p.add_argument("--target", choices=list(TARGETS), default="position",
+                       help="the error bounded: position (a length, the design's unit) or "
+                       "orientation (an angle, see --angle-unit); default position")
+        p.add_argument("--method", choices=list(METHODS), default="auto",
+                       help="bound method (default auto: the cheapest sound path)")
         p.add_argument("--jobs", type=_jobs, default=1,
-                       help="worker processes (at most the number of cores)")
+                       help="worker processes, a count (at most the number of cores; default 1)")
 
-    p = sub.add_parser("workspace", help="workspace volume over an orientation cone")
-    p.add_argument("design")
+    def shown(p):
+        p.add_argument("--spec", type=_number("non-negative"), metavar="E",
+                       help="the largest acceptable error, in the unit shown (the design's "
+                       "length unit, or --angle-unit for orientation): pass/fail in the "
+                       "output and the report; exit 3 on fail")
+        p.add_argument("--angle-unit", choices=("deg", "urad"), default=None,
+                       help="unit of orientation errors in the output and the report: deg "
+                       "(degrees, default) or urad (µrad); radians in the table")
+        p.add_argument("--json", action="store_true",
+                       help="print the summary as JSON on stdout (errors in the unit shown)")
+
+    p = sub.add_parser("workspace", help="workspace volume over an orientation cone",
+                       description="Grid points reachable for every orientation of the cone, "
+                       "and the volume they fill (the design's length unit, cubed).")
+    design_arg(p)
     grid(p)
-    p.add_argument("--out", help="write the points (.csv or .parquet)")
+    p.add_argument("--out", metavar="FILE", help="write the points, in the design's length "
+                   "unit (.csv or .parquet)")
     p.set_defaults(func=cmd_workspace)
 
-    p = sub.add_parser("certify", help="certified error map of the workspace")
-    p.add_argument("design")
+    p = sub.add_parser("certify", help="certified error map of the workspace",
+                       description="The certified interval of the worst-case tool error at "
+                       "every pose of the workspace; prints the worst case first, with its unit.")
+    design_arg(p)
     grid(p)
     run(p)
-    p.add_argument("--scheduler", help="Dask distributed scheduler address")
-    p.add_argument("--resume", action="store_true", help="keep chunks finished by an earlier run")
-    p.add_argument("--out", required=True, help="result table (.parquet or .csv)")
-    p.add_argument("--report", help="also write an HTML report")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address "
+                   "(host:port), for runs beyond one machine")
+    p.add_argument("--resume", action="store_true", help="keep chunks finished by an earlier "
+                   "run of the same configuration")
+    p.add_argument("--out", required=True, metavar="FILE", help="result table (.parquet or "
+                   ".csv); errors in the design's length unit or radians, configuration and "
+                   "units in its metadata")
+    p.add_argument("--report", metavar="FILE.html", help="also write an HTML report")
+    shown(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar and fewer lines "
+                   "(the progress bar is off anyway when stderr is not a terminal)")
     p.add_argument("--distribution", choices=["uniform", "normal"], default=None,
-                   help="also the statistical view: errors uniform on their boxes, or normal")
-    p.add_argument("--sigma-factor", type=float, default=3.0,
-                   help="normal errors: the tolerance is K standard deviations (default 3)")
-    p.add_argument("--spec", type=float, default=None,
-                   help="statistical: the chance that the error exceeds S")
+                   help="also the statistical view (not certified): errors independent, "
+                   "uniform on their boxes or normal; with --spec, the chance of exceeding it")
+    p.add_argument("--sigma-factor", type=_number("positive"), default=3.0, metavar="K",
+                   help="normal errors: a tolerance ±t is K standard deviations (default 3)")
     p.set_defaults(func=cmd_certify)
 
-    p = sub.add_parser("allocate", help="cheapest tolerances with the worst case below a limit")
-    p.add_argument("design")
+    p = sub.add_parser("allocate", help="cheapest tolerances with the worst case below a limit",
+                       description="The tolerances of least cost whose certified first-order "
+                       "worst case stays below --max-error at every pose of the map.")
+    design_arg(p)
     grid(p)
-    p.add_argument("--max-error", type=float, required=True,
-                   help="the limit E on the certified worst case at every pose")
-    p.add_argument("--cost", help="TOML file of weights c (cost = sum of c / half-width)")
+    p.add_argument("--max-error", type=_number("positive"), required=True, metavar="E",
+                   help="the limit on the certified worst case at every pose, in the design's "
+                   "length unit (position) or radians (orientation)")
+    p.add_argument("--cost", metavar="FILE.toml", help="TOML file of weights c per tolerance "
+                   "field (cost = sum of c / half-width; default every weight 1)")
     p.add_argument("--scale", action="store_true",
                    help="the largest common scale of all tolerances instead of a cost")
     p.add_argument("--fix", action="append", metavar="FIELD=VALUE",
-                   help="keep a tolerance field at this half-width")
+                   help="keep a tolerance field at this half-width (the design's length unit)")
     p.add_argument("--limit", action="append", metavar="FIELD=LO:HI",
-                   help="bounds on a field's half-width (what a shop can make)")
-    p.add_argument("--target", choices=list(TARGETS), default="position")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (re-certification)")
-    p.add_argument("--out", help="write the allocated tolerances (TOML, for --tolerances)")
+                   help="bounds on a field's half-width, in the design's length unit (what a "
+                   "shop can make; either may be empty)")
+    p.add_argument("--target", choices=list(TARGETS), default="position",
+                   help="the error bounded: tool-point position or orientation")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="worker processes for the re-certification")
+    p.add_argument("--out", metavar="FILE.toml",
+                   help="write the allocated tolerances (a tolerance file for --tolerances)")
     p.set_defaults(func=cmd_allocate)
 
-    p = sub.add_parser("report", help="HTML report of a result table")
-    p.add_argument("file")
-    p.add_argument("-o", "--output", required=True)
+    p = sub.add_parser("report", help="HTML report of a result table",
+                       description="The HTML report of a result table, from the table alone "
+                       "(its configuration is in its metadata).")
+    p.add_argument("file", metavar="FILE", help="a result table written by hexcert certify "
+                   "(.parquet or .csv)")
+    p.add_argument("-o", "--output", metavar="FILE.html", help="the report (default: FILE "
+                   "with the ending .html, beside it)")
+    p.add_argument("--pdf", nargs="?", const=True, metavar="FILE.pdf", help="also print the "
+                   "report to PDF with headless Chromium (default name: FILE with .pdf)")
+    shown(p)
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("compare", help="compare designs: volume and error statistics")
-    p.add_argument("designs", nargs="+")
+    p = sub.add_parser("compare", help="compare designs: volume and error statistics",
+                       description="Workspace volume (length unit cubed) and error statistics "
+                       "of several designs with the same tolerances.")
+    p.add_argument("designs", nargs="+", metavar="DESIGN", help="built-in design names or "
+                   "design TOML files")
     grid(p)
     run(p)
+    p.add_argument("--out", metavar="FILE", help="write the comparison table (.csv or "
+                   ".parquet), with its units in the metadata")
     p.set_defaults(func=cmd_compare)
     return ap
 
@@ -560,6 +777,7 @@ def main(argv=None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as exc:  # argparse already printed its one-line usage error
         return int(exc.code or 0)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -109,23 +109,29 @@ class LocalPool:
 
 
 class Progress:
-    """A one-line progress bar on stderr (nothing when quiet)."""
+    """A progress bar on stderr (tqdm): nothing when quiet or when stderr is not a terminal.
+
+    Steps already done before this run (chunks kept by ``--resume``) are the bar's
+    ``initial`` count: its rate and time left are measured on this run's steps only.
+    """
 
     def __init__(self, total: int, label: str, quiet: bool = False):
         self.total, self.label, self.quiet = total, label, quiet
         self.done, self.start = 0, time.perf_counter()
+        self._bar: Any = None
 
     def update(self, n: int = 1) -> None:
-        """``n`` more steps done."""
+        """``n`` more steps done (the first call before any work: the steps kept)."""
         self.done += n
         if self.quiet:
             return
-        frac = self.done / max(self.total, 1)
-        el = time.perf_counter() - self.start
-        eta = el / frac - el if frac > 0 else 0.0
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total} "
-                         f"{el:5.1f}s elapsed, {eta:5.1f}s left")
+        if self._bar is None:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=self.total, initial=self.done, desc=self.label,
+                             unit="chunk", file=sys.stderr, disable=None, leave=True,
+                             dynamic_ncols=True)
+        else:
+            self._bar.update(n)
         if self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+            self._bar.close()

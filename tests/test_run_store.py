@@ -411,20 +411,30 @@ def _sigint_then_resume(tmp_path, reference, rng, n):
         proc = spawn(tmp_path, argv + ["--resume"])
         code, _, err = finish(proc)
         assert code == 0, f"attempt {i}: {err}"
-        assert out.read_bytes() == reference, f"attempt {i}: the table differs"
+        assert same_result(out, reference), f"attempt {i}: the table differs"
         assert not (tmp_path / "r.parquet.parts").exists()
         assert not lock.exists()
 
 
+def same_result(path, reference) -> bool:
+    """The table file at ``path`` holds the rows, configuration, run identity, units and row
+    checksum of the ``reference`` file: everything but its provenance (date, command line)."""
+    a, b = read_table(path), read_table(reference)
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    drop = {"provenance"}
+    return ({k: v for k, v in a.attrs.items() if k not in drop}
+            == {k: v for k, v in b.attrs.items() if k not in drop})
+
+
 @pytest.fixture(scope="module")
 def cli_reference(tmp_path_factory):
-    """The bytes of an uninterrupted command-line run (spacing 4, chunks of 400 rows)."""
+    """The table of an uninterrupted command-line run (spacing 4, chunks of 400 rows)."""
     folder = tmp_path_factory.mktemp("reference")
     proc = spawn(folder, ["certify", "jelenkovic2004-table1", "--spacing", "4", "--out",
                           "r.parquet", "--quiet"])
     code, _, err = finish(proc)
     assert code == 0, err
-    return (folder / "r.parquet").read_bytes()
+    return folder / "r.parquet"
 
 
 def test_sigint_at_a_random_moment_then_resume_gives_the_same_table(tmp_path, cli_reference):
