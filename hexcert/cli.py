@@ -336,7 +336,7 @@ def cmd_certify(args) -> int:
         print(f"{d.name}: volume {num(timings['volume'])} {d.units}³, {timings['points']} "
               f"points, {timings['poses']} poses; {args.target} error for tolerances "
               f"{_describe(tol)} {d.units}")
-    if len(table) and not args.json:
+    if ctx is not None and not args.json:
         s = summarize(table) * ctx.display.factor
         print(f"per-point mean over orientations ({ctx.display.unit}):")
         print(s.to_string(float_format=lambda v: f"{v:.4f}"))

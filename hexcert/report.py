@@ -356,8 +356,8 @@ def _design(ctx: ReportContext) -> str:
     if "rails" in g:
         header = [f"rail start ({length})", f"rail end ({length})",
                   f"platform joint a_i ({length}, platform frame)"]
-        joints = [(i + 1, xyz(d.rail_start[i]), xyz(d.rail_end[i]), xyz(d.platform_joints[i]))
-                  for i in range(6)]
+        joints: list[tuple] = [(i + 1, xyz(d.rail_start[i]), xyz(d.rail_end[i]),
+                                xyz(d.platform_joints[i])) for i in range(6)]
     else:
         header = [f"base joint b_i ({length})", f"platform joint a_i ({length}, platform frame)"]
         joints = [(i + 1, xyz(d.base_joints[i]), xyz(d.platform_joints[i])) for i in range(6)]
@@ -413,8 +413,9 @@ def _worst(ctx: ReportContext):
     rows = []
     if cert.witness is not None:
         c = cert.contributions(prob)
+        labels = prob.labels or tuple(f"x[{j}]" for j in range(prob.n))
         for j in np.argsort(-c)[:12]:
-            rows.append((prob.labels[j], cert.witness[j], c[j]))
+            rows.append((labels[j], cert.witness[j], c[j]))
     return row, cert, rows
 
 
