@@ -122,7 +122,10 @@ def test_cli_allocate(capsys, tmp_path, half_limit):
                  "--out", str(tmp_path / "c.csv"), "--quiet", "--distribution", "uniform",
                  "--spec", "0.01"])
     text, err = capsys.readouterr()
-    assert code == 0, err and "statistical" in text and "budget" in text
+    # --spec is the limit: the certified worst case fails it (exit 3), and the statistical
+    # view gives the chance of exceeding it
+    assert code == 3, err
+    assert "statistical" in text and "budget" in text
     for content, message in (("strut = 1\n", "unknown field 'strut'"),
                              ("base_joint = -1\n", "must be positive")):
         cost.write_text(content)
