@@ -166,6 +166,11 @@ class CertifyOptions:
     (rank above ``ZONOTOPE_MAX_RANK``): ``2^(m-1)`` corners."""
     exact_rtol: float = 1e-9
     """``upper - lower ≤ exact_rtol · upper`` is reported as ``"exact"``."""
+    corner_stop_rtol: float = 1e-10
+    """The batched corner search stops at a pose once a corner is within this of the
+    relaxation's bound (:func:`~hexcert.bounds.corners.corner_search_batch`, ``upper``): no
+    further search can raise the lower bound by more. Above the SDP's own gap (the batched
+    method stops at ``tol_gap = 1e-10`` on the squared bound), below ``exact_rtol``."""
 
 
 @dataclass(frozen=True)
@@ -253,7 +258,8 @@ def relaxation_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> Bound
     solver = check_option(options.relaxation.solver, "solver", SOLVERS)
     if solver == "interior-point" or (solver == "auto" and N > 1):
         batch = sdp_bound_batch(Gh, options.relaxation)
-        _, out.sigma[:] = corner_search_batch(Gh, batch.Y, options.batch_corners)
+        _, out.sigma[:] = corner_search_batch(Gh, batch.Y, options.batch_corners,
+                                              upper=batch.upper, rtol=options.corner_stop_rtol)
         out.upper[:] = batch.upper
         out.certified[:] = batch.status != "fallback"
         out.solver_status[:] = np.where(batch.converged, "converged", "not converged")

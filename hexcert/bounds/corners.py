@@ -242,7 +242,8 @@ def _local_search_batch(Gh: np.ndarray, S: np.ndarray, two_flip: bool, max_steps
 
 
 def corner_search_batch(Gh: np.ndarray, Y: np.ndarray | None = None,
-                        options: CornerSearchOptions = CornerSearchOptions()):
+                        options: CornerSearchOptions = CornerSearchOptions(),
+                        upper: np.ndarray | None = None, rtol: float = 0.0):
     """:func:`corner_search` for a batch ``Gh`` ``(N, r, m)``: ``(‖Ĝσ‖² (N,), σ (N, m))``.
 
     The strategies of :func:`corner_search`, each applied to all poses at once: the paper's
@@ -252,6 +253,14 @@ def corner_search_batch(Gh: np.ndarray, Y: np.ndarray | None = None,
     samples ``u ~ N(0, Y)``; each improved by the fixed point σ ← sign(ĜᵀĜσ); then the
     ``n_polish`` best distinct corners of each pose (σ and -σ are one) by the 1-flip / 2-flip
     ascent. Every value is ``‖Ĝσ‖²`` of the σ returned, a lower bound of the maximum.
+
+    Given proved bounds ``upper`` ``(N,)`` on ``max ‖Ĝσ‖`` (e.g. the relaxation's), a pose
+    whose coordinate-search corner already has ``‖Ĝσ‖ ≥ (1 - rtol)·upper`` is done: no other
+    corner can be better by more than ``rtol`` relative, and the remaining strategies run on
+    the other poses only (on the 6-3 map the coordinate search meets the SDP bound to 1e-9 on
+    about 60 % of the poses, nearly every pose where any strategy does). The seeded
+    directions are the same for every pose, so the poses searched further get the corners
+    they would get without ``upper``.
 
     >>> import numpy as np
     >>> vals, S = corner_search_batch(np.array([[[1.0, 1.0, -1.0]], [[2.0, 0.0, 1.0]]]))
@@ -266,8 +275,28 @@ def corner_search_batch(Gh: np.ndarray, Y: np.ndarray | None = None,
         return np.zeros(N), np.ones((N, m))
     if Y is not None:
         Y = as_array(Y, "Y", (N, r, r))
+    first = _coordinate_batch(Gh, options.max_steps)
+    if upper is not None:
+        upper = as_array(upper, "upper", (N,))
+        v = np.einsum("nrm,nm->nr", Gh, first)
+        val = np.einsum("nr,nr->n", v, v)
+        rest = np.flatnonzero(~(np.sqrt(val) >= (1.0 - rtol) * upper))
+        if rest.size < N:
+            if rest.size:
+                vr, sr = _search_rest(Gh[rest], first[rest], None if Y is None else Y[rest],
+                                      options)
+                val[rest], first[rest] = vr, sr
+            return val, first
+    return _search_rest(Gh, first, Y, options)
+
+
+def _search_rest(Gh: np.ndarray, first: np.ndarray, Y: np.ndarray | None,
+                 options: CornerSearchOptions):
+    """Every strategy of :func:`corner_search_batch` after the coordinate search, whose corners
+    ``first`` ``(N, m)`` are given."""
+    N, r, m = Gh.shape
     rng = np.random.default_rng(options.seed)
-    pools = [_coordinate_batch(Gh, options.max_steps)[:, None, :]]
+    pools = [first[:, None, :]]
     _, vecs = np.linalg.eigh(Gh @ Gh.transpose(0, 2, 1))
     dirs = [vecs, np.broadcast_to(rng.standard_normal((r, options.n_directions)),
                                   (N, r, options.n_directions))]
