@@ -395,10 +395,13 @@ def _alternating(fns, reps):
 
 
 def _check_same(d, p, R, target):
-    """The new pipeline gives the previous one's results (before timing them)."""
+    """The new pipeline gives the previous one's results (before timing them): bounds to
+    1e-15 relative (the core now moves every upper bound up one float, ``cover_underflow``,
+    which the previous implementation did not), statuses and witnesses exactly."""
     pc = certify_poses(d, p, R, TOL, target)
     lo, up, status, witness, top = certify_poses_previous(d, p, R, TOL, target)
-    assert np.array_equal(pc.lower, lo) and np.array_equal(pc.upper, up)
+    assert np.all(np.abs(pc.lower - lo) <= 1e-15 * np.abs(lo))
+    assert np.all(np.abs(pc.upper - up) <= 1e-15 * np.abs(up))
     assert (pc.status == status).all() and np.array_equal(pc.witness, witness)
 
 
