@@ -66,6 +66,7 @@ from .errors import TARGETS, Tolerances
 from .exceptions import InputError
 from .kinematics import FK_METHODS
 from .rotations import euler_zyx, euler_zyx_angles
+from .runs import DaskOptions
 from .sources import FIELDS
 from .store import TABLE_SUFFIXES, PartStore, run_lock, table_meta, write_table
 from .tables import certify_workspace, compare, summarize
@@ -312,7 +313,9 @@ def cmd_certify(args) -> int:
                                   scheduler=args.scheduler, parts=parts, resume=args.resume,
                                   quiet=args.quiet, timings=timings,
                                   statistics=args.distribution, spec=stats_spec,
-                                  statistics_options=stats_opts)
+                                  statistics_options=stats_opts,
+                                  dask_options=DaskOptions(args.scheduler_timeout,
+                                                           args.worker_timeout))
         table.attrs["provenance"] = provenance(args, d, tol)
         t0 = time.perf_counter()
         write_table(table, out, meta=table_meta(table))  # the configuration inside the table
@@ -704,6 +707,14 @@ def _parser() -> argparse.ArgumentParser:
     run(p)
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address "
                    "(host:port), for runs beyond one machine")
+    p.add_argument("--scheduler-timeout", type=_number("positive"),
+                   default=DaskOptions.connect_timeout, metavar="S",
+                   help="seconds for the scheduler to answer (default "
+                   f"{DaskOptions.connect_timeout:g})")
+    p.add_argument("--worker-timeout", type=_number("positive"),
+                   default=DaskOptions.worker_timeout, metavar="S",
+                   help="seconds the cluster may have no worker before the run fails (default "
+                   f"{DaskOptions.worker_timeout:g}; finished chunks are kept for --resume)")
     p.add_argument("--resume", action="store_true", help="keep chunks finished by an earlier "
                    "run of the same configuration")
     p.add_argument("--out", required=True, metavar="FILE", help="result table (.parquet or "

@@ -26,3 +26,16 @@ class InputError(ValueError):
 class InputTypeError(InputError, TypeError):
     """Input of the wrong type (a string or a boolean where a number is expected): both a
     ``TypeError``, as the Python API promises for wrong types, and an :class:`InputError`."""
+
+
+class SchedulerError(InputError):
+    """The Dask scheduler given cannot be used: it cannot be reached, does not answer within
+    the connect timeout, or does not speak the Dask protocol (an HTTP server, a dashboard
+    address). An :class:`InputError`: the address is the user's input (exit code 2)."""
+
+
+class ClusterLostError(RuntimeError):
+    """A Dask cluster stopped working mid-run: it has had no worker (or its scheduler has not
+    answered) for longer than the worker timeout, a chunk killed its workers, or the scheduler
+    dropped a chunk. A failure (exit code 1); the chunks finished before it are kept in the
+    run store, so ``--resume`` continues, on any backend."""

@@ -26,9 +26,9 @@ from ._checks import check_instance, check_option
 from .bounds.core import METHODS
 from .budget import SHARE_COLUMNS, share_columns
 from .errors import TARGETS, Tolerances
-from .exceptions import InputError
+from .exceptions import ClusterLostError, InputError
 from .poses import certify_poses
-from .runs import LocalPool, Progress, run_chunks
+from .runs import DaskOptions, LocalPool, Progress, close_client, dask_client, run_chunks
 from .store import PartStore, read_table, write_table
 from .workspace import Workspace, WorkspaceOptions, workspace
 
@@ -126,7 +126,8 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
                       scheduler: Any = None, parts=None, resume: bool = False,
                       quiet: bool = True, timings: dict | None = None,
                       statistics: str | None = None, spec: float | None = None,
-                      statistics_options=None) -> pd.DataFrame:
+                      statistics_options=None, dask_options: DaskOptions | None = None
+                      ) -> pd.DataFrame:
     """One row per (workspace point, orientation) with the certified interval.
 
     Parameters
@@ -171,6 +172,9 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
         error exceeds ``spec``.
     statistics_options : hexcert.statistics.StatisticsOptions, optional
         Draws, confidence, seed and ``k`` of the statistical view.
+    dask_options : hexcert.runs.DaskOptions, optional
+        With ``scheduler``: how long to wait for the scheduler (10 s) and for a worker when
+        the cluster has none (60 s).
 
     Returns
     -------
@@ -188,6 +192,12 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
         A misspelt option, ``jobs`` not a positive integer, a bad grid, ``resume`` with
         chunks of another configuration, ``parts`` in use by another run, or a ``parts``
         that is not hexcert's own.
+    hexcert.exceptions.SchedulerError
+        A ``ValueError``: the scheduler cannot be reached, does not answer in time, or does
+        not speak the Dask protocol.
+    hexcert.exceptions.ClusterLostError
+        The cluster stopped working mid-run (no worker, no answer, killed workers); the
+        finished chunks are kept in ``parts``, and ``resume=True`` continues on any backend.
     """
     check_instance(tolerances, "tolerances", Tolerances)
     check_option(target, "target", TARGETS)
@@ -209,21 +219,32 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
         raise InputError("spec: needs statistics='uniform' or 'normal'")
     store = PartStore(parts, config, resume) if parts is not None else None
 
-    # the workers start (and receive the design once) while the workspace is computed
+    # the workers start (and receive the design once) while the workspace is computed; a
+    # scheduler is reached (or refused) before it
     shared = (design, tolerances, target, method, stats)
-    pool = None
+    pool = client = None
     try:
         if jobs > 1 and scheduler is None:
             pool = LocalPool(jobs, shared)
+        elif scheduler is not None:
+            client = dask_client(scheduler, dask_options)
         t0 = time.perf_counter()
         ws = workspace(design, spacing, cone_deg, ws_opts)
         poses = _Poses.of(ws)
         timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
                        points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
-        frames = _certify_chunks(shared, poses, store, jobs, scheduler, pool, quiet, timings)
+        frames = _certify_chunks(shared, poses, store, jobs, client, pool, quiet, timings,
+                                 dask_options)
+    except ClusterLostError as exc:
+        if store is None:
+            raise
+        raise ClusterLostError(f"{exc}; the finished chunks are kept in {parts}: rerun with "
+                               "--resume (resume=True) to continue, on any backend") from exc
     finally:
         if pool is not None:
             pool.close()
+        if client is not None and client is not scheduler:
+            close_client(client, dask_options)
         if store is not None:
             store.close()  # the output's lock; the chunks stay
     t2 = time.perf_counter()
@@ -238,7 +259,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
 
 
 def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
-                    timings) -> list[pd.DataFrame]:
+                    timings, dask_options=None) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
     workers get ``shared`` (design, tolerances, target, method, statistics) once and each
     chunk's poses."""
@@ -253,7 +274,8 @@ def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
     def args(k):
         return poses.chunk(*bounds[k])
 
-    for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler, shared, pool):
+    for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler, shared, pool,
+                            dask_options):
         if store is not None:
             t = time.perf_counter()
             store.put(k, df)
