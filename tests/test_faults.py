@@ -22,9 +22,11 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from hexcert.runs import PARENT_POLL, DaskOptions
+from hexcert.store import read_table, rows_sha256
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = 400
@@ -84,19 +86,28 @@ def wait_for(predicate, timeout):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """The bytes of a clean local run's table."""
+    """A clean local run's table."""
     folder = tmp_path_factory.mktemp("reference")
     code, _, err = finish(spawn(folder, CERTIFY))
     assert code == 0, err
-    return (folder / "r.parquet").read_bytes()
+    return read_table(folder / "r.parquet")
+
+
+def same_table(path, reference):
+    """The same rows bit for bit (the row checksum) and the same configuration; only the
+    provenance (date, command line) of the file differs between runs."""
+    t = read_table(path)
+    assert rows_sha256(t) == rows_sha256(reference)
+    pd.testing.assert_frame_equal(t, reference, check_exact=True)
+    assert t.attrs["config"] == reference.attrs["config"]
 
 
 def resume_locally(folder, reference):
-    """``--resume`` on this machine continues a run a cluster left: the same table, byte for
-    byte, and the run store removed."""
+    """``--resume`` on this machine continues a run a cluster left: the same table and the run
+    store removed."""
     code, _, err = finish(spawn(folder, CERTIFY + ["--resume"]))
     assert code == 0, err
-    assert (folder / "r.parquet").read_bytes() == reference
+    same_table(folder / "r.parquet", reference)
     assert not (folder / "r.parquet.parts").exists()
 
 
@@ -227,7 +238,7 @@ def test_a_killed_dask_worker_fails_the_run_in_time_and_resume_continues(tmp_pat
         elapsed = time.monotonic() - t0
     assert elapsed < WAIT
     if code == 0:  # the cluster recovered
-        assert (tmp_path / "r.parquet").read_bytes() == reference
+        same_table(tmp_path / "r.parquet", reference)
         return
     lines = err.strip().splitlines()
     assert code == 1 and len(lines) == 1, err
