@@ -391,7 +391,10 @@ def test_resume_with_a_changed_configuration_is_refused(tmp_path, monkeypatch, s
 
 # --- interrupted at a random moment ------------------------------------------------------------
 
-def _sigint_then_resume(tmp_path, reference, rng, n):
+def _sigint_then_resume(tmp_path, reference, rng, n, sig=signal.SIGINT):
+    """``n`` runs stopped by ``sig`` at seeded random moments, each followed by ``--resume``:
+    the table is the uninterrupted run's. SIGKILL leaves the lock of a dead process, which the
+    resumed run takes over."""
     argv = ["certify", "jelenkovic2004-table1", "--spacing", "4", "--out", "r.parquet",
             "--quiet"]
     out = tmp_path / "r.parquet"
@@ -405,9 +408,9 @@ def _sigint_then_resume(tmp_path, reference, rng, n):
         else:  # while the run works: its chunks, its table, its clean-up
             assert wait_for(lambda p=proc: lock.exists() or p.poll() is not None, WAIT)
             time.sleep(float(rng.uniform(0.0, 1.6)))
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         code, _, err = finish(proc)
-        assert code in (0, 130, 1, -signal.SIGINT), err  # 1 or -2: stopped while starting up
+        assert code in (0, 130, 1, -signal.SIGINT, -signal.SIGKILL), err  # 1, -2: while starting
         proc = spawn(tmp_path, argv + ["--resume"])
         code, _, err = finish(proc)
         assert code == 0, f"attempt {i}: {err}"
@@ -444,6 +447,15 @@ def test_sigint_at_a_random_moment_then_resume_gives_the_same_table(tmp_path, cl
 @pytest.mark.slow
 def test_sigint_at_many_random_moments(tmp_path, cli_reference):
     _sigint_then_resume(tmp_path, cli_reference, np.random.default_rng(11), 15)
+
+
+def test_sigkill_at_a_random_moment_then_resume_gives_the_same_table(tmp_path, cli_reference):
+    _sigint_then_resume(tmp_path, cli_reference, np.random.default_rng(3), 2, signal.SIGKILL)
+
+
+@pytest.mark.slow
+def test_sigkill_at_many_random_moments(tmp_path, cli_reference):
+    _sigint_then_resume(tmp_path, cli_reference, np.random.default_rng(13), 12, signal.SIGKILL)
 
 
 # --- 5. tables carry their configuration; reports read it from them ----------------------------
