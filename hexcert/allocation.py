@@ -78,6 +78,24 @@ class AllocationOptions:
 
 
 @dataclass(frozen=True)
+class Round:
+    """One cutting-plane round: the cone program's answer, and the cuts it added."""
+
+    cost: float
+    """The optimum with the cones found so far (a lower bound on the allocation's cost)."""
+    worst: float
+    """The largest worst case on the map at this round's answer, ``max_P W_P(τ)``."""
+    violated: int
+    """Poses above ``E (1 + rtol)`` at this round's answer (0 in the last round)."""
+    added: NDArray[np.int_]
+    """``(n,)`` the poses whose cones were added after this round (the most violated)."""
+    added_worst: FloatArray
+    """``(n,)`` their worst case ``W_P(τ)`` at this round's answer (each above the limit)."""
+    added_sigma: NDArray[np.int8]
+    """``(n, m)`` their maximising corners σ in the merged layout: the cones' sign patterns."""
+
+
+@dataclass(frozen=True)
 class Allocation:
     """The allocated tolerances and how they were found."""
 
@@ -106,6 +124,11 @@ class Allocation:
     ``screen`` (checking the map each round), ``certify`` (the final re-certification)."""
     table: Any = None
     """The re-certified table (:func:`hexcert.certify_workspace`)."""
+    history: tuple[Round, ...] = ()
+    """Every round, in order (:class:`Round`)."""
+    seed: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
+    """The poses whose cones were added before the first solve (the largest worst cases at
+    the reference tolerances, :attr:`AllocationOptions.initial_cuts`)."""
 
     def summary(self) -> pd.DataFrame:
         """One row per field: allocated half-width, whether it was free, and its weight."""
@@ -316,6 +339,7 @@ def allocate(design: Design, max_error: float, spacing: float = 2.0, cone_deg: f
     import cvxpy as cp
 
     rounds = 0
+    history: list[Round] = []
     while True:
         rounds += 1
         if rounds > opts.max_rounds:
@@ -344,9 +368,13 @@ def allocate(design: Design, max_error: float, spacing: float = 2.0, cone_deg: f
         tau = np.minimum(tau, hi)
         w, sig = screen(tau)
         bad = np.flatnonzero(w > E * (1 + opts.rtol))
+        violated = int(bad.size)
+        bad = bad[np.argsort(-w[bad])[:opts.cuts_per_round]]
+        bound = 1.0 / (unit * float(prob.value)) if scale_cost else float(prob.value)
+        history.append(Round(bound, float(w.max()), violated, bad, w[bad],
+                             np.sign(sig[bad]).astype(np.int8)))
         if bad.size == 0:
             break
-        bad = bad[np.argsort(-w[bad])[:opts.cuts_per_round]]
         cones.append(fmap.cones(bad, sig[bad]))
 
     # pull back inside by convexity, then re-certify on the map
@@ -370,7 +398,8 @@ def allocate(design: Design, max_error: float, spacing: float = 2.0, cone_deg: f
     widths = {k: float(v) for k, v in zip(names, full(tau))}
     seconds["total"] = time.perf_counter() - t_start
     return Allocation(tol, value, W, rounds, int(V.shape[0]), E, widths, free,
-                      {k: float(ci) for k, ci in zip(free, c)}, int(p.shape[0]), seconds, table)
+                      {k: float(ci) for k, ci in zip(free, c)}, int(p.shape[0]), seconds, table,
+                      tuple(history), order)
 
 
 def _tolerances(design_fields, names, tau, shapes) -> Tolerances:

@@ -140,3 +140,65 @@ def test_cli_allocate(capsys, tmp_path, half_limit):
                  "--fix", "strut_length=1"])
     _, err = capsys.readouterr()
     assert code == 2 and "infeasible" in err and "strut_length" in err
+
+
+def _uniform_cost(design, E, weights, free, **grid):
+    alpha, _ = uniform_scale(design, E, hc.Tolerances.uniform(1.0), **grid)
+    return float(sum(weights.get(k, 1.0) / alpha for k in free))
+
+
+def test_cutting_planes_over_several_rounds(table1):
+    """Seeded with the worst pose only and one cut a round, on a map whose worst pose moves
+    once the dear strut lengths are loosened (orientation error, strut lengths 100 times the
+    weight of the joints): every round adds only cones its answer violates, the rounds' costs
+    are lower bounds that rise, and the answer is the one-round answer."""
+    from hexcert.allocation import AllocationOptions
+
+    t = hc.certify_workspace(table1, hc.Tolerances.uniform(0.01), spacing=SPACING,
+                             target="orientation")
+    E = 0.5 * float(t["upper"].max())
+    cost = {"strut_length": 100.0}
+    opts = AllocationOptions(initial_cuts=1, cuts_per_round=1)
+    a = hc.allocate(table1, E, spacing=SPACING, target="orientation", cost=cost, options=opts)
+    assert a.rounds >= 2 and len(a.history) == a.rounds and a.seed.size == 1
+    assert a.constraints == a.seed.size + sum(r.added.size for r in a.history)
+    seen = {(int(a.seed[0]), None)}
+    for r in a.history[:-1]:
+        assert r.violated >= 1 and 1 <= r.added.size <= opts.cuts_per_round
+        assert (r.added_worst > E * (1 + opts.rtol)).all()  # only violated cones are added
+        assert r.added_worst.max() == pytest.approx(r.worst)  # the most violated first
+        for pose, sigma in zip(r.added, r.added_sigma):
+            assert (int(pose), sigma.tobytes()) not in seen  # a new (pose, pattern) each time
+            seen.add((int(pose), sigma.tobytes()))
+    last = a.history[-1]
+    assert last.violated == 0 and last.added.size == 0 and last.worst <= E * (1 + opts.rtol)
+    bounds = [r.cost for r in a.history]
+    assert all(b1 <= b2 * (1 + 1e-7) for b1, b2 in zip(bounds, bounds[1:]))  # more cones
+    assert bounds[-1] <= a.cost * (1 + 1e-7)  # each round's optimum bounds the answer below
+    assert 0.99 * E <= a.worst <= E * (1 + 1e-12)
+    check = hc.certify_workspace(table1, a.tolerances, spacing=SPACING, target="orientation")
+    assert check["upper"].max() == pytest.approx(a.worst, rel=1e-12)
+    one = hc.allocate(table1, E, spacing=SPACING, target="orientation", cost=cost)
+    assert one.rounds == 1
+    assert a.cost <= one.cost * (1 + 1e-6)  # no worse than the one-round answer
+    assert a.cost <= _uniform_cost(table1, E, cost, a.free, spacing=SPACING,
+                                   target="orientation")
+
+
+def test_guideway_design():
+    """The guideway hexapod (fixed struts on sliding rails: a ``slider`` field, no base
+    joint), on a coarse map: the limit is met and active, and the cost beats uniform
+    scaling; the dear slider gets the loosest tolerance."""
+    d = hc.designs.load("jelenkovic2004-table3")
+    t = hc.certify_workspace(d, hc.Tolerances.uniform(0.01), spacing=10.0)
+    E = 0.5 * float(t["upper"].max())
+    cost = {"slider": 10.0}
+    a = hc.allocate(d, E, spacing=10.0, cost=cost)
+    assert "slider" in a.free and "base_joint" not in a.widths
+    assert 0.99 * E <= a.worst <= E * (1 + 1e-12)
+    check = hc.certify_workspace(d, a.tolerances, spacing=10.0)
+    assert check["upper"].max() == pytest.approx(a.worst, rel=1e-12)
+    assert a.cost <= _uniform_cost(d, E, cost, a.free, spacing=10.0)
+    assert a.widths["slider"] == max(a.widths[k] for k in a.free)
+    fixed = hc.allocate(d, E, spacing=10.0, cost=cost, fixed={"slider": 0.002})
+    assert fixed.widths["slider"] == pytest.approx(0.002) and fixed.worst <= E
