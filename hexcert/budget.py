@@ -17,8 +17,18 @@ whose half-widths are ``τ_k`` times fixed ratios (``τ_k`` the largest), scalin
 
     ∂W/∂τ_k = Σ_{j∈k} (g_j σ_j)·e · t_j/τ_k = contribution_k / τ_k,
 
-and ``Σ_{j∈k} |g_j·e|`` (the derivative from 0) for a group with ``τ_k = 0``. Where several
-corners tie, this is the derivative along the witness's corner (a subgradient).
+and ``Σ_{j∈k} |g_j·e|`` (the derivative from 0) for a group with ``τ_k = 0``.
+
+**Ties.** Where several corners tie for the maximum (a symmetric pose: the 6-3 platform at
+its home pose, Table 1's design on its axis for the orientation error), ``W`` has a kink and
+``∂W/∂τ_k`` is one-sided. Danskin's theorem gives the right derivative (``τ_k + h``, a looser
+tolerance) as the largest of the tied corners' derivatives, and the left one (``τ_k − h``) as
+the smallest; the witness's own corner gives only a subgradient, which may fall anywhere in
+between. :func:`pose_budget` therefore enumerates the corners of the merged box (σ and −σ
+once) wherever that is cheap (``N · 2^(m-1) ≤`` :data:`TIE_CORNERS`, and ``W > 0``), finds
+every corner within :data:`TIE_RTOL` of the maximum, and reports the largest derivative: the
+rate at which the worst case grows when the tolerance is loosened. Elsewhere (large batches)
+the sensitivity is the witness's subgradient, and ``Budget.tied`` is 0 there to say so.
 
 >>> import hexcert as hc, numpy as np
 >>> d = hc.designs.load("jelenkovic2004-table1")
@@ -51,6 +61,13 @@ GROUPINGS = ("field", "strut", "source")
 """How sources are grouped in a budget: per :class:`hexcert.Tolerances` field, per strut (and
 per physical platform joint, for the platform's sources), or one source at a time."""
 
+TIE_CORNERS = 2**20
+"""Most corners (poses × ``2^(m-1)``, m merged variables) :func:`pose_budget` enumerates to
+find every maximising corner at a tie; beyond it the sensitivity is the witness's subgradient."""
+TIE_RTOL = 1e-9
+"""A corner whose value is within ``TIE_RTOL · W`` of the maximum ``W`` counts as tied (exact
+ties at symmetric poses differ by rounding only, ~1e-15 W)."""
+
 SHARE_COLUMNS = tuple(f"share_{f}" for f in FIELDS)
 """The budget columns of a certified table: each field's fraction of ``lower`` at the witness."""
 
@@ -67,9 +84,14 @@ class Budget:
     """``Σ_{j∈k} (g_j x_j)·e``: the group's part of the worst case."""
     sensitivity: FloatArray
     """``∂W/∂τ_k``: the worst case's rate of change per unit of the group's largest half-width
-    (its other half-widths scaled with it)."""
+    (its other half-widths scaled with it). Where ``tied > 0``, the right derivative (the
+    tolerance loosened): the largest over the maximising corners; where ``tied == 0``, the
+    derivative along the witness's corner (a subgradient: equal to it unless corners tie)."""
     width: FloatArray
     """``(K,)`` the group's largest half-width ``τ_k``."""
+    tied: NDArray[np.int_] | None = None
+    """``(N,)`` maximising corners found by enumeration (σ and −σ counted once; 1: a unique
+    maximum, 2 or more: a tie); 0 where they were not enumerated (see :data:`TIE_CORNERS`)."""
 
     @property
     def share(self) -> FloatArray:
@@ -138,6 +160,8 @@ def pose_budget(design: Design, positions, rotations, tolerances: Tolerances,
     onehot = np.zeros((group.size, K))
     onehot[np.arange(group.size), group] = 1.0
     worst, contribution, slope = np.zeros(N), np.zeros((N, K)), np.zeros((N, K))
+    tied, right = np.zeros(N, dtype=int), np.zeros((N, K))
+    derivative: list[tuple[int, FloatArray, FloatArray]] = []
     for a in range(0, N, CHUNK):
         sl = slice(a, a + CHUNK)
         lg = legs(design, p[sl], R[sl])
@@ -153,12 +177,40 @@ def pose_budget(design: Design, positions, rotations, tolerances: Tolerances,
         worst[sl] = nv
         contribution[sl] = (ge * x) @ onehot
         slope[sl] = np.abs(ge) @ onehot
+        if N * 2.0 ** (red.G.shape[2] - 1) <= TIE_CORNERS:
+            for i in np.flatnonzero(~red.singular & (nv > 0)).tolist():
+                tied[a + i], own, own_slope = _tied_derivatives(red, i, onehot)
+                derivative.append((a + i, own, own_slope))
     t = source_widths(design, tolerances)
     width = np.zeros(K)
     np.maximum.at(width, group, t)
+    for i, own, own_slope in derivative:  # the largest derivative over the tied corners
+        right[i] = np.where(width > 0, own / np.where(width > 0, width, 1.0),
+                            own_slope).max(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         sensitivity = np.where(width > 0, contribution / np.where(width > 0, width, 1.0), slope)
-    return Budget(names, worst, contribution, sensitivity, width)
+    enumerated = tied > 0
+    sensitivity[enumerated] = right[enumerated]
+    return Budget(names, worst, contribution, sensitivity, width, tied)
+
+
+def _tied_derivatives(red, i: int, onehot: FloatArray) -> tuple[int, FloatArray, FloatArray]:
+    """At pose ``i`` of a reduced batch: the number of maximising corners of the merged box
+    (σ and −σ once), and for each of them the group contributions ``Σ_{j∈k} (g_j x_j)·e``
+    and slopes from 0 ``Σ_{j∈k} |g_j·e|`` ``(n_tied, K)`` (the derivatives of the module
+    docstring, per tied corner)."""
+    Gt = red.G[i] * red.t[i]  # (3, m)
+    m = Gt.shape[1]
+    signs = 1.0 - 2.0 * ((np.arange(2 ** (m - 1))[:, None] >> np.arange(m - 1)) & 1)
+    sigma = np.hstack([np.ones((signs.shape[0], 1)), signs])  # σ_1 = +1: −σ has the same value
+    value = np.linalg.norm(sigma @ Gt.T, axis=1)
+    top = np.flatnonzero(value >= value.max() * (1 - TIE_RTOL))
+    x = red.expand(sigma[top], slice(i, i + 1))  # (n_tied, n) corners on the sources
+    Ji, K_ = red.Jinv_rows[i], red.K[i]
+    v = x @ (Ji @ K_).T  # (n_tied, 3)
+    e = v / np.linalg.norm(v, axis=1, keepdims=True)
+    ge = e @ (Ji @ K_)  # (n_tied, n): g_j·e
+    return top.size, (ge * x) @ onehot, np.abs(ge) @ onehot
 
 
 def share_columns(design: Design, positions, rotations, tolerances: Tolerances, target: str,
@@ -215,4 +267,20 @@ def budget_table(design: Design, tolerances: Tolerances, table: pd.DataFrame,
     over = map_budget(table)
     out["mean_share"] = over["mean"].reindex(out.index).fillna(0.0)
     out["largest_on"] = over["largest_on"].reindex(out.index).fillna(0.0)
+    out.attrs["tied"] = int(b.tied[0]) if b.tied is not None else 0
+    out.attrs["sensitivity_note"] = sensitivity_note(out.attrs["tied"])
     return out
+
+
+def sensitivity_note(tied: int) -> str:
+    """What the sensitivity of a budget is, from ``Budget.tied`` at its pose ("" for a
+    unique maximising corner, where it is the derivative)."""
+    if tied == 1:
+        return ""
+    if tied > 1:
+        return (f"{tied} corners of the tolerance box tie for the worst case at this pose, so "
+                "d upper/d t is one-sided: the sensitivity is the largest of their "
+                "derivatives, the rate at which the worst case grows when the tolerance is "
+                "loosened (tightening it may lower it more slowly)")
+    return ("the sensitivity is the derivative along the witness's corner, a subgradient: "
+            "where corners tie for the worst case, loosening a tolerance may raise it faster")

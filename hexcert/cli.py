@@ -437,6 +437,8 @@ def _print_budget(design, tol: Tolerances, table, target: str) -> None:
           "d upper/d t) and over the map:")
     print(b[["width", "contribution", "share", "sensitivity", "mean_share"]].to_string(
         float_format=lambda v: f"{v:.4g}"))
+    if b.attrs.get("sensitivity_note"):
+        print(f"sensitivity: {b.attrs['sensitivity_note']}")
 
 
 def _print_statistics(table, distribution: str, k: float, spec) -> None:
@@ -525,6 +527,8 @@ def cmd_allocate(args) -> int:
     b = budget_table(d, a.tolerances, a.table, args.target)
     print("budget of the allocation at its worst pose:")
     print(b[["width", "share", "sensitivity"]].to_string(float_format=lambda v: f"{v:.4g}"))
+    if b.attrs.get("sensitivity_note"):
+        print(f"sensitivity: {b.attrs['sensitivity_note']}")
     if args.out:
         lines = [f"# hexcert allocate {args.design} --max-error {args.max_error:g}: "
                  f"re-certified worst case {a.worst:.6g}"]

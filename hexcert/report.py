@@ -479,7 +479,8 @@ def _budget(ctx: ReportContext) -> str:
     rows = [(n, [num(v) if isinstance(v, float) else str(v) for v in r])
             for n, r in zip(names, b.itertuples(index=False))]
     return render("budget.html", chart=_png(fig), header=header, rows=rows,
-                  length=ctx.units["length"], unit=ctx.display.unit, stats=_statistics(ctx))
+                  length=ctx.units["length"], unit=ctx.display.unit, stats=_statistics(ctx),
+                  note=b.attrs.get("sensitivity_note", ""))
 
 
 def readable_field(field: str) -> str:

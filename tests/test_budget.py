@@ -95,3 +95,55 @@ def test_share_columns_from_the_certificates_equal_the_budget(name, target):
     for k, col in enumerate(fast):
         np.testing.assert_allclose(fast[col], slow[:, k], rtol=0, atol=1e-14)
     np.testing.assert_allclose(pc.field_contribution.sum(axis=1), pc.value, rtol=1e-13)
+
+
+@pytest.mark.parametrize("name, position, target", [
+    ("wang-xu-6-3", None, "position"),  # the 6-3 platform at its home pose
+    ("jelenkovic2004-table1", [0.0, 0.0, 35.0], "orientation"),  # Table 1 on its axis
+])
+def test_sensitivity_at_a_tie_is_the_right_derivative(name, position, target):
+    """At a symmetric pose two corners tie for the worst case: ``W`` has a kink, and the
+    sensitivity is the one-sided derivative for a looser tolerance (``t + h``), the largest
+    over the tied corners; the witness's own corner gives less for some struts."""
+    from hexcert.bounds.problem import BoxQP
+    from hexcert.budget import _group_of
+    from hexcert.errors import source_widths
+
+    d = hc.designs.load(name)
+    p = d.home_position if position is None else np.array(position)
+    tol = hc.Tolerances.uniform(0.01)
+    prob = error_problem(d, p, np.eye(3), tol, target)
+    np.testing.assert_array_equal(prob.t, source_widths(d, tol))  # the budget's source order
+    W0 = hc.certify(prob, "exact").lower
+    h = 1e-6
+    kinks = 0
+    for by in ("field", "strut"):
+        b = pose_budget(d, p, np.eye(3), tol, target, by)
+        assert b.tied[0] == 2
+        _, group = _group_of(d, by)
+        for k in range(len(b.groups)):
+            mask = group == k
+            if not mask.any():
+                continue
+            tau = prob.t[mask].max()
+            step = h * np.where(mask, prob.t, 0.0)  # τ_k → τ_k (1 + h), ratios kept
+            right = (hc.certify(BoxQP(prob.G, prob.t + step), "exact").lower - W0) / (h * tau)
+            left = (W0 - hc.certify(BoxQP(prob.G, prob.t - step), "exact").lower) / (h * tau)
+            np.testing.assert_allclose(b.sensitivity[0, k], right, rtol=1e-4)
+            assert b.sensitivity[0, k] >= b.contribution[0, k] / tau * (1 - 1e-12)
+            kinks += right > left * (1 + 1e-3)
+    assert kinks >= 2  # a real tie: the one-sided derivatives differ for some struts
+
+
+def test_without_enumeration_the_sensitivity_is_the_witness_subgradient(monkeypatch):
+    from hexcert import budget
+
+    d = hc.designs.load("wang-xu-6-3")
+    t = hc.certify_workspace(d, hc.Tolerances.uniform(0.01), spacing=1.0, cone_deg=10.0)
+    assert budget.budget_table(d, hc.Tolerances.uniform(0.01), t).attrs["tied"] >= 1
+    monkeypatch.setattr(budget, "TIE_CORNERS", 0)
+    b = pose_budget(d, d.home_position, np.eye(3), hc.Tolerances.uniform(0.01), by="strut")
+    assert b.tied[0] == 0
+    np.testing.assert_allclose(b.sensitivity[0], b.contribution[0] / 0.01, rtol=1e-12)
+    bt = budget.budget_table(d, hc.Tolerances.uniform(0.01), t)
+    assert bt.attrs["tied"] == 0 and "subgradient" in bt.attrs["sensitivity_note"]
