@@ -7,7 +7,8 @@
     hexcert certify DESIGN [--tolerance T | --tolerances FILE.toml] [--spacing H] [--cone-deg C]
                     [--target position|orientation] [--method auto|relaxation|exact]
                     [--jobs N] [--scheduler ADDRESS] [--resume] --out FILE.parquet|FILE.csv
-                    [--report report.html] [--spec E] [--angle-unit deg|urad] [--json]
+                    [--report report.html [--pdf [FILE.pdf]]] [--spec E]
+                    [--angle-unit deg|urad] [--json]
                     [--distribution uniform|normal [--sigma-factor K]] [--quiet]
     hexcert allocate DESIGN --max-error E [--cost FILE.toml | --scale] [--fix FIELD=VALUE ...]
                     [--limit FIELD=LO:HI ...] [--spacing H] [--cone-deg C] [--target ...]
@@ -284,6 +285,7 @@ def cmd_certify(args) -> int:
     _check_writable(out, TABLE_SUFFIXES)
     if args.report:
         _check_writable(Path(args.report), (".html",))
+    pdf = _pdf_path(args, Path(args.report) if args.report else None)
     if out.suffix == ".parquet":
         try:
             import pyarrow  # noqa: F401
@@ -358,8 +360,12 @@ def cmd_certify(args) -> int:
         from .report import write_report
 
         write_report(out, args.report)
+        if pdf is not None:
+            from .report import write_pdf
+
+            write_pdf(args.report, pdf)
         if not args.quiet and not args.json:
-            print(f"wrote {args.report}")
+            print(f"wrote {args.report}" + (f" and {pdf}" if pdf else ""))
     elif args.report:
         print("no report written: the workspace is empty", file=sys.stderr)
     return 3 if ctx is not None and ctx.spec is not None and _failed(ctx) else 0
@@ -553,10 +559,7 @@ def cmd_report(args) -> int:
         raise BadInput(f"{src}: no such result file")
     output = Path(args.output) if args.output else src.with_suffix(".html")
     _check_writable(output, (".html",))
-    pdf = None if args.pdf is None else (src.with_suffix(".pdf") if args.pdf is True
-                                         else Path(args.pdf))
-    if pdf is not None:
-        _check_writable(pdf, (".pdf",))
+    pdf = _pdf_path(args, src)
     ctx = write_report(src, output, spec=args.spec, angle_unit=args.angle_unit)
     if pdf is not None:
         write_pdf(output, pdf)
@@ -566,6 +569,22 @@ def cmd_report(args) -> int:
         _print_headline(ctx)
         print(f"wrote {output}" + (f" and {pdf}" if pdf else ""))
     return 3 if ctx.spec is not None and _failed(ctx) else 0
+
+
+def _pdf_path(args, beside: Path | None) -> Path | None:
+    """``--pdf [FILE.pdf]``: its file (default ``beside`` with the ending .pdf), checked
+    writable before any work; None without ``--pdf``."""
+    if args.pdf is None:
+        return None
+    if beside is None:
+        raise BadInput("--pdf: needs --report FILE.html (the PDF is printed from the report)")
+    pdf = beside.with_suffix(".pdf") if args.pdf is True else Path(args.pdf)
+    _check_writable(pdf, (".pdf",))
+    from .report import chromium
+
+    if chromium() is None:
+        raise BadInput("--pdf needs Chromium (apt-get install chromium); none found on PATH")
+    return pdf
 
 
 def cmd_compare(args) -> int:
@@ -725,6 +744,9 @@ def _parser() -> argparse.ArgumentParser:
                    ".csv); errors in the design's length unit or radians, configuration and "
                    "units in its metadata")
     p.add_argument("--report", metavar="FILE.html", help="also write an HTML report")
+    p.add_argument("--pdf", nargs="?", const=True, metavar="FILE.pdf", help="with --report: "
+                   "also print the report to PDF with headless Chromium (default name: the "
+                   "report's with .pdf)")
     shown(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar and fewer lines "
                    "(the progress bar is off anyway when stderr is not a terminal)")

@@ -215,3 +215,62 @@ def test_report_in_headless_chromium(certified):
     assert '<pre id="console-errors">[]</pre>' in dom.stdout
     assert "plot-container" in dom.stdout and "<canvas" in dom.stdout  # plotly drew the view
     assert shot.is_file() and shot.stat().st_size > 50_000
+
+
+def _pages(pdf) -> int:
+    """``/Type /Page`` objects of a PDF (not ``/Type /Pages``, the page tree)."""
+    import re
+
+    return len(re.findall(rb"/Type\s*/Page(?![a-zA-Z])", pdf.read_bytes()))
+
+
+@pytest.mark.slow
+def test_report_to_pdf_with_headless_chromium(certified, tmp_path, capsys):
+    """``hexcert report FILE --pdf``: a real PDF of several pages (``apt-get install
+    chromium``)."""
+    if report.chromium() is None:
+        pytest.skip("no chromium binary found on PATH (tried "
+                    f"{', '.join(report.CHROMIUM_NAMES)}); apt-get install chromium")
+    pdf = tmp_path / "r.pdf"
+    code, out, err = run(capsys, "report", str(certified[0] / "t.parquet"), "-o",
+                         str(tmp_path / "r.html"), "--pdf", str(pdf))
+    assert code == 0, err
+    assert f"and {pdf}" in out
+    assert pdf.read_bytes().startswith(b"%PDF") and _pages(pdf) >= 2
+
+
+def _fake_chromium(tmp_path, script: str):
+    exe = tmp_path / "chromium"
+    exe.write_text("#!/bin/sh\n" + script)
+    exe.chmod(0o755)
+    return str(exe)
+
+
+def test_a_failed_chromium_run_exits_1_with_one_line(certified, tmp_path, capsys, monkeypatch):
+    exe = _fake_chromium(tmp_path, "echo 'crashed: no display' >&2\necho 'second line' >&2\n"
+                         "exit 5\n")
+    monkeypatch.setattr(report, "chromium", lambda: exe)
+    code, _, err = run(capsys, "report", str(certified[0] / "t.parquet"), "-o",
+                       str(tmp_path / "r.html"), "--pdf")
+    assert code == 1 and err.startswith("hexcert: failed: RuntimeError: chromium could not")
+    assert len(err.strip().splitlines()) == 1 and "exit 5" in err and "crashed" in err
+    monkeypatch.setattr(report, "chromium", lambda: None)
+    code, _, err = run(capsys, "report", str(certified[0] / "t.parquet"), "-o",
+                       str(tmp_path / "other.html"), "--pdf")
+    assert code == 2 and "needs Chromium" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "other.html").exists()  # refused before any work
+
+
+def test_certify_report_pdf(tmp_path, capsys, monkeypatch):
+    """``certify --report r.html --pdf``: the PDF printed from the report, beside it (a stand-in
+    browser that writes what it is asked to); ``--pdf`` without ``--report`` is bad input."""
+    exe = _fake_chromium(tmp_path, 'for a in "$@"; do case "$a" in --print-to-pdf=*) '
+                         'printf "%%PDF-1.4 stand-in" > "${a#--print-to-pdf=}";; esac; done\n')
+    monkeypatch.setattr(report, "chromium", lambda: exe)
+    argv = ["certify", "jelenkovic2004-table1", "--spacing", "8", "--quiet",
+            "--out", str(tmp_path / "t.csv")]
+    code, _, err = run(capsys, *argv, "--report", str(tmp_path / "r.html"), "--pdf")
+    assert code == 0, err
+    assert (tmp_path / "r.pdf").read_bytes().startswith(b"%PDF")
+    code, _, err = run(capsys, *argv, "--pdf")
+    assert code == 2 and "--pdf: needs --report" in err
