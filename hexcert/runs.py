@@ -401,27 +401,46 @@ class LocalPool:
 class Progress:
     """A progress bar on stderr (tqdm): nothing when quiet or when stderr is not a terminal.
 
-    Steps already done before this run (chunks kept by ``--resume``) are the bar's
-    ``initial`` count: its rate and time left are measured on this run's steps only.
+    Steps already done before this run (chunks kept by ``--resume``) are ``initial``: the bar
+    starts at that count, and its rate and time left (:attr:`rate`, :attr:`eta`, and tqdm's
+    own) are measured on this run's steps only. ``clock``: seconds, for tests.
     """
 
-    def __init__(self, total: int, label: str, quiet: bool = False):
-        self.total, self.label, self.quiet = total, label, quiet
-        self.done, self.start = 0, time.perf_counter()
+    def __init__(self, total: int, label: str, quiet: bool = False, initial: int = 0,
+                 unit: str = "chunk", clock: Callable[[], float] = time.perf_counter):
+        self.total, self.label, self.quiet, self.unit = total, label, quiet, unit
+        self.initial = self.done = initial
+        self.clock = clock
+        self.start = clock()
         self._bar: Any = None
-
-    def update(self, n: int = 1) -> None:
-        """``n`` more steps done (the first call before any work: the steps kept)."""
-        self.done += n
-        if self.quiet:
-            return
-        if self._bar is None:
+        if not quiet:
             from tqdm.auto import tqdm
 
-            self._bar = tqdm(total=self.total, initial=self.done, desc=self.label,
-                             unit="chunk", file=sys.stderr, disable=None, leave=True,
-                             dynamic_ncols=True)
-        else:
+            self._bar = tqdm(total=total, initial=initial, desc=label, unit=unit,
+                             file=sys.stderr, disable=None, leave=True, dynamic_ncols=True)
+            self._close_when_done()
+
+    def update(self, n: int = 1) -> None:
+        """``n`` more steps done in this run."""
+        self.done += n
+        if self._bar is not None:
             self._bar.update(n)
-        if self.done >= self.total:
+            self._close_when_done()
+
+    @property
+    def rate(self) -> float | None:
+        """Steps per second of this run (the kept steps not counted); None before any."""
+        elapsed = self.clock() - self.start
+        work = self.done - self.initial
+        return work / elapsed if elapsed > 0 and work > 0 else None
+
+    @property
+    def eta(self) -> float | None:
+        """Seconds left at this run's rate; None before any step."""
+        rate = self.rate
+        return None if rate is None else max(self.total - self.done, 0) / rate
+
+    def _close_when_done(self) -> None:
+        if self.done >= self.total and self._bar is not None:
             self._bar.close()
+            self._bar = None

@@ -16,6 +16,7 @@ its orientations (section IV); ``summarize`` reports avg, min, max and stdev of 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +28,7 @@ from .bounds.core import METHODS
 from .budget import SHARE_COLUMNS, share_columns
 from .errors import TARGETS, Tolerances
 from .exceptions import ClusterLostError, InputError
+from .poses import CHUNK as POSE_BATCH
 from .poses import certify_poses
 from .runs import DaskOptions, LocalPool, Progress, close_client, dask_client, run_chunks
 from .store import PartStore, read_table, write_table
@@ -45,11 +47,35 @@ COLUMNS = ["x", "y", "z", "point", "orientation", "tilt_deg", "azimuth_deg", "sp
 columns of :data:`hexcert.statistics.STAT_COLUMNS`)."""
 CHUNK_ROWS = 8192
 """Rows of one chunk: the unit of parallel work and of resumption."""
+PROGRESS_ROWS = POSE_BATCH
+"""Rows after which a chunk computed in this process reports progress: the batch
+:func:`hexcert.poses.certify_poses` cuts its poses into anyway, so that cutting a chunk there
+changes no bound (a slow path, the relaxation or the statistics, then shows its progress
+within a chunk)."""
+_ROWS_DONE: Callable[[int], None] | None = None
+"""While :func:`certify_workspace` computes chunks in this process: told the rows of each
+:data:`PROGRESS_ROWS` piece as it finishes (None in workers and on other backends)."""
 
 
 def _chunk_table(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az, spin):
     """Certify one chunk of poses and return its rows (runs in a worker); ``stats`` (a dict of
-    :func:`hexcert.statistics.pose_statistics` arguments) adds the statistical columns."""
+    :func:`hexcert.statistics.pose_statistics` arguments) adds the statistical columns. In
+    this process, with :data:`_ROWS_DONE` set, in pieces of :data:`PROGRESS_ROWS` rows, each
+    reported when done."""
+    n, step = points.shape[0], PROGRESS_ROWS
+    if _ROWS_DONE is not None and n > step:
+        parts = [_chunk_table(design, tolerances, target, method, stats,
+                              *(v[a:a + step] for v in (points, R, pi, oi, tilt, az, spin)))
+                 for a in range(0, n, step)]
+        return pd.concat(parts, ignore_index=True)
+    df = _chunk_rows(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az,
+                     spin)
+    if _ROWS_DONE is not None:
+        _ROWS_DONE(n)
+    return df
+
+
+def _chunk_rows(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az, spin):
     pc = certify_poses(design, points, R, tolerances, target, method)
     df = pd.DataFrame({
         "x": points[:, 0], "y": points[:, 1], "z": points[:, 2],
@@ -263,10 +289,18 @@ def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
     workers get ``shared`` (design, tolerances, target, method, statistics) once and each
     chunk's poses."""
+    global _ROWS_DONE
     bounds = poses.chunks()
     todo = [k for k, (a, b) in enumerate(bounds) if store is None or not store.has(k, b - a)]
-    progress = Progress(len(bounds), "certify", quiet)
-    progress.update(len(bounds) - len(todo))
+    pending = set(todo)
+    kept = sum(b - a for k, (a, b) in enumerate(bounds) if k not in pending)
+    progress = Progress(poses.p.shape[0], "certify", quiet, initial=kept, unit="pose")
+    reported = [0]  # rows of the current chunk already reported by its pieces
+
+    def rows_done(n: int) -> None:
+        reported[0] += n
+        progress.update(n)
+
     results: dict[int, pd.DataFrame] = {}
     t1 = time.perf_counter()
     io_time = 0.0
@@ -274,14 +308,22 @@ def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
     def args(k):
         return poses.chunk(*bounds[k])
 
-    for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler, shared, pool,
-                            dask_options):
-        if store is not None:
-            t = time.perf_counter()
-            store.put(k, df)
-            io_time += time.perf_counter() - t
-        results[k] = df  # kept: only the chunks of an earlier run are read back
-        progress.update()
+    here = jobs == 1 and scheduler is None and pool is None
+    _ROWS_DONE = rows_done if here else None
+    try:
+        for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler, shared, pool,
+                                dask_options):
+            if store is not None:
+                t = time.perf_counter()
+                store.put(k, df)
+                io_time += time.perf_counter() - t
+            results[k] = df  # kept: only the chunks of an earlier run are read back
+            a, b = bounds[k]
+            if b - a > reported[0]:  # a chunk computed elsewhere: at once
+                progress.update(b - a - reported[0])
+            reported[0] = 0
+    finally:
+        _ROWS_DONE = None
     timings["bounds"] = time.perf_counter() - t1 - io_time
     t2 = time.perf_counter()
     frames = [results[k] if k in results else store.get(k) for k in range(len(bounds))]
