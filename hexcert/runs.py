@@ -23,6 +23,7 @@ from typing import Any
 import pandas as pd
 
 from .exceptions import ClusterLostError, InputError, SchedulerError
+from .store import pid_alive
 
 ChunkTask = Callable[..., pd.DataFrame]
 
@@ -316,20 +317,12 @@ def _die_with_parent(owner: int) -> None:
 
     parent = os.getppid()
     _pdeathsig(signal.SIGTERM)
-    if os.getppid() != parent or not _alive(owner):  # gone before the signal was asked for
+    if os.getppid() != parent or not pid_alive(owner):  # gone before the signal was asked for
         os._exit(1)
     threading.Thread(target=_watch_parent, args=(parent,), name="hexcert-parent-watch",
                      daemon=True).start()
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _pdeathsig(sig: int) -> bool:

@@ -284,7 +284,8 @@ def lock_path(parts) -> Path:
     return parts.with_name(parts.name + ".lock")
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (one we may not signal counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -361,7 +362,7 @@ def run_lock(parts, rid: str | None = None) -> Iterator[None]:
                 continue
             same_host = other.get("host") == socket.gethostname()
             pid = other.get("pid")
-            if same_host and isinstance(pid, int) and not _pid_alive(pid):
+            if same_host and isinstance(pid, int) and not pid_alive(pid):
                 _warn(f"{path}: taking over the lock of a run that is no longer running "
                       f"({_describe_lock(other)})")
                 if _read_lock(path) == other:

@@ -5,6 +5,7 @@ import itertools
 import numpy as np
 
 import hexcert as hc
+from hexcert.bounds import core
 
 
 def brute_force(problem):
@@ -40,3 +41,11 @@ def random_boxqp(rng, m_max=12, rank=None):
     if rng.random() < 0.2:
         G *= 10.0 ** rng.uniform(-6, 6)
     return hc.BoxQP(G, t)
+
+
+def exact_max(Gh):
+    """The exact maximum ``‖Ĝσ‖²`` by the core's exact path, its corner and the bound's pad."""
+    b = core.solve(Gh, "exact")
+    V = np.einsum("nrm,nm->nr", Gh, b.sigma)
+    val = np.einsum("nr,nr->n", V, V)
+    return val, b.sigma, b.upper - np.sqrt(val)

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import hexcert as hc
-from hexcert.bounds import core, exact
+from hexcert.bounds import exact
 from hexcert.bounds.corners import corner_search_batch
 from hexcert.bounds.relaxation import (
     certified_bound,
@@ -19,18 +19,12 @@ from hexcert.bounds.relaxation import (
 )
 from hexcert.errors import reduced_error_matrices
 
+from .boxqp_cases import exact_max
 from .conftest import DESIGNS, random_poses
 
 TOL = hc.Tolerances.uniform(0.01)
 
 
-
-def exact_max(Gh):
-    """The exact maximum ``‖Ĝσ‖²`` by the core's exact path, its corner and the bound's pad."""
-    b = core.solve(Gh, "exact")
-    V = np.einsum("nrm,nm->nr", Gh, b.sigma)
-    val = np.einsum("nr,nr->n", V, V)
-    return val, b.sigma, b.upper - np.sqrt(val)
 
 def real_instances(n_per_design=40, seed=0):
     rng = np.random.default_rng(seed)

@@ -15,17 +15,12 @@ from hexcert.bounds import core, exact
 from hexcert.bounds.presolve import merge_parallel_batch
 from hexcert.errors import reduced_error_matrices
 
+from .boxqp_cases import exact_max
+
 REL = 1e-12
 TOL = hc.Tolerances.uniform(0.01)
 
 
-
-def exact_max(Gh):
-    """The exact maximum ``‖Ĝσ‖²`` by the core's exact path, its corner and the bound's pad."""
-    b = core.solve(Gh, "exact")
-    V = np.einsum("nrm,nm->nr", Gh, b.sigma)
-    val = np.einsum("nr,nr->n", V, V)
-    return val, b.sigma, b.upper - np.sqrt(val)
 
 def value(Gh, sig):
     v = np.einsum("nrk,nk->nr", Gh, sig)
