@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -308,15 +309,22 @@ def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
     def args(k):
         return poses.chunk(*bounds[k])
 
+    def put(k: int, df: pd.DataFrame) -> float:
+        t = time.perf_counter()
+        store.put(k, df)
+        return time.perf_counter() - t
+
     here = jobs == 1 and scheduler is None and pool is None
     _ROWS_DONE = rows_done if here else None
+    # finished chunks are written by one writer thread (the store's only user until the end),
+    # so that their Parquet encoding and checksums overlap the next chunks' bounds
+    writer = ThreadPoolExecutor(max_workers=1) if store is not None else None
+    writes = []
     try:
         for k, df in run_chunks(_chunk_table, todo, args, jobs, scheduler, shared, pool,
                                 dask_options):
-            if store is not None:
-                t = time.perf_counter()
-                store.put(k, df)
-                io_time += time.perf_counter() - t
+            if writer is not None:
+                writes.append(writer.submit(put, k, df))
             results[k] = df  # kept: only the chunks of an earlier run are read back
             a, b = bounds[k]
             if b - a > reported[0]:  # a chunk computed elsewhere: at once
@@ -324,7 +332,11 @@ def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
             reported[0] = 0
     finally:
         _ROWS_DONE = None
-    timings["bounds"] = time.perf_counter() - t1 - io_time
+        if writer is not None:  # every finished chunk is on disk before we go on, or stop
+            writer.shutdown(wait=True)
+    t_wait = time.perf_counter()
+    io_time = sum(w.result() for w in writes)  # a failed write raises here
+    timings["bounds"] = t_wait - t1
     t2 = time.perf_counter()
     frames = [results[k] if k in results else store.get(k) for k in range(len(bounds))]
     timings["io"] = io_time + time.perf_counter() - t2

@@ -500,7 +500,8 @@ def main_job_section(quick):
             f"median of {reps} runs taken in turn; the two tables are "
             f"{'identical' if same else 'DIFFERENT'}. With --jobs 2 the workers start while "
             "the workspace is computed, get the design once, and are sent the poses of each "
-            "chunk.", "",
+            "chunk. Finished chunks are written to the run store by a writer thread while the "
+            "next ones are certified, so `I/O` (the writer's time) overlaps `bounds`.", "",
             md_table(["--jobs", "wall time (s), median", "best", "workspace (s, last run)",
                       "bounds (s, last run)", "I/O (s, last run)"], rows), "",
             f"--jobs 2 against --jobs 1: {med['1'] / med['2']:.2f}×.", ""]
