@@ -824,6 +824,13 @@ def main(argv=None) -> int:
     except InputError as exc:
         print(f"hexcert: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader of our output went away (`hexcert ... | head`): stop as a Unix tool does
+        # on SIGPIPE, quietly; what was written to disk before is complete (atomic writes)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return 141
     except Exception as exc:  # a failure, not bad input
         print(f"hexcert: failed: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
         return 1

@@ -165,3 +165,16 @@ def test_readme_python_example_runs():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
     exec(compile(block, "README.md", "exec"), {})
+
+
+def test_a_closed_pipe_stops_quietly(tmp_path):
+    # `hexcert ... | head` closed our stdout: exit 141 as on SIGPIPE, no "failed" traceback
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "hexcert", "designs"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before anything is printed
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode in (141, 0), err  # 0: everything fitted in the pipe's buffer
+    assert b"failed" not in err and b"Traceback" not in err
