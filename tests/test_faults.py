@@ -28,6 +28,8 @@ import pytest
 from hexcert.runs import PARENT_POLL, DaskOptions
 from hexcert.store import read_table, rows_sha256
 
+from . import _processes
+
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = 400
 """Chunk rows: the spacing-6 workspace (2618 poses) in 7 chunks."""
@@ -37,6 +39,15 @@ CONNECT = 1.0
 """``--scheduler-timeout`` of these tests (seconds)."""
 STARTUP = 6.0
 """Allowance for a subprocess to import hexcert and give up (seconds; 2 shared cores)."""
+
+
+def finish(proc, timeout=WAIT):
+    return _processes.finish(proc, timeout)
+
+
+def wait_for(predicate, timeout):
+    return _processes.wait_for(predicate, timeout, poll=0.05)
+
 
 RUNNER = """
 import os, sys
@@ -65,23 +76,8 @@ def spawn(folder, argv, mode="real", rows=ROWS, env=None):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
-def finish(proc, timeout=WAIT):
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        raise
-    return proc.returncode, out, err
 
 
-def wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 @pytest.fixture(scope="module")

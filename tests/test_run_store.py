@@ -23,6 +23,7 @@ from hexcert import store, tables
 from hexcert.cli import main
 from hexcert.store import read_table, rows_sha256, table_meta, write_table
 
+from . import _processes
 from ._workers import interrupt_on_call
 
 D1 = hc.designs.load("jelenkovic2004-table1")
@@ -32,6 +33,15 @@ ROWS = 400
 N_CHUNKS = 7
 WAIT = 60.0
 """Longest wait for a command-line run in a subprocess (seconds)."""
+
+
+def finish(proc, timeout=WAIT):
+    return _processes.finish(proc, timeout)
+
+
+def wait_for(predicate, timeout):
+    return _processes.wait_for(predicate, timeout, poll=0.02)
+
 
 RUNNER = """
 import sys, time
@@ -92,23 +102,8 @@ def spawn(tmp_path, argv, rows=ROWS, delay=0.0):
                             text=True)
 
 
-def wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
-def finish(proc, timeout=WAIT):
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        raise
-    return proc.returncode, out, err
 
 
 # --- 1. two runs on one output -----------------------------------------------------------------
