@@ -50,8 +50,9 @@ from itertools import combinations
 import numpy as np
 
 EPS = np.finfo(float).eps
-#: Largest number of variables enumerated exhaustively.
-MAX_ENUMERATE = 22
+ENUMERATION_CAPACITY = 22
+"""The most variables :func:`enumerate_max` accepts (its 2^(m-1) sign vectors in memory); how
+many the exact path actually enumerates is ``CertifyOptions.enumeration_limit`` (16)."""
 #: ``|ĝ_kᵀu₀| ≤ TIE_RTOL‖ĝ_k‖`` counts as a tie at an arrangement corner.
 TIE_RTOL = 1e-9
 #: Singular values below ``RANK_RTOL·σ₁`` count as zero when projecting onto the range of Ĝ.
@@ -92,8 +93,9 @@ def rounding_pad(Gh: np.ndarray) -> np.ndarray:
 def enumerate_max(Gh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact ``max ‖Ĝσ‖²`` by enumeration; ``Gh`` ``(N, r, m)`` → values ``(N,)``, σ ``(N, m)``."""
     N, r, m = Gh.shape
-    if m > MAX_ENUMERATE:
-        raise ValueError(f"enumeration: m = {m} exceeds MAX_ENUMERATE = {MAX_ENUMERATE}")
+    if m > ENUMERATION_CAPACITY:
+        raise ValueError(f"enumeration: m = {m} exceeds ENUMERATION_CAPACITY = "
+                         f"{ENUMERATION_CAPACITY}")
     S = sign_patterns(m)
     best = np.empty(N)
     arg = np.empty(N, dtype=int)
