@@ -26,6 +26,8 @@ def main() -> None:
     certify_s = time.perf_counter() - t0
     E = 0.5 * float(table["upper"].max())
     fields = [k.field for k in d.source_kinds]
+    print("Produced by `python studies/performance/allocation.py > "
+          "studies/performance/allocation.md` on a 2-core machine shared with other work.\n")
     print(f"{DESIGN}, spacing {SPACING:g}, cone {CONE:g}°: {len(table)} poses; worst case at "
           f"±0.01 {2 * E:.6g} (certify_workspace {certify_s:.1f} s); limit E = {E:.6g}\n")
     print("| cost | seconds | map | solve | screen | re-certify | rounds | cones | worst / E "
