@@ -27,6 +27,7 @@ from .bounds.core import METHODS, CertifyOptions, Scale, Widening, cover_underfl
 from .bounds.presolve import merge_parallel_batch
 from .errors import Tolerances, check_target, inverse_jacobian, reduced_from_legs, source_widths
 from .kinematics import legs
+from .nonlinear import MODELS, UNBOUNDED, certify_nonlinear
 from .sources import FIELDS
 
 if TYPE_CHECKING:
@@ -36,8 +37,9 @@ CHUNK = 2048
 """Poses certified together (bounds the memory of one batch: at 2048 the loop matrix of a
 6-6 design, 7.7 MB, stays in cache, about 10% faster than 4096 on the Table 1 map)."""
 
-STATUSES = ("exact", "certified", "fallback", "singular", "unreachable")
-"""Every status a pose can have."""
+STATUSES = ("exact", "certified", "fallback", "singular", "unreachable", "nonlinear-unbounded")
+"""Every status a pose can have (``"nonlinear-unbounded"``: ``model="nonlinear"`` and no proof
+at the pose, :mod:`hexcert.nonlinear`)."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,13 @@ class PoseCertificates:
     singular or unreachable)."""
     field_contribution: NDArray[np.float64] | None = None
     """``(N, 6)`` each field of :class:`hexcert.Tolerances`' contribution ``Σ (g_j x_j)·e`` at
-    the witness, in the order of :data:`hexcert.sources.FIELDS`; they add up to ``value``."""
+    the first-order witness, in the order of :data:`hexcert.sources.FIELDS`; they add up to
+    ``value``."""
+    model: str = "first-order"
+    """The error model the interval is for: ``"first-order"`` (``G x``) or ``"nonlinear"``
+    (the real robot, :mod:`hexcert.nonlinear`)."""
+    upper_first_order: NDArray[np.float64] | None = None
+    """``(N,)`` the first-order upper bound (``upper`` itself for the first-order model)."""
 
     @property
     def gap(self) -> NDArray[np.float64]:
@@ -110,8 +118,10 @@ def _signed_labels(labels: tuple) -> NDArray[np.object_]:
 
 def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
                   target: str = "position", method: str = "auto",
-                  options: CertifyOptions | None = None) -> PoseCertificates:
-    """Certified worst-case first-order error at each of N poses.
+                  options: CertifyOptions | None = None,
+                  model: str = "first-order") -> PoseCertificates:
+    """Certified worst-case error at each of N poses, of the first-order model or of the real
+    robot.
 
     Parameters
     ----------
@@ -129,12 +139,20 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         A registered method of :data:`hexcert.bounds.core.METHODS`.
     options : CertifyOptions, optional
         Tolerances and limits of the core.
+    model : {"first-order", "nonlinear"}
+        ``"first-order"``: the interval holds for ``G x``. ``"nonlinear"``: for the real robot
+        (its actuators at the nominal commands, the assembly continued from the nominal pose;
+        :mod:`hexcert.nonlinear`): ``lower`` is a true error at ``witness``, ``upper`` is
+        proved, or ``inf`` with status ``"nonlinear-unbounded"`` where no proof is possible;
+        ``upper_first_order`` keeps the first-order bound. ``value``, ``top`` and
+        ``field_contribution`` stay those of the first-order witness.
 
     Returns
     -------
     PoseCertificates
-        ``lower ≤ max ‖Gx‖ ≤ upper`` at every pose, the witnesses in the original sources,
-        statuses (``unreachable`` where the robot cannot be assembled, ``singular`` where J is).
+        ``lower ≤ max ‖e(x)‖ ≤ upper`` at every pose for the chosen model, the witnesses in the
+        original sources, statuses (``unreachable`` where the robot cannot be assembled,
+        ``singular`` where J is).
 
     Raises
     ------
@@ -145,6 +163,7 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         rotations that are not rotations.
     """
     check_option(method, "method", METHODS)
+    check_option(model, "model", MODELS)
     rows = check_target(target)
     check_instance(tolerances, "tolerances", Tolerances)
     p, R, _ = as_poses(positions, rotations)
@@ -194,5 +213,26 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         out.value[idx] = value
         out.field_contribution[idx] = contributions @ by_field
         n_red = merged.Gh.shape[2]
+    if model == "nonlinear":
+        return _nonlinear(design, p, R, t_sources, rows, out, n_red, opts)
     return PoseCertificates(out.lower, out.upper, out.status, out.method, out.cond, out.witness,
-                            out.top, labels, n, n_red, out.value, out.field_contribution)
+                            out.top, labels, n, n_red, out.value, out.field_contribution,
+                            "first-order", out.upper)
+
+
+def _nonlinear(design: Design, p, R, t_sources, rows: slice, fo: PoseCertificates, n_red: int,
+               opts: CertifyOptions) -> PoseCertificates:
+    """The real robot's interval from the first-order certificates ``fo``."""
+    regular = np.isin(fo.status, ("exact", "certified", "fallback"))
+    nl = certify_nonlinear(design, p, R, t_sources, rows, fo.upper, fo.witness, regular)
+    status = fo.status.copy()
+    proved = regular & nl.proved
+    if proved.any():
+        status[proved] = status_of(nl.lower[proved], nl.upper[proved],
+                                   fo.status[proved] != "fallback", opts.exact_rtol)
+    status[regular & ~nl.proved] = UNBOUNDED
+    lower = np.where(regular, nl.lower, 0.0)
+    witness = np.where(regular[:, None], nl.witness, 0.0)
+    return PoseCertificates(lower, np.where(proved, nl.upper, np.inf), status, fo.method,
+                            fo.cond, witness, fo.top, fo.labels, fo.n_variables, n_red, fo.value,
+                            fo.field_contribution, "nonlinear", fo.upper)

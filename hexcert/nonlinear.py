@@ -1,0 +1,694 @@
+"""Certificates for the real robot: a proved bound on the nonlinear pose error.
+
+The first-order model ``δΠ ≈ G x`` (:mod:`hexcert.errors`) is what the other certificates bound.
+The real, perturbed robot (:mod:`hexcert.perturb`) has its actuators at the nominal commands
+and its parts moved by ``x``; its pose error ``e(x)`` solves the exact closure. This module
+bounds ``max ‖e(x)‖`` over the whole tolerance box, for every pose of a batch, and says where
+no proof is possible. The argument, with every constant, is in ``docs/nonlinear.md``; in short:
+
+**Variables.** Every source moves the parts linearly (the perturbation rules of
+:mod:`hexcert.sources`): strut lengths ``q' = q + δq``, base-side joints ``B' = B + β``
+(base frame), platform joints ``a' = a + α`` (platform frame). Sources with the same action
+(``db`` and ``c``; ``da`` and ``d``) act only through their sum, so they merge exactly into
+one variable whose half-width is the sum (:class:`PartsMap`): ``z ∈ Z = [-t, t]``.
+
+**The closure as a fixed point.** With ``y = (δr, ω)`` the pose error (``p' = p + δr``,
+``R' = exp([ω]) R``), ``ρ_i = R a_i``, ``w_i`` the unit strut and ``q_i`` its nominal length,
+strut *i* closes when
+
+    F_i(y, z) = (‖p + δr + E(ω) R (a_i + α_i) - B_i - β_i‖² - (q_i + δq_i)²) / (2 q_i) = 0,
+
+and, exactly, ``F(y, z) = J y - K z + Φ(y, z)`` with
+
+    Φ_i = w_i·[(E - I - W) ρ_i + (E - I) R α_i] + (‖u_i‖² - δq_i²) / (2 q_i),
+    u_i = δr + (E - I)(ρ_i + R α_i) + R α_i - β_i,
+
+``W = [ω]×``, ``E = exp(W)``. So ``y`` is a fixed point of ``T_z(y) = G z - J⁻¹ Φ(y, z)``.
+
+**Existence, uniqueness, continuation (a Krawczyk-type test).** On the box
+``Y = {|y_j| ≤ η_j}`` with ``θ = ‖ω‖ ≤ ω̄ = ‖η_ω‖``, ``‖δr‖ ≤ r̄ = ‖η_r‖``, every ``|Φ_i|`` is
+at most ``Φ̄_i`` and every gradient ``‖∂Φ_i/∂δr‖``, ``‖∂Φ_i/∂ω‖`` at most ``D̄_ir``, ``D̄_iω``
+(:func:`_closure_bounds`). If for every pose
+
+    γ + |J⁻¹| Φ̄ ≤ η        (T_z maps Y into Y for every z ∈ Z; γ = |G| t)
+    max_j (|J⁻¹| (D̄_r r̄ + D̄_ω ω̄))_j / η_j < 1   (T_z is a contraction of Y, η-weighted ∞-norm)
+
+then for every ``z`` of the box the perturbed robot has exactly one assembly with its error in
+``Y``, it depends continuously on ``z`` and is the one continued from the nominal pose
+(``y = 0`` at ``z = 0``), and its Jacobian is regular there. Where the test fails (tolerances
+too large for the pose, a singularity within reach) the status is ``"nonlinear-unbounded"`` and
+``upper = inf``.
+
+**The bound.** With ``Δ = y* - G z = -J⁻¹ Φ(y*, z)`` (``|Δ| ≤ δ = |J⁻¹| Φ̄``) and ``Φ₂`` the
+quadratic part of ``Φ``,
+
+    e(z) = (G z)[rows] + h(z) + ε(z),     h(z) = -J⁻¹[rows] Φ₂(G z, z),
+    ‖ε‖ ≤ ρ₃ = ‖ |J⁻¹[rows]| (A + B) ‖,
+
+``A_i`` bounding the cubic-and-higher part ``|Φ_i - Φ₂,i|`` on ``Y × Z`` and ``B_i`` the
+change ``|Φ₂,i(y*) - Φ₂,i(G z)|`` (mean value, ``|Δ| ≤ δ``). Each ``h_k(z) = zᵀ H_k z`` is a
+quadratic form, bounded over the box by :func:`_quadratic_bound`. So
+
+    upper_nl = U₁ + H̄ + ρ₃,     H̄ ≥ max_z ‖h(z)‖,
+
+with ``U₁`` the first-order certificate. Every term is multiplied by a rounding pad.
+
+**The lower bound** is a true error: the perturbed robot's exact pose (batched Newton on the
+closure, :func:`true_errors`) at the best corner found by sign-gradient ascent on the true
+model from the first-order witness; at proved poses the solution lies in ``Y``, so it is the
+continued assembly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .rotations import exp_so3, log_so3
+from .sources import RobotParts
+
+if TYPE_CHECKING:
+    from .designs.base import Design
+
+FloatArray = NDArray[np.float64]
+
+EPS = float(np.finfo(float).eps)
+
+MODELS = ("first-order", "nonlinear")
+"""The error models a certificate can be for: ``G x`` or the real robot."""
+
+MAX_ROTATION = 0.5
+"""Largest ``ω̄`` (radians) the test accepts: beyond it the rotation bounds are not needed by
+any design here and the parametrisation ``log(R' Rᵀ) = ω`` stays far from its branch cut π."""
+
+ASCENT_STEPS = 3
+"""Sign-gradient steps of the lower-bound search on the true model."""
+
+
+@dataclass(frozen=True)
+class PartsMap:
+    """How the merged variables ``z`` ``(m,)`` move the parts (pose independent).
+
+    ``Pq`` ``(6, m)``: ``δq``; ``PB`` ``(6, 3, m)``: ``β`` (base frame); ``Pa`` ``(6, 3, m)``:
+    ``α`` (platform frame). ``t`` ``(m,)`` are the merged half-widths and ``merged`` ``(n,)``
+    the merged variable of each source (``-1`` for a source of width 0).
+    """
+
+    Pq: FloatArray
+    PB: FloatArray
+    Pa: FloatArray
+    t: FloatArray
+    merged: NDArray[np.int_]
+
+    @classmethod
+    def of(cls, design: Design, t_sources: FloatArray) -> PartsMap:
+        """The map of ``design``'s sources with half-widths ``t_sources`` ``(n,)``."""
+        columns: dict[bytes, int] = {}
+        actions: list[FloatArray] = []
+        widths: list[float] = []
+        merged = np.full(len(design.error_sources), -1)
+        for j, source in enumerate(design.error_sources):
+            if t_sources[j] == 0:
+                continue
+            parts = RobotParts(np.zeros((6, 3)), np.zeros((6, 3)), np.zeros(6))
+            source.move(parts, design, 1.0)
+            action = np.concatenate([parts.q, parts.B.ravel(), parts.a.ravel()])
+            key = action.tobytes()
+            if key not in columns:
+                columns[key] = len(actions)
+                actions.append(action)
+                widths.append(0.0)
+            merged[j] = columns[key]
+            widths[columns[key]] += float(t_sources[j])
+        P = np.array(actions).T if actions else np.zeros((42, 0))
+        m = P.shape[1]
+        return cls(P[:6], P[6:24].reshape(6, 3, m), P[24:].reshape(6, 3, m),
+                   np.array(widths), merged)
+
+    @property
+    def m(self) -> int:
+        """Number of merged variables."""
+        return self.t.size
+
+    @cached_property
+    def part_radii(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(ā, b̄, q̄)`` ``(6,)``: bounds on ``‖α_i‖``, ``‖β_i‖``, ``|δq_i|`` over the box."""
+        a = np.linalg.norm(np.abs(self.Pa) @ self.t, axis=1)
+        b = np.linalg.norm(np.abs(self.PB) @ self.t, axis=1)
+        return a, b, np.abs(self.Pq) @ self.t
+
+    def sources(self, z: FloatArray) -> FloatArray:
+        """Corners in the original sources ``(N, n)`` for merged corners ``z`` ``(N, m)`` at
+        ``±t``: every source of a merged variable takes its sign (0 for width-0 sources)."""
+        sign = np.sign(z)
+        out = np.zeros((z.shape[0], self.merged.size))
+        used = self.merged >= 0
+        out[:, used] = sign[:, self.merged[used]]
+        return out
+
+    def move(self, z: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(δq (N, 6), β (N, 6, 3), α (N, 6, 3))`` for ``z`` ``(N, m)``."""
+        return z @ self.Pq.T, np.einsum("ikm,nm->nik", self.PB, z), \
+            np.einsum("ikm,nm->nik", self.Pa, z)
+
+
+def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
+    """``K`` ``(N, 6, m)`` in the merged variables: ``K_i z = δq_i + w_i·β_i - ŵ_i·α_i``
+    (``ŵ_i = Rᵀ w_i``), the first-order closure ``J δΠ = K z``."""
+    wh = np.einsum("nji,nkj->nki", R, w)
+    return (pm.Pq[None] + np.einsum("nik,ikm->nim", w, pm.PB)
+            - np.einsum("nik,ikm->nim", wh, pm.Pa))
+
+
+# -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
+
+def _c1(theta):
+    """``‖(E - I) v‖ ≤ θ ‖v‖`` (exactly ``2 sin(θ/2) ‖v_⊥‖``)."""
+    return theta
+
+
+def _c2(theta):
+    """``‖E - I - W‖ ≤ Σ_{k≥2} θ^k / k! = e^θ - 1 - θ``."""
+    return np.expm1(theta) - theta
+
+
+def _c3(theta):
+    """``‖E - I - W - W²/2‖ ≤ e^θ - 1 - θ - θ²/2``."""
+    return np.expm1(theta) - theta - theta**2 / 2
+
+
+def _d2(theta):
+    """``‖∂/∂ω [(E - I - W) v]‖ ≤ (θ + (e^θ - 1 - θ)/θ) ‖v‖`` (left Jacobian ``‖J_l‖ ≤ 1``,
+    ``‖J_l - I‖ ≤ (e^θ - 1 - θ)/θ``)."""
+    safe = np.where(theta > 0, theta, 1.0)
+    return theta + np.where(theta > 0, (np.expm1(theta) - theta) / safe, 0.0)
+
+
+@dataclass(frozen=True)
+class Enclosure:
+    """The existence test in the first-order frame at N poses (module docstring)."""
+
+    proved: NDArray[np.bool_]
+    """``(N,)`` the test holds: for every ``z`` of the box one continued assembly with
+    ``|y* - G z| ≤ delta``, and its Jacobian regular."""
+    delta: FloatArray
+    """``(N, 6)`` the box of ``Δ = y* - G z``."""
+    rest: FloatArray
+    """``(N, 6)``: ``|J⁻¹ (Φ(y*, z) - Φ₂(G z, z))| ≤ rest``, the error beyond second order."""
+    contraction: FloatArray
+    """``(N,)`` the contraction constant ``L`` (``< 1`` where proved)."""
+
+
+def _expm1(theta):
+    """``e^θ - 1``: ``‖∂/∂ω [(E - I) v]‖ ≤ Σ_{k≥1} θ^{k-1}/(k-1)! ‖v‖`` (term by term,
+    ``‖∂(W^k v)/∂ω‖ ≤ k θ^{k-1} ‖v‖``)."""
+    return np.expm1(theta)
+
+
+def linear_parts(pm: PartsMap, Jinv: FloatArray, K: FloatArray, w: FloatArray, Ra: FloatArray,
+                 q: FloatArray, R: FloatArray, ss: StrutSpace) -> tuple[FloatArray, FloatArray]:
+    """``(E_z, E_Δ)`` ``(N, 6, 6)``: entrywise bounds on ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z + Δ``.
+
+    ``∂Φ₂,i/∂y = M_i(y, z) = [u_i¹ / q_i ; S_i ω + R α_i × w_i + ρ_i × u_i¹ / q_i]`` is linear:
+    at ``y = G z`` it is ``Σ_m z_m M^(m)``, and ``M(G z + Δ) - M(G z) = H^y Δ`` with the
+    constant Hessian ``H_i^y = [[I, -[ρ_i]×], [[ρ_i]×, q_i S_i - [ρ_i]×²]] / q_i``. So
+    ``|(J⁻¹ M(G z, z))_jl| ≤ E_z = Σ_m |(J⁻¹ M^(m))_jl| t_m`` (exact for a linear function
+    over a box) and ``|(J⁻¹ H^y Δ)_jl| ≤ E_Δ = Σ_a |Σ_i J⁻¹_ji H_i^y[l, a]| δ_a`` — returned
+    as the coefficients ``(N, 6, 6, 6)`` of δ for ``E_Δ``.
+    """
+    from .rotations import skew
+
+    t = pm.t
+    RPa = np.einsum("nxy,iym->nixm", R, pm.Pa)                   # (N, 6, 3, m)
+    U = np.einsum("nixa,nam->nixm", ss.NJ, K) + RPa - pm.PB[None]
+    Gw = np.einsum("nwa,nam->nwm", Jinv[:, 3:], K)               # (N, 3, m)
+    S = _rotation_forms(w, Ra)
+    rot = (np.einsum("nixy,nym->nixm", S, Gw) - np.cross(w[:, :, None, :],
+                                                         RPa.swapaxes(2, 3)).swapaxes(2, 3)
+           + np.cross(Ra[:, :, None, :], U.swapaxes(2, 3)).swapaxes(2, 3) / q[..., None, None])
+    M = np.concatenate([U / q[..., None, None], rot], axis=2)    # (N, 6, 6, m)
+    Ez = np.abs(np.einsum("nji,nilm->njlm", Jinv, M)) @ t         # (N, 6, 6)
+    sk = skew(Ra)                                                 # (N, 6, 3, 3)
+    Hy = np.zeros(Ra.shape[:2] + (6, 6))
+    Hy[..., :3, :3] = np.eye(3)
+    Hy[..., :3, 3:] = -sk
+    Hy[..., 3:, :3] = sk
+    Hy[..., 3:, 3:] = q[..., None, None] * S - sk @ sk
+    Hy /= q[..., None, None]
+    Ed = np.abs(np.einsum("nji,nila->njla", Jinv, Hy))            # (N, 6, 6, 6)
+    return Ez, Ed
+
+
+def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArray,
+            q: FloatArray, a: FloatArray):
+    """``(A, D_r, D_ω, θ̄)`` on ``{G z + Δ : z ∈ Z, |Δ| ≤ δ}``: ``|Φ_i - Φ₂,i| ≤ A_i`` and
+    ``‖∂(Φ_i - Φ₂,i)/∂δr‖ ≤ D_r``, ``‖∂(Φ_i - Φ₂,i)/∂ω‖ ≤ D_ω`` (see :func:`enclose`)."""
+    dr = np.linalg.norm(delta[:, :3], axis=1)[:, None]
+    dw = np.linalg.norm(delta[:, 3:], axis=1)[:, None]
+    th = omega1[:, None] + dw
+    u = ss.U + dr + rho * dw
+    e = _c2(th) * rho + th * a
+    A = _c3(th) * rho + _c2(th) * a + e * (2 * u + e) / (2 * q)
+    e1 = _c2(th) * rho + _expm1(th) * a
+    D_r = e / q
+    D_w = e1 + (e1 * (u + e) + rho * e) / q
+    return A, D_r, D_w, th
+
+
+def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
+            Ez: FloatArray, Ed: FloatArray, rho: FloatArray, q: FloatArray,
+            radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 6
+            ) -> Enclosure:
+    """The existence-and-uniqueness test for ``Δ = y - G z`` at N poses.
+
+    ``Δ`` is a fixed point of ``T_z(Δ) = -J⁻¹ Φ(G z + Δ, z)``. Exactly,
+    ``Φ(G z + Δ) = Φ₂(G z) + M(G z) Δ + ½ Δᵀ H^y Δ + [Φ - Φ₂](G z + Δ)``
+    (:func:`linear_parts`), so on ``|Δ| ≤ δ``
+
+        |T_z(Δ)| ≤ b + E_z δ + ½ E_Δ(δ) δ + |J⁻¹| A,
+
+    with ``|J⁻¹ Φ₂(G z, z)| ≤ b`` (:func:`second_order_bound`, all six rows) and ``A_i``
+    bounding the part of ``Φ_i`` beyond second order: with ``θ̄ = ‖γ_ω‖ + ‖δ_ω‖ ≥ ‖ω‖``,
+    ``ū_i = U_i + ‖δ_r‖ + ‖ρ_i‖ ‖δ_ω‖ ≥ ‖u_i¹‖`` and ``ē_i = c₂(θ̄)‖ρ_i‖ + θ̄ ā_i ≥
+    ‖u_i - u_i¹‖``, ``A_i = c₃(θ̄)‖ρ_i‖ + c₂(θ̄) ā_i + ē_i (2 ū_i + ē_i) / (2 q_i)``.
+    The derivative ``∂T_z/∂Δ = -J⁻¹ ∂Φ/∂y`` is entrywise at most
+    ``E = E_z + E_Δ(δ) + |J⁻¹| D`` where ``D`` bounds the derivative of ``Φ - Φ₂``:
+    ``D_r = ē_i / q_i``, ``D_ω = ē'_i + (ē'_i (ū_i + ē_i) + ‖ρ_i‖ ē_i) / q_i`` with
+    ``ē'_i = c₂(θ̄)‖ρ_i‖ + (e^θ̄ - 1) ā_i``.
+
+    The test: the image bound is ``≤ δ`` (``T_z`` maps the box into itself for every ``z``)
+    and ``L = max_j (E δ)_j / δ_j < 1`` (a contraction in the δ-weighted max norm). ``δ``
+    starts at ``b`` and follows the image bound, then is widened by 1 %.
+    """
+    a, _, _ = radii
+    absJi = np.abs(Jinv)
+    omega1 = np.linalg.norm(gamma[:, 3:], axis=1)
+    floor = 1e-9 * np.maximum(b.max(axis=1, keepdims=True), gamma.max(axis=1, keepdims=True))
+    floor = floor + np.finfo(float).tiny
+    delta = np.maximum(b, floor)
+    slack = 1 + 64 * EPS
+
+    def image(delta):
+        A, D_r, D_w, th = _higher(delta, omega1, ss, rho, q, a)
+        Edd = np.einsum("njla,na->njl", Ed, delta)
+        lin = np.einsum("njl,nl->nj", Ez + 0.5 * Edd, delta)
+        rest = lin + np.einsum("nij,ni->nj", absJi.swapaxes(1, 2), A)
+        return rest, Edd, D_r, D_w, th
+
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(iterations):
+            rest, *_ = image(delta)
+            delta = np.maximum(b + rest, floor)
+        delta = delta * 1.01
+        rest, Edd, D_r, D_w, th = image(delta)
+        inside = ((b + rest) * slack <= delta).all(axis=1)
+        D = np.concatenate([np.repeat(D_r[..., None], 3, axis=2),
+                            np.repeat(D_w[..., None], 3, axis=2)], axis=2)   # (N, 6, 6)
+        E = Ez + Edd + absJi @ D
+        lip = (np.einsum("njl,nl->nj", E, delta) * slack / delta).max(axis=1)
+        proved = (inside & (lip < 1) & (th[:, 0] <= MAX_ROTATION)
+                  & np.isfinite(delta).all(axis=1) & np.isfinite(rest).all(axis=1))
+    return Enclosure(proved, delta, rest, np.where(np.isfinite(lip), lip, np.inf))
+
+
+# -- the second-order term -------------------------------------------------------------------
+
+def second_order_phi(y: FloatArray, dq: FloatArray, beta: FloatArray, alpha_base: FloatArray,
+                     w: FloatArray, rho: FloatArray, q: FloatArray) -> FloatArray:
+    """``Φ₂(y, z)`` ``(N, 6)``: the quadratic part of ``Φ`` (``α`` in the base frame,
+    ``R α``): ``½ ωᵀ S_i ω - ωᵀ [w_i]× Rα_i + (‖u_i¹‖² - δq_i²) / (2 q_i)`` with
+    ``S_i = sym(w_i ρ_iᵀ) - (w_i·ρ_i) I`` and ``u_i¹ = δr + ω × ρ_i + R α_i - β_i``."""
+    dr, om = y[:, None, :3], y[:, None, 3:]
+    wxw = np.cross(om, np.cross(om, rho))
+    u1 = dr + np.cross(om, rho) + alpha_base - beta
+    return (0.5 * np.einsum("nik,nik->ni", w, wxw)
+            + np.einsum("nik,nik->ni", w, np.cross(om, alpha_base))
+            + (np.einsum("nik,nik->ni", u1, u1) - dq**2) / (2 * q))
+
+
+CORNERS = np.array([[1.0] + [1.0 if (c >> k) & 1 else -1.0 for k in range(5)]
+                    for c in range(32)])
+"""The 32 corners of ``[-1, 1]⁶`` up to sign (the bounds below are even in ``s``)."""
+
+
+@dataclass(frozen=True)
+class OwnColumns:
+    """The merged variables that move strut *i*'s own joints, padded to one width ``k``:
+    ``Pa`` ``(6, 3, k)``, ``PB`` ``(6, 3, k)`` their columns of ``α_i``, ``β_i``, ``t``
+    ``(6, k)`` their half-widths (0 in the padding)."""
+
+    Pa: FloatArray
+    PB: FloatArray
+    t: FloatArray
+
+    @classmethod
+    def of(cls, pm: PartsMap) -> OwnColumns:
+        cols = [np.flatnonzero((pm.Pa[i] != 0).any(axis=0) | (pm.PB[i] != 0).any(axis=0))
+                for i in range(6)]
+        k = max(1, max(c.size for c in cols))
+        Pa, PB, t = np.zeros((6, 3, k)), np.zeros((6, 3, k)), np.zeros((6, k))
+        for i, c in enumerate(cols):
+            Pa[i, :, :c.size], PB[i, :, :c.size], t[i, :c.size] = pm.Pa[i][:, c], \
+                pm.PB[i][:, c], pm.t[c]
+        return cls(Pa, PB, t)
+
+
+@dataclass(frozen=True)
+class StrutSpace:
+    """The first-order closure in the strut variables ``s = K z`` (``|s_i| ≤ τ_i``,
+    ``y = G z = J⁻¹ s``) at N poses: ``NJ`` ``(N, 6, 3, 6)`` ``N_i J⁻¹`` with
+    ``N_i = [I, -[ρ_i]×]`` (so ``u_i¹ = N_i J⁻¹ s + ζ_i``), ``PNJ`` its part normal to the
+    strut, and bounds ``U`` ``(N, 6)`` on ``‖u_i¹‖`` and ``Z`` ``(6,)`` on ``‖ζ_i‖``."""
+
+    tau: FloatArray
+    NJ: FloatArray
+    PNJ: FloatArray
+    U: FloatArray
+    Z: FloatArray
+
+
+def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, Ra: FloatArray,
+                radii: tuple[FloatArray, FloatArray, FloatArray]) -> StrutSpace:
+    """:class:`StrutSpace` at N poses (``ζ_i = R α_i - β_i``: ``‖ζ_i‖ ≤ ā_i + b̄_i``)."""
+    a, b, _ = radii
+    tau = np.abs(K) @ t
+    Jr, Jw = Jinv[:, :3], Jinv[:, 3:]
+    NJ = Jr[:, None] + np.cross(Jw.swapaxes(1, 2)[:, None], Ra[:, :, None]).swapaxes(2, 3)
+    PNJ = NJ - w[..., None] * np.einsum("nix,nixj->nij", w, NJ)[:, :, None, :]
+    U = np.linalg.norm(np.abs(NJ) @ tau[:, None, :, None], axis=(2, 3)) + a + b
+    return StrutSpace(tau, NJ, PNJ, U, a + b)
+
+
+def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
+                       Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray) -> FloatArray:
+    """``b`` ``(N, k)``: ``|h_k(z)| ≤ b_k`` over the box for ``h = μ Φ₂(G z, z)``
+    (``μ = -J⁻¹[rows]`` ``(N, k, 6)``).
+
+    At ``y = G z`` the first-order closure gives ``w_i·u_i¹ = δq_i``, so
+    ``‖u_i¹‖² - δq_i² = ‖P⊥_i u_i¹‖²`` with ``u_i¹ = N_i J⁻¹ s + ζ_i``, and
+
+        h_k = sᵀ Q_k s + Σ_i X_ki(s, own_i) + Σ_i c_ki ‖P⊥_i ζ_i‖²,
+        Q_k = J⁻ᵀ [Σ_i c_ki N_iᵀ P⊥_i N_i + ½ diag(0, S̄_k)] J⁻¹,   c_ki = μ_ki / (2 q_i),
+        X_ki = 2 c_ki ζ_iᵀ P⊥_i N_i J⁻¹ s + μ_ki R α_i·(w_i × (J⁻¹ s)_ω),
+
+    ``S̄_k = Σ_i μ_ki S_i`` (:func:`second_order_phi`). Over the larger set where ``s`` ranges
+    over its box and every strut's own joint variables over theirs independently:
+    ``Q_k = Q⁺ - Q⁻`` (eigenvalues), ``-sᵀQ⁻s ≤ 0``, and for each ``s`` the largest ``X_ki`` is
+    the support ``Σ_j |coefficient_j(s)| t_j`` of the own box — convex in ``s``, so
+    ``max_s sᵀQ⁺s + Σ_i max X_ki`` is attained at one of the 32 corners of the ``s`` box (the
+    function is even). The same with ``Q⁻`` bounds ``-h_k``; the last term is within
+    ``± [c_ki]_± (ā_i + b̄_i)²``.
+    """
+    Jw = Jinv[:, 3:]
+    N, k = mu.shape[:2]
+    c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
+    S = _rotation_forms(w, Ra)
+    PN = ss.PNJ.reshape(N, 18, 6)                                    # (P⊥ N_i J⁻¹) stacked
+    # the y-y part in s: Σ_i c_ki (P⊥ N_i J⁻¹)ᵀ (P⊥ N_i J⁻¹) + ½ (J⁻¹_ω)ᵀ S̄_k J⁻¹_ω
+    cw = np.repeat(c, 3, axis=2)                                     # (N, k, 18)
+    Q = np.matmul(PN.swapaxes(1, 2)[:, None] * cw[:, :, None, :], PN[:, None])
+    Sbar = np.einsum("nki,nixy->nkxy", mu, S)
+    Q += 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(Sbar, Jw[:, None]))
+    # in the unit box σ = s / τ: Q̂ = T Q T
+    tau = ss.tau
+    Qh = Q * tau[:, None, :, None] * tau[:, None, None, :]
+    lam, V = np.linalg.eigh(Qh)                                      # (N, k, 6), (N, k, 6, 6)
+    proj = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None]) ** 2   # (N, k, 6, 32)
+    plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
+    minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
+    corners = (CORNERS[None] * tau[:, None, :]).swapaxes(1, 2)       # (N, 6, 32)
+    # cross terms: the coefficients of α_i (platform frame) and β_i, linear in s
+    PN4 = ss.PNJ[:, None]                                            # (N, 1, 6, 3, 6)
+    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
+    c2 = 2 * c[..., None, None]
+    ca = np.matmul(R.swapaxes(1, 2)[:, None, None], c2 * PN4 + mu[..., None, None] * wx[:, None])
+    own_coef = (np.matmul(own.Pa.swapaxes(1, 2), ca)
+                - np.matmul(own.PB.swapaxes(1, 2), c2 * PN4))        # (N, k, 6, own, 6)
+    flat = own_coef.reshape(N, k, -1, 6)
+    at = np.matmul(flat, corners[:, None])
+    cross = np.matmul(own.t.reshape(1, 1, 1, -1), np.abs(at, out=at))[:, :, 0]  # (N, k, 32)
+    z2 = ss.Z**2
+    n6 = CORNERS.shape[1]
+    shift_up = n6 * np.maximum(-lam[..., 0], 0)        # Q̂ + |λ_min| I ⪰ 0
+    shift_lo = n6 * np.maximum(lam[..., -1], 0)        # -Q̂ + λ_max I ⪰ 0
+    up = np.minimum((plus + cross).max(axis=2),
+                    (plus - minus + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
+    lo = np.minimum((minus + cross).max(axis=2),
+                    (minus - plus + cross).max(axis=2) + shift_lo) + np.maximum(-c, 0) @ z2
+    return np.maximum(up, lo)
+
+
+def _rotation_forms(w: FloatArray, Ra: FloatArray) -> FloatArray:
+    """``S_i = sym(w_i ρ_iᵀ) - (w_i·ρ_i) I`` ``(N, 6, 3, 3)``: ``w_i·(ω × (ω × ρ_i)) =
+    ωᵀ S_i ω``."""
+    return (0.5 * (w[..., :, None] * Ra[..., None, :] + Ra[..., :, None] * w[..., None, :])
+            - np.einsum("nix,nix->ni", w, Ra)[..., None, None] * np.eye(3))
+
+
+# -- the true robot ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TruePoses:
+    """Exact poses of N perturbed robots: errors ``y = (δr, ω)`` ``(N, 6)``."""
+
+    y: FloatArray
+    converged: NDArray[np.bool_]
+    residual: FloatArray
+    """``(N,)`` largest ``|‖A_i' - B_i'‖ - q_i'|`` at the solution."""
+    G: FloatArray
+    """``(N, 6, m)`` the sensitivity ``de/dz`` of the perturbed robot at the solution."""
+    Jinv: FloatArray
+    """``(N, 6, 6)`` the inverse of the perturbed robot's Jacobian at the solution."""
+
+
+def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: FloatArray,
+                pm: PartsMap, z: FloatArray, y0: FloatArray | None = None,
+                max_iter: int = 20) -> TruePoses:
+    """Exact FK of the perturbed robots (parts moved by ``z`` ``(N, m)``) by Newton from
+    ``y0`` (the nominal pose when ``None``): batched, the closure ``‖A_i' - B_i'‖ = q_i'``
+    with ``R' = exp([ω]) R``; ``converged`` where the closure holds to ``1e-12 × size`` and
+    the perturbed Jacobian is regular there."""
+    N = p.shape[0]
+    dq, beta, alpha = pm.move(z)
+    Bp, qp = B + beta, q + dq
+    ap = np.asarray(design.platform_joints, float)[None] + alpha
+    y = np.zeros((N, 6)) if y0 is None else y0.copy()
+    pp, Rp = p + y[:, :3], exp_so3(y[:, 3:]) @ R
+    tol = 1e-13 * max(1.0, float(design.size))
+    with np.errstate(all="ignore"):
+        for _ in range(max_iter):
+            Ra, u, f = _closure_residual(pp, Rp, ap, Bp, qp)
+            res = np.abs(f).max(axis=1)
+            idx = np.flatnonzero(res > tol)     # NaN poses stop here
+            if idx.size == 0:
+                break
+            Jp = np.concatenate([u[idx], np.cross(Ra[idx], u[idx])], axis=2)
+            step = _solve_batch(Jp, -f[idx])
+            bad = ~np.isfinite(step).all(axis=1) | (np.abs(step).max(axis=1) > design.size)
+            step[bad] = np.nan
+            pp[idx] += step[:, :3]
+            Rp[idx] = exp_so3(step[:, 3:]) @ Rp[idx]
+        Ra, u, f = _closure_residual(pp, Rp, ap, Bp, qp)
+        res = np.abs(f).max(axis=1)
+        Jp = np.concatenate([u, np.cross(Ra, u)], axis=2)
+        ok = res <= 10 * tol
+        Jinv = np.full((N, 6, 6), np.nan)
+        if ok.any():
+            Jinv[ok] = _solve_batch(Jp[ok], np.broadcast_to(np.eye(6), (int(ok.sum()), 6, 6)))
+        ok &= np.isfinite(Jinv).all(axis=(1, 2))
+        Kp = loop_matrix(pm, u, Rp)
+        y = np.concatenate([pp - p, log_so3(Rp @ np.swapaxes(R, 1, 2))], axis=1)
+    y[~ok] = np.nan
+    return TruePoses(y, ok, res, Jinv @ Kp, Jinv)
+
+
+def _closure_residual(pp, Rp, ap, Bp, qp):
+    Ra = np.einsum("nxy,niy->nix", Rp, ap)
+    d = pp[:, None] + Ra - Bp
+    length = np.linalg.norm(d, axis=2)
+    return Ra, d / length[..., None], length - qp
+
+
+def _solve_batch(A: FloatArray, b: FloatArray) -> FloatArray:
+    """``A⁻¹ b`` batched; NaN for the systems that are singular or not finite."""
+    out = np.full(b.shape, np.nan)
+    fin = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(b).reshape(b.shape[0], -1).all(axis=1)
+    if not fin.any():
+        return out
+    try:
+        out[fin] = np.linalg.solve(A[fin], b[fin] if b.ndim == 3 else b[fin][..., None]
+                                   ).reshape(b[fin].shape)
+    except np.linalg.LinAlgError:
+        for i in np.flatnonzero(fin):
+            try:
+                out[i] = np.linalg.solve(A[i], b[i])
+            except np.linalg.LinAlgError:
+                pass
+    return out
+
+
+# -- the certificate ---------------------------------------------------------------------------
+
+CHUNK = 256
+"""Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
+cache; 2048 is 1.7× slower per pose)."""
+
+UNBOUNDED = "nonlinear-unbounded"
+"""The status of a pose where the existence test fails: ``upper = inf``."""
+
+
+@dataclass(frozen=True)
+class NonlinearBounds:
+    """The nonlinear interval at N poses (arrays ``(N,)`` unless noted)."""
+
+    lower: FloatArray
+    """The true error at ``witness`` (0 where no continued assembly was found for it)."""
+    upper: FloatArray
+    """Proved ``≥ max ‖e(x)‖`` over the box; ``inf`` where not proved."""
+    proved: NDArray[np.bool_]
+    witness: FloatArray
+    """``(N, n)`` the corner of ``lower`` in the original sources."""
+    excess: FloatArray
+    """``H̄ + ρ₃``: what the real robot may add to the first-order bound."""
+    contraction: FloatArray
+    """The contraction constant of the existence test (``< 1`` where proved)."""
+
+
+def rounding_pad(m: int, cond: FloatArray) -> FloatArray:
+    """Relative pad on every computed term of the nonlinear bound: the terms are sums of
+    ``O(m)`` products of entries of ``J⁻¹`` and ``K`` computed in floating point, whose
+    relative error is at most ``cond(J)·u`` for ``J⁻¹`` and ``u`` per operation; ``256 (m + 6)
+    cond(J) u + 10⁻⁹`` covers them with a wide margin (at cond(J) ≤ 10⁶, below 10⁻⁶)."""
+    return 1e-9 + 256 * (m + 6) * cond * EPS
+
+
+def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: FloatArray,
+                      rows: slice, upper_first_order: FloatArray, witness: FloatArray,
+                      regular: NDArray[np.bool_]) -> NonlinearBounds:
+    """The nonlinear interval at N poses from their first-order certificates
+    (``upper_first_order``, the first-order ``witness`` in the original sources); poses not
+    ``regular`` (singular, unreachable) are left unbounded."""
+    N, n = p.shape[0], t_sources.size
+    pm = PartsMap.of(design, t_sources)
+    own = OwnColumns.of(pm)
+    out = NonlinearBounds(np.zeros(N), np.full(N, np.inf), np.zeros(N, dtype=bool),
+                          np.zeros((N, n)), np.full(N, np.inf), np.full(N, np.inf))
+    idx_all = np.flatnonzero(regular & np.isfinite(upper_first_order))
+    if pm.m == 0:   # no tolerance: the robot is exact
+        out.upper[idx_all] = 0.0
+        out.proved[idx_all] = True
+        out.excess[idx_all] = 0.0
+        return out
+    for a in range(0, idx_all.size, CHUNK):
+        idx = idx_all[a:a + CHUNK]
+        _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
+               out, idx)
+    return out
+
+
+def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
+    from .errors import inverse_jacobian
+    from .kinematics import legs
+
+    lg = legs(design, p, R)
+    Jinv, cond, singular = inverse_jacobian(lg.J)
+    ok = ~singular
+    if not ok.all():   # first-order regular poses have a regular J; keep the guard
+        Jinv = np.where(ok[:, None, None], Jinv, np.eye(6))
+    rho = np.linalg.norm(lg.Ra, axis=2)
+    pad = rounding_pad(pm.m, cond)[:, None]
+    K = loop_matrix(pm, lg.w, R)
+    G = Jinv @ K
+    with np.errstate(all="ignore"):
+        gamma = (np.abs(G) @ pm.t) * (1 + pad)
+        ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii)
+        b = second_order_bound(-Jinv, ss, own, lg.w, lg.Ra, lg.q, R, Jinv) * (1 + pad)
+        Ez, Ed = linear_parts(pm, Jinv, K, lg.w, lg.Ra, lg.q, R, ss)
+        enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
+                      rho, lg.q, pm.part_radii)
+        excess = (np.linalg.norm(b[:, rows], axis=1)
+                  + np.linalg.norm(enc.rest[:, rows], axis=1)) * (1 + pad[:, 0])
+    proved = enc.proved & ok & np.isfinite(excess)
+    upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
+    lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)
+    out.lower[idx], out.upper[idx], out.proved[idx] = lower, upper, proved
+    out.witness[idx] = _source_corner(pm, z, witness_fo)
+    out.excess[idx] = np.where(proved, excess, np.inf)
+    out.contraction[idx] = enc.contraction
+
+
+def _source_corner(pm: PartsMap, z: FloatArray, witness_fo: FloatArray) -> FloatArray:
+    """The corner in the original sources for merged corners ``z``: each source at its
+    half-width (``|x_j|`` of the first-order corner) with its merged variable's sign (0 where
+    ``z`` is 0, the nominal robot)."""
+    return pm.sources(z) * np.abs(witness_fo)
+
+
+def _merged_corner(pm: PartsMap, x: FloatArray) -> FloatArray:
+    """The merged corner ``z`` ``(N, m)`` of corners ``x`` in the original sources (a merged
+    variable takes the sign of the sum of its sources)."""
+    z = np.zeros((x.shape[0], pm.m))
+    used = pm.merged >= 0
+    np.add.at(z.T, pm.merged[used], x[:, used].T)
+    return np.where(z >= 0, 1.0, -1.0) * pm.t
+
+
+def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
+    """The best true error found and its merged corner: from the first-order witness,
+    :data:`ASCENT_STEPS` sign-gradient steps on the true model (the next corner is the sign
+    of ``G'ᵀ e`` with ``G'`` the perturbed robot's sensitivity). A solution counts only where
+    it is the continued assembly: inside the proved enclosure ``|y - G z| ≤ δ``, or, where the
+    test failed, reached by continuation ``z/4, z/2, 3z/4, z``."""
+    z = _merged_corner(pm, witness_fo)
+    best = np.zeros(p.shape[0])
+    best_z = np.zeros_like(z)
+    for step in range(ASCENT_STEPS):
+        y, ok, Gp, err = _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta)
+        with np.errstate(invalid="ignore"):
+            val = np.where(ok, np.maximum(np.linalg.norm(y[:, rows], axis=1) - err, 0.0), 0.0)
+        better = val > best
+        best = np.where(better, val, best)
+        best_z[better] = z[better]
+        if step + 1 < ASCENT_STEPS:
+            g = np.einsum("nkm,nk->nm", np.nan_to_num(Gp[:, rows]), np.nan_to_num(y[:, rows]))
+            nz = np.where(g >= 0, 1.0, -1.0) * pm.t
+            if np.array_equal(nz, z):
+                break
+            z = nz
+    return best, best_z
+
+
+def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta):
+    """True errors at corners ``z`` that are the continued assembly (see :func:`_true_lower`),
+    the perturbed robots' sensitivities, and a bound on the error of the computed pose
+    (``2 ‖J'⁻¹‖_F`` times the closure residual: the pose of a residual ``r`` is within
+    ``‖J'⁻¹‖ ‖r‖`` to first order)."""
+    dq, beta, alpha = pm.move(z)
+    y1 = np.einsum("nim,nm->ni", G, z)
+    phi2 = second_order_phi(y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra,
+                            lg.q)
+    y0 = y1 - np.einsum("nij,nj->ni", Jinv, phi2)      # G z + h(z): Newton starts close
+    tp = true_errors(design, p, R, lg.B, lg.q, pm, z, y0=y0)
+    with np.errstate(invalid="ignore"):
+        inside = (np.abs(tp.y - y1) <= delta * (1 + 1e-9)).all(axis=1)
+    ok = tp.converged & proved & inside
+    y, Gp = tp.y.copy(), tp.G.copy()
+    err = 2 * np.linalg.norm(np.nan_to_num(tp.Jinv, nan=np.inf), axis=(1, 2)) * tp.residual
+    todo = np.flatnonzero(~proved)
+    if todo.size:   # no enclosure: follow the perturbation from 0
+        yc = np.zeros((todo.size, 6))
+        good = np.ones(todo.size, dtype=bool)
+        for s in (0.25, 0.5, 0.75, 1.0):
+            tc = true_errors(design, p[todo], R[todo], lg.B[todo], lg.q[todo], pm, s * z[todo],
+                             y0=yc)
+            good &= tc.converged
+            yc = np.where(good[:, None], tc.y, 0.0)
+        y[todo], Gp[todo] = yc, np.where(good[:, None, None], tc.G, np.nan)
+        err[todo] = 2 * np.linalg.norm(np.nan_to_num(tc.Jinv, nan=np.inf), axis=(1, 2)) \
+            * tc.residual
+        ok[todo] = good
+    return y, ok & np.isfinite(err), Gp, err
