@@ -209,38 +209,40 @@ def _expm1(theta):
     return np.expm1(theta)
 
 
-def linear_parts(pm: PartsMap, Jinv: FloatArray, K: FloatArray, w: FloatArray, Ra: FloatArray,
+def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArray,
                  q: FloatArray, R: FloatArray, ss: StrutSpace) -> tuple[FloatArray, FloatArray]:
-    """``(E_z, E_Δ)`` ``(N, 6, 6)``: entrywise bounds on ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z + Δ``.
+    """``(E_z, E_Δ)``: entrywise bounds on ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z + Δ``.
 
-    ``∂Φ₂,i/∂y = M_i(y, z) = [u_i¹ / q_i ; S_i ω + R α_i × w_i + ρ_i × u_i¹ / q_i]`` is linear:
-    at ``y = G z`` it is ``Σ_m z_m M^(m)``, and ``M(G z + Δ) - M(G z) = H^y Δ`` with the
-    constant Hessian ``H_i^y = [[I, -[ρ_i]×], [[ρ_i]×, q_i S_i - [ρ_i]×²]] / q_i``. So
-    ``|(J⁻¹ M(G z, z))_jl| ≤ E_z = Σ_m |(J⁻¹ M^(m))_jl| t_m`` (exact for a linear function
-    over a box) and ``|(J⁻¹ H^y Δ)_jl| ≤ E_Δ = Σ_a |Σ_i J⁻¹_ji H_i^y[l, a]| δ_a`` — returned
-    as the coefficients ``(N, 6, 6, 6)`` of δ for ``E_Δ``.
+    ``∂Φ₂,i/∂y = M_i(y, z) = [u_i¹ / q_i ; S_i ω + R α_i × w_i + ρ_i × u_i¹ / q_i]`` is linear
+    in ``y`` and the strut's own joint variables: ``M_i = H_i^y y + m_i`` with the constant
+    Hessian ``H_i^y = [[I, -[ρ_i]×], [[ρ_i]×, q_i S_i - [ρ_i]×²]] / q_i`` and
+    ``m_i = [ζ_i / q_i ; -[w_i]× R α_i + ρ_i × ζ_i / q_i]`` (``ζ_i = R α_i - β_i``). At
+    ``y = G z = J⁻¹ s`` over the box (``|s| ≤ τ``, the own variables in theirs):
+
+        |(J⁻¹ M)_jl| ≤ E_z = Σ_a |(J⁻¹ H^y J⁻¹)_jla| τ_a + Σ_i |J⁻¹_ji| Σ_o |m_ilo| t_o,
+
+    and ``|(J⁻¹ H^y Δ)_jl| ≤ Σ_a E_Δ[j, l, a] δ_a`` with ``E_Δ = |Σ_i J⁻¹_ji H_i^y[l, a]|``
+    ``(N, 6, 6, 6)``.
     """
     from .rotations import skew
 
-    t = pm.t
-    RPa = np.einsum("nxy,iym->nixm", R, pm.Pa)                   # (N, 6, 3, m)
-    U = np.einsum("nixa,nam->nixm", ss.NJ, K) + RPa - pm.PB[None]
-    Gw = np.einsum("nwa,nam->nwm", Jinv[:, 3:], K)               # (N, 3, m)
     S = _rotation_forms(w, Ra)
-    rot = (np.einsum("nixy,nym->nixm", S, Gw) - np.cross(w[:, :, None, :],
-                                                         RPa.swapaxes(2, 3)).swapaxes(2, 3)
-           + np.cross(Ra[:, :, None, :], U.swapaxes(2, 3)).swapaxes(2, 3) / q[..., None, None])
-    M = np.concatenate([U / q[..., None, None], rot], axis=2)    # (N, 6, 6, m)
-    Ez = np.abs(np.einsum("nji,nilm->njlm", Jinv, M)) @ t         # (N, 6, 6)
     sk = skew(Ra)                                                 # (N, 6, 3, 3)
-    Hy = np.zeros(Ra.shape[:2] + (6, 6))
+    Hy = np.empty(Ra.shape[:2] + (6, 6))
     Hy[..., :3, :3] = np.eye(3)
     Hy[..., :3, 3:] = -sk
     Hy[..., 3:, :3] = sk
     Hy[..., 3:, 3:] = q[..., None, None] * S - sk @ sk
     Hy /= q[..., None, None]
-    Ed = np.abs(np.einsum("nji,nila->njla", Jinv, Hy))            # (N, 6, 6, 6)
-    return Ez, Ed
+    T = np.einsum("nji,nila->njla", Jinv, Hy)                    # (N, 6, 6, 6)
+    Ez = np.abs(T @ Jinv[:, None]) @ ss.tau[:, None, :, None]     # (N, 6, 6, 1)
+    RPa = np.matmul(R[:, None], own.Pa[None])                     # (N, 6, 3, k)
+    C = RPa - own.PB[None]
+    qc = q[..., None, None]
+    m = np.concatenate([C / qc, -np.matmul(skew(w), RPa) + np.matmul(sk, C) / qc], axis=2)
+    own_part = np.abs(m) @ own.t[None, :, :, None]                # (N, 6, 6, 1): strut, l
+    Ez = Ez[..., 0] + np.einsum("nji,nil->njl", np.abs(Jinv), own_part[..., 0])
+    return Ez, np.abs(T)
 
 
 def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArray,
@@ -435,10 +437,11 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     n6 = CORNERS.shape[1]
     shift_up = n6 * np.maximum(-lam[..., 0], 0)        # Q̂ + |λ_min| I ⪰ 0
     shift_lo = n6 * np.maximum(lam[..., -1], 0)        # -Q̂ + λ_max I ⪰ 0
+    quad = plus - minus
     up = np.minimum((plus + cross).max(axis=2),
-                    (plus - minus + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
+                    (quad + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
     lo = np.minimum((minus + cross).max(axis=2),
-                    (minus - plus + cross).max(axis=2) + shift_lo) + np.maximum(-c, 0) @ z2
+                    (cross - quad).max(axis=2) + shift_lo) + np.maximum(-c, 0) @ z2
     return np.maximum(up, lo)
 
 
@@ -459,10 +462,23 @@ class TruePoses:
     converged: NDArray[np.bool_]
     residual: FloatArray
     """``(N,)`` largest ``|‖A_i' - B_i'‖ - q_i'|`` at the solution."""
-    G: FloatArray
-    """``(N, 6, m)`` the sensitivity ``de/dz`` of the perturbed robot at the solution."""
     Jinv: FloatArray
     """``(N, 6, 6)`` the inverse of the perturbed robot's Jacobian at the solution."""
+    u: FloatArray
+    """``(N, 6, 3)`` the perturbed robot's unit struts at the solution."""
+    rotation: FloatArray
+    """``(N, 3, 3)`` its platform rotation."""
+
+    def ascent(self, pm: PartsMap, rows: slice) -> FloatArray:
+        """``(N, m)`` the gradient direction ``G'ᵀ e`` of ``½‖e[rows]‖²`` in ``z``, with
+        ``G' = J'⁻¹ K'`` the perturbed robot's sensitivity (``K'`` the loop matrix of its
+        struts): ``K'ᵀ v`` for ``v = J'⁻ᵀ[:, rows] e[rows]``, never formed."""
+        e = np.nan_to_num(self.y[:, rows])
+        v = np.einsum("nri,nr->ni", np.nan_to_num(self.Jinv[:, rows]), e)
+        vu = v[..., None] * self.u
+        vh = np.einsum("nji,nkj->nki", self.rotation, vu)      # Rᵀ (v_i u_i)
+        return (v @ pm.Pq + np.einsum("nik,ikm->nm", vu, pm.PB)
+                - np.einsum("nik,ikm->nm", vh, pm.Pa))
 
 
 def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: FloatArray,
@@ -500,10 +516,9 @@ def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: 
         if ok.any():
             Jinv[ok] = _solve_batch(Jp[ok], np.broadcast_to(np.eye(6), (int(ok.sum()), 6, 6)))
         ok &= np.isfinite(Jinv).all(axis=(1, 2))
-        Kp = loop_matrix(pm, u, Rp)
         y = np.concatenate([pp - p, log_so3(Rp @ np.swapaxes(R, 1, 2))], axis=1)
     y[~ok] = np.nan
-    return TruePoses(y, ok, res, Jinv @ Kp, Jinv)
+    return TruePoses(y, ok, res, Jinv, u, Rp)
 
 
 def _closure_residual(pp, Rp, ap, Bp, qp):
@@ -607,7 +622,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
         gamma = (np.abs(G) @ pm.t) * (1 + pad)
         ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii)
         b = second_order_bound(-Jinv, ss, own, lg.w, lg.Ra, lg.q, R, Jinv) * (1 + pad)
-        Ez, Ed = linear_parts(pm, Jinv, K, lg.w, lg.Ra, lg.q, R, ss)
+        Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
                       rho, lg.q, pm.part_radii)
         excess = (np.linalg.norm(b[:, rows], axis=1)
@@ -647,14 +662,14 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
     best = np.zeros(p.shape[0])
     best_z = np.zeros_like(z)
     for step in range(ASCENT_STEPS):
-        y, ok, Gp, err = _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta)
+        y, ok, tp, err = _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta)
         with np.errstate(invalid="ignore"):
             val = np.where(ok, np.maximum(np.linalg.norm(y[:, rows], axis=1) - err, 0.0), 0.0)
         better = val > best
         best = np.where(better, val, best)
         best_z[better] = z[better]
         if step + 1 < ASCENT_STEPS:
-            g = np.einsum("nkm,nk->nm", np.nan_to_num(Gp[:, rows]), np.nan_to_num(y[:, rows]))
+            g = tp.ascent(pm, rows)
             nz = np.where(g >= 0, 1.0, -1.0) * pm.t
             if np.array_equal(nz, z):
                 break
@@ -676,7 +691,7 @@ def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta):
     with np.errstate(invalid="ignore"):
         inside = (np.abs(tp.y - y1) <= delta * (1 + 1e-9)).all(axis=1)
     ok = tp.converged & proved & inside
-    y, Gp = tp.y.copy(), tp.G.copy()
+    y = tp.y.copy()
     err = 2 * np.linalg.norm(np.nan_to_num(tp.Jinv, nan=np.inf), axis=(1, 2)) * tp.residual
     todo = np.flatnonzero(~proved)
     if todo.size:   # no enclosure: follow the perturbation from 0
@@ -687,8 +702,10 @@ def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta):
                              y0=yc)
             good &= tc.converged
             yc = np.where(good[:, None], tc.y, 0.0)
-        y[todo], Gp[todo] = yc, np.where(good[:, None, None], tc.G, np.nan)
+        y[todo] = yc
+        tp.Jinv[todo], tp.u[todo], tp.rotation[todo] = tc.Jinv, tc.u, tc.rotation
         err[todo] = 2 * np.linalg.norm(np.nan_to_num(tc.Jinv, nan=np.inf), axis=(1, 2)) \
             * tc.residual
         ok[todo] = good
-    return y, ok & np.isfinite(err), Gp, err
+    tp = TruePoses(y, tp.converged, tp.residual, tp.Jinv, tp.u, tp.rotation)
+    return y, ok & np.isfinite(err), tp, err

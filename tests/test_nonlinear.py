@@ -1,0 +1,396 @@
+"""The nonlinear certificate (``model="nonlinear"``): every inequality of its proof against
+finite differences, sampling or brute force on the exact forward kinematics, and the bound
+against adversarial searches on the real robot."""
+
+from __future__ import annotations
+
+import warnings
+from functools import cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import hexcert as hc
+from hexcert import nonlinear as nl
+from hexcert.errors import TARGETS, inverse_jacobian, source_widths
+from hexcert.kinematics import legs
+from hexcert.perturb import perturbed_robot, true_error
+from hexcert.rotations import exp_so3, tilt_azimuth
+from hexcert.workspace import workspace
+
+DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
+
+
+@pytest.fixture(scope="module")
+def designs():
+    return {n: hc.designs.load(n) for n in DESIGNS}
+
+
+@cache
+def _map(name):
+    d = hc.designs.load(name)
+    p, R, *_ = workspace(d, d.size / 75 * 4, 20.0).poses()
+    return p, R
+
+
+def map_poses(design, k, seed=0):
+    """``k`` poses of the design's own workspace map (spacing ~ size/19, 20° cone)."""
+    p, R = _map(design.name)
+    idx = np.random.default_rng(seed).choice(len(p), min(k, len(p)), replace=False)
+    return p[idx], R[idx]
+
+
+def continued_error(design, p, R, x, target="position", steps=8):
+    """The true error of the assembly continued from the nominal pose: exact FK of the
+    perturbed robot at ``s x`` for ``s = 1/steps ... 1``, each started at the previous one."""
+    pose = (p, R)
+    for s in np.linspace(0, 1, steps + 1)[1:]:
+        robot, q = perturbed_robot(design, p, R, s * x)
+        fk = robot.forward_kinematics(q, initial=pose)
+        if not fk.converged:
+            return np.full(3, np.nan)
+        pose = (fk.position, fk.rotation)
+    return TARGETS[target].true_error(p, R, *pose)
+
+
+class Setup:
+    """The pieces of :func:`hexcert.nonlinear._chunk` at a few poses."""
+
+    def __init__(self, design, p, R, tol):
+        self.design, self.p, self.R = design, p, R
+        self.ts = source_widths(design, tol)
+        self.pm = nl.PartsMap.of(design, self.ts)
+        self.own = nl.OwnColumns.of(self.pm)
+        self.lg = legs(design, p, R)
+        self.Jinv, self.cond, _ = inverse_jacobian(self.lg.J)
+        self.K = nl.loop_matrix(self.pm, self.lg.w, R)
+        self.G = self.Jinv @ self.K
+        self.rho = np.linalg.norm(self.lg.Ra, axis=2)
+        self.gamma = np.abs(self.G) @ self.pm.t
+        self.ss = nl.strut_space(self.Jinv, self.K, self.pm.t, self.lg.w, self.lg.Ra,
+                                 self.pm.part_radii)
+
+    def phi2(self, i, y, z):
+        """``Φ₂(y, z)`` at pose i for rows of y, z."""
+        n = y.shape[0]
+        dq, beta, alpha = self.pm.move(z)
+        ab = np.einsum("xy,niy->nix", self.R[i], alpha)
+        w, Ra, q = (np.repeat(a[i:i + 1], n, 0) for a in (self.lg.w, self.lg.Ra, self.lg.q))
+        return nl.second_order_phi(y, dq, beta, ab, w, Ra, q)
+
+    def phi(self, i, y, z):
+        """The exact ``Φ(y, z) = F(y, z) - J y + K z`` at pose i."""
+        dq, beta, alpha = self.pm.move(z)
+        lg = self.lg
+        ap = self.design.platform_joints[None] + alpha
+        Rp = exp_so3(y[:, 3:]) @ self.R[i]
+        d = self.p[i] + y[:, None, :3] + np.einsum("nxy,niy->nix", Rp, ap) - lg.B[i] - beta
+        F = (np.einsum("nix,nix->ni", d, d) - (lg.q[i] + dq) ** 2) / (2 * lg.q[i])
+        return F - y @ lg.J[i].T + z @ self.K[i].T
+
+    def corners(self, k, rng):
+        return np.where(rng.random((k, self.pm.m)) < 0.5, -1.0, 1.0) * self.pm.t
+
+
+# -- the pieces ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_parts_map_moves_the_parts_as_the_sources_do(designs, name):
+    """``PartsMap`` merges sources with the same action exactly: the perturbed robot built from
+    the merged ``z`` is the one :func:`hexcert.perturb.perturbed_robot` builds from ``x``."""
+    d = designs[name]
+    p, R = map_poses(d, 1)
+    tol = hc.Tolerances.uniform(1e-3 * d.size)
+    s = Setup(d, p, R, tol)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1, 1, s.ts.size) * s.ts
+    z = np.zeros((1, s.pm.m))
+    used = s.pm.merged >= 0
+    np.add.at(z[0], s.pm.merged[used], x[used])
+    robot, q = perturbed_robot(d, p[0], R[0], x)
+    dq, beta, alpha = s.pm.move(z)
+    np.testing.assert_allclose(robot.base_joints, s.lg.B[0] + beta[0], atol=1e-12)
+    np.testing.assert_allclose(robot.platform_joints, d.platform_joints + alpha[0], atol=1e-12)
+    np.testing.assert_allclose(q, s.lg.q[0] + dq[0], atol=1e-12)
+    assert (np.abs(z[0]) <= s.pm.t + 1e-15).all()
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_merged_loop_matrix_is_the_first_order_model(designs, name):
+    d = designs[name]
+    p, R = map_poses(d, 5)
+    tol = hc.Tolerances.uniform(1e-3 * d.size)
+    s = Setup(d, p, R, tol)
+    em = hc.errors.error_matrices(d, p, R, tol, "position")
+    rng = np.random.default_rng(2)
+    x = rng.uniform(-1, 1, (5, s.ts.size)) * s.ts
+    z = np.zeros((5, s.pm.m))
+    used = s.pm.merged >= 0
+    for n in range(5):
+        np.add.at(z[n], s.pm.merged[used], x[n, used])
+    np.testing.assert_allclose(np.einsum("nkm,nm->nk", s.G[:, :3], z),
+                               np.einsum("nkj,nj->nk", em.G, x), rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_second_order_phi_is_the_quadratic_part(designs, name):
+    """``Φ(εy, εz) / ε² → Φ₂(y, z)`` (the closure's exact nonlinear part, finite differences)."""
+    d = designs[name]
+    p, R = map_poses(d, 3, seed=3)
+    s = Setup(d, p, R, hc.Tolerances.uniform(1e-2 * d.size))
+    rng = np.random.default_rng(4)
+    for i in range(3):
+        y = rng.normal(size=(4, 6)) * np.r_[np.full(3, d.size), np.ones(3)] * 1e-2
+        z = s.corners(4, rng)
+        exact = s.phi2(i, y, z)
+        for eps in (1e-3, 1e-4):
+            fd = s.phi(i, eps * y, eps * z) / eps**2
+            np.testing.assert_allclose(fd, exact, rtol=3e-2 * eps / 1e-3 + 1e-6,
+                                       atol=1e-9 * np.abs(exact).max())
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+@pytest.mark.parametrize("target", ["position", "orientation"])
+def test_second_order_term_against_the_true_robot(designs, name, target):
+    """``h(z) = -J⁻¹ Φ₂(G z, z)`` is the second-order term of the true error:
+    ``(e(εz) - ε G z) / ε² → h(z)``."""
+    d = designs[name]
+    p, R = map_poses(d, 2, seed=5)
+    s = Setup(d, p, R, hc.Tolerances.uniform(2e-4 * d.size))
+    rows = TARGETS[target].rows
+    rng = np.random.default_rng(6)
+    for i in range(2):
+        z = s.corners(1, rng)
+        y1 = s.G[i] @ z[0]
+        h = -(s.Jinv[i] @ s.phi2(i, y1[None], z)[0])[rows]
+        x = s.pm.sources(z)[0] * s.ts
+        vals = []
+        for eps in (1.0, 0.5):
+            e = true_error(d, p[i], R[i], eps * x, target)
+            vals.append((e - eps * y1[rows]) / eps**2)
+        # the third-order part halves with ε: Richardson-extrapolate
+        np.testing.assert_allclose(2 * vals[1] - vals[0], h, rtol=2e-2,
+                                   atol=2e-2 * np.abs(h).max())
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_second_order_bound_holds_over_the_box(designs, name):
+    """``|h_k(z)| ≤ b_k`` at random corners, interior points and after hill climbing on each
+    ``±h_k`` (1-flip moves); and the bound is within a measured factor of the best found (3
+    on the 6-6 designs; 8 on the 6-3 design, whose shared joints the bound treats as two)."""
+    d = designs[name]
+    p, R = map_poses(d, 6, seed=7)
+    s = Setup(d, p, R, hc.Tolerances.uniform(2e-4 * d.size))
+    b = nl.second_order_bound(-s.Jinv, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
+    rng = np.random.default_rng(8)
+    for i in range(len(p)):
+        def h(Z, i=i):
+            return -s.phi2(i, Z @ s.G[i].T, Z) @ s.Jinv[i].T
+        Z = np.vstack([s.corners(400, rng), rng.uniform(-1, 1, (200, s.pm.m)) * s.pm.t])
+        assert (np.abs(h(Z)) <= b[i] * (1 + 1e-9)).all()
+        best = np.zeros(6)
+        for k in range(6):
+            for sign in (1.0, -1.0):
+                Zc = s.corners(8, rng)
+                v = sign * h(Zc)[:, k]
+                for _ in range(4):
+                    for j in range(s.pm.m):
+                        Z2 = Zc.copy()
+                        Z2[:, j] *= -1
+                        v2 = sign * h(Z2)[:, k]
+                        up = v2 > v
+                        Zc[up], v[up] = Z2[up], v2[up]
+                assert v.max() <= b[i, k] * (1 + 1e-9)
+                best[k] = max(best[k], v.max())
+        factor = 8 if name == "wang-xu-6-3" else 3
+        assert (b[i] <= factor * best + 1e-30).all(), (b[i], best)
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_higher_order_and_derivative_bounds(designs, name):
+    """On sampled points of ``{G z + Δ : |Δ| ≤ δ}``: ``|Φ - Φ₂| ≤ A`` and the derivative of
+    ``Φ - Φ₂`` in ``y`` (finite differences) within ``D_r``, ``D_ω``; ``J⁻¹ ∂Φ₂/∂y`` within
+    ``E_z + E_Δ δ`` entrywise."""
+    d = designs[name]
+    p, R = map_poses(d, 4, seed=9)
+    s = Setup(d, p, R, hc.Tolerances.uniform(2e-3 * d.size))
+    rng = np.random.default_rng(10)
+    delta = 0.3 * s.gamma
+    omega1 = np.linalg.norm(s.gamma[:, 3:], axis=1)
+    A, D_r, D_w, _ = nl._higher(delta, omega1, s.ss, s.rho, s.lg.q, s.pm.part_radii[0])
+    Ez, Ed = nl.linear_parts(s.own, s.Jinv, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss)
+    E = Ez + np.einsum("njla,na->njl", Ed, delta)
+    h = 1e-7
+    for i in range(len(p)):
+        Z = np.vstack([s.corners(60, rng), rng.uniform(-1, 1, (60, s.pm.m)) * s.pm.t])
+        Y = Z @ s.G[i].T + rng.uniform(-1, 1, (Z.shape[0], 6)) * delta[i]
+        rest = s.phi(i, Y, Z) - s.phi2(i, Y, Z)
+        assert (np.abs(rest) <= A[i] * (1 + 1e-6) + 1e-14).all()
+        for l in range(6):
+            step = np.zeros(6)
+            step[l] = h * (s.lg.q[i].mean() if l < 3 else 1.0)
+            grad = ((s.phi(i, Y + step, Z) - s.phi2(i, Y + step, Z))
+                    - (s.phi(i, Y - step, Z) - s.phi2(i, Y - step, Z))) / (2 * step[l])
+            bound = D_r[i] if l < 3 else D_w[i]
+            assert (np.abs(grad) <= bound * (1 + 1e-3) + 1e-9).all()
+            g2 = (s.phi2(i, Y + step, Z) - s.phi2(i, Y - step, Z)) / (2 * step[l])
+            JM = g2 @ s.Jinv[i].T          # (J⁻¹ ∂Φ₂/∂y_l) per row j
+            assert (np.abs(JM) <= E[i][:, l] * (1 + 1e-6) + 1e-12).all()
+
+
+# -- the certificate ----------------------------------------------------------------------------
+
+def adversarial_max(design, p, R, ts, target, witness, rng, corners=24, climbs=2):
+    """The largest true (continued) error found: the witness, random corners, random interior
+    points, and 1-flip hill climbing from the best corners."""
+    def err(x):
+        return float(np.linalg.norm(continued_error(design, p, R, x, target, steps=2)))
+
+    cands = [witness] + [np.where(rng.random(ts.size) < 0.5, -ts, ts) for _ in range(corners)]
+    cands += [rng.uniform(-1, 1, ts.size) * ts for _ in range(corners // 3)]
+    vals = [err(x) for x in cands]
+    best_val = max(vals)
+    order = np.argsort(vals)[::-1][:climbs]
+    for k in order:
+        x, v = cands[k].copy(), vals[k]
+        for j in rng.permutation(ts.size)[:12]:
+            if ts[j] == 0:
+                continue
+            x2 = x.copy()
+            x2[j] = -x2[j] if x2[j] != 0 else ts[j]
+            v2 = err(x2)
+            if v2 > v:
+                x, v = x2, v2
+        best_val = max(best_val, v)
+    return best_val
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+@pytest.mark.parametrize("target", ["position", "orientation"])
+@pytest.mark.parametrize("frac", [2e-4, 2e-3])
+def test_upper_holds_for_the_real_robot(designs, name, target, frac):
+    """No true error found by an adversarial search on the exact FK exceeds ``upper``; ``lower``
+    is the true error at its witness, recomputed by continuation."""
+    d = designs[name]
+    p, R = map_poses(d, 6, seed=11)
+    tol = hc.Tolerances.uniform(frac * d.size)
+    ts = source_widths(d, tol)
+    pc = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+    assert pc.model == "nonlinear"
+    rng = np.random.default_rng(12)
+    for i in range(len(p)):
+        true_at_witness = np.linalg.norm(continued_error(d, p[i], R[i], pc.witness[i], target))
+        assert pc.lower[i] == pytest.approx(true_at_witness, rel=1e-8, abs=1e-14)
+        if not np.isfinite(pc.upper[i]):
+            assert pc.status[i] == "nonlinear-unbounded"
+            continue
+        found = adversarial_max(d, p[i], R[i], ts, target, pc.witness[i], rng)
+        assert found <= pc.upper[i], (i, found, pc.upper[i])
+        assert pc.upper[i] >= pc.upper_first_order[i]
+
+
+def test_brute_force_on_a_small_box(designs):
+    """Strut lengths only (six variables): every corner and a grid of interior points on the
+    exact FK stay below ``upper``, which is within 2 % of the largest of them."""
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 4, seed=13)
+    tol = hc.Tolerances(strut_length=0.05)
+    pc = hc.certify_poses(d, p, R, tol, model="nonlinear")
+    ts = source_widths(d, tol)
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6)).reshape(6, -1).T
+    idx = np.flatnonzero(ts)
+    for i in range(len(p)):
+        X = np.zeros((len(signs) + 64, ts.size))
+        X[:len(signs), idx] = signs * ts[idx]
+        X[len(signs):, idx] = np.random.default_rng(i).uniform(-1, 1, (64, 6)) * ts[idx]
+        vals = [np.linalg.norm(continued_error(d, p[i], R[i], x, steps=1)) for x in X]
+        assert max(vals) <= pc.upper[i]
+        assert pc.upper[i] <= 1.02 * max(vals)
+        assert pc.lower[i] <= max(vals) * (1 + 1e-12)
+
+
+def test_near_singular_pose_is_unbounded(designs):
+    """At p = (3.6, 3.0, 0.6) of the 6-3 design errors of t/size = 2e-4 can carry the robot
+    through a singularity: no finite bound there; and tolerances far too large for any proof
+    come out unbounded too."""
+    d = designs["wang-xu-6-3"]
+    tol = hc.Tolerances.uniform(0.0004)
+    R = tilt_azimuth(0.0, 0.0)
+    pc = hc.certify_poses(d, [3.6, 3.0, 0.6], R, tol, model="nonlinear")
+    if pc.status[0] not in ("singular", "unreachable"):
+        assert pc.status[0] == "nonlinear-unbounded"
+        assert pc.upper[0] == np.inf
+        assert np.isfinite(pc.upper_first_order[0])
+    p, R = map_poses(d, 8, seed=14)
+    big = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.2 * d.size), model="nonlinear")
+    assert (big.status == "nonlinear-unbounded").all()
+    assert np.isinf(big.upper).all()
+
+
+def test_no_tolerance_is_exact(designs):
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 3)
+    pc = hc.certify_poses(d, p, R, hc.Tolerances(), model="nonlinear")
+    assert (pc.upper == 0).all() and (pc.lower == 0).all()
+
+
+def test_first_order_model_is_unchanged(designs):
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 20)
+    tol = hc.Tolerances.uniform(0.01)
+    fo = hc.certify_poses(d, p, R, tol)
+    nlc = hc.certify_poses(d, p, R, tol, model="nonlinear")
+    assert fo.model == "first-order"
+    np.testing.assert_array_equal(fo.upper_first_order, fo.upper)
+    np.testing.assert_array_equal(nlc.upper_first_order, fo.upper)
+    assert (nlc.upper >= fo.upper).all()
+
+
+def test_tight_at_the_papers_tolerance(designs):
+    """Table 1 at ±0.01: the real robot's bound stays close to the first-order one, and the
+    interval is narrow (measured over the sample; the study reports the whole map)."""
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 300, seed=15)
+    pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), model="nonlinear")
+    assert (pc.status == "certified").all()
+    ratio = pc.upper / pc.upper_first_order
+    assert np.median(ratio) <= 1.02 and ratio.max() <= 1.04
+    assert np.median(pc.relative_gap) <= 0.02 and pc.relative_gap.max() <= 0.05
+
+
+@pytest.mark.parametrize("bad, exc", [("second-order", ValueError), (2, TypeError),
+                                      ("Nonlinear", ValueError)])
+def test_bad_model(designs, bad, exc):
+    d = designs["jelenkovic2004-table1"]
+    p, R = d.nominal_pose()
+    with pytest.raises(exc, match="model"):
+        hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), model=bad)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), frac=st.sampled_from([1e-4, 5e-4, 1e-3]),
+       name=st.sampled_from(DESIGNS), target=st.sampled_from(["position", "orientation"]))
+def test_property_upper_above_random_true_errors(designs, seed, frac, name, target):
+    """Random map poses, per-coordinate tolerances with some fields zero, random points of the
+    box: the continued true error never exceeds a finite ``upper``."""
+    d = designs[name]
+    rng = np.random.default_rng(seed)
+    p, R = map_poses(d, 2, seed=seed)
+    s = frac * d.size
+    tol = hc.Tolerances(strut_length=rng.uniform(0, s, 6), slider=rng.uniform(0, s, 6),
+                        base_joint=rng.uniform(0, s, (6, 3)) * (rng.random() < 0.7),
+                        base_joint_centre=rng.uniform(0, s, 3),
+                        platform_joint=rng.uniform(0, s, (6, 3)),
+                        platform_joint_centre=rng.uniform(0, s) * (rng.random() < 0.5))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pc = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+    ts = source_widths(d, tol)
+    for i in range(len(p)):
+        if not np.isfinite(pc.upper[i]):
+            continue
+        for x in [np.where(rng.random(ts.size) < 0.5, -ts, ts) for _ in range(4)]:
+            e = np.linalg.norm(continued_error(d, p[i], R[i], x, target, steps=2))
+            assert e <= pc.upper[i]
