@@ -66,6 +66,8 @@ from .designs.files import read_toml
 from .errors import TARGETS, Tolerances
 from .exceptions import InputError
 from .kinematics import FK_METHODS
+from .nonlinear import MODELS
+from .poses import certify_poses
 from .rotations import euler_zyx, euler_zyx_angles
 from .runs import DaskOptions
 from .sources import FIELDS
@@ -312,6 +314,7 @@ def cmd_certify(args) -> int:
     with run_lock(parts):  # one run per output, from its chunks to its table
         table = certify_workspace(d, tol, args.spacing, args.cone_deg, args.target,
                                   args.method, _ws_options(args), jobs=args.jobs,
+                                  model=args.model,
                                   scheduler=args.scheduler, parts=parts, resume=args.resume,
                                   quiet=args.quiet, timings=timings,
                                   statistics=args.distribution, spec=stats_spec,
@@ -349,6 +352,8 @@ def cmd_certify(args) -> int:
         print("status: " + ", ".join(f"{k} {v}" for k, v in counts.items())
               + f"; largest relative gap {table['relative_gap'].max():.2e}")
         _print_budget(d, tol, table, args.target)
+        if args.model == "first-order":
+            _nonlinear_hint(ctx, tol)
         if args.distribution is not None:
             _print_statistics(table, args.distribution, args.sigma_factor, stats_spec)
     elif not len(table):
@@ -414,14 +419,58 @@ def _failed(ctx) -> bool:
 
 def _print_headline(ctx) -> None:
     """The certified worst case, its units and the verdict: the first lines of the output."""
+    from .report import MODEL_WORDS
+    from .tables import model_of
+
     t, d = ctx.table, ctx.display
-    w = t.loc[t["upper"].idxmax()]
-    print(f"worst case: {ctx.meta['target']} error {d(w['upper'])} {d.unit} (certified over "
-          f"{len(t):,} poses; witnessed {d(t['lower'].max())} {d.unit}) at ({num(w['x'])}, "
-          f"{num(w['y'])}, {num(w['z'])}) {ctx.units['length']}, tilt {w['tilt_deg']:.1f}°")
+    proved = t[np.isfinite(t["upper"])]
+    unbounded = len(t) - len(proved)
+    if not len(proved):
+        print(f"worst case: {ctx.meta['target']} error not certified at any of the {len(t):,} "
+              f"poses for {MODEL_WORDS[model_of(t)]} (nonlinear-unbounded everywhere: the "
+              "tolerances are too large for a proof)")
+    else:
+        w = proved.loc[proved["upper"].idxmax()]
+        over = f"{len(t):,} poses" if not unbounded else f"the {len(proved):,} proved poses"
+        print(f"worst case: {ctx.meta['target']} error {d(w['upper'])} {d.unit} (certified for "
+              f"{MODEL_WORDS[model_of(t)]} over {over}; witnessed "
+              f"{d(proved['lower'].max())} {d.unit}) at ({num(w['x'])}, {num(w['y'])}, "
+              f"{num(w['z'])}) {ctx.units['length']}, tilt {w['tilt_deg']:.1f}°")
+    if unbounded:
+        lost = t.loc[~np.isfinite(t["upper"]), "lower"].max()
+        print(f"no proof for the real robot at {unbounded:,} poses (nonlinear-unbounded; "
+              f"witnessed up to {d(lost)} {d.unit} there): the tolerances are too large there, "
+              "or a singularity is within reach")
     if ctx.spec is not None:
         verdict = "FAIL: may exceed it" if _failed(ctx) else "PASS"
         print(f"specification {num(ctx.spec)} {d.unit}: {verdict}")
+
+
+NONLINEAR_HINT = 0.01
+"""Above this relative excess of the real robot over the first-order bound at the worst pose,
+``certify`` says that ``--model nonlinear`` exists."""
+
+
+def _nonlinear_hint(ctx, tol: Tolerances) -> None:
+    """Certify the worst pose for the real robot too; say so where the first-order bound may
+    be more than 1 % short of it (or where no nonlinear proof exists)."""
+    from .rotations import tilt_azimuth
+
+    t = ctx.table
+    w = t.loc[t["upper"].idxmax()]
+    R = tilt_azimuth(np.radians(w["tilt_deg"]), np.radians(w["azimuth_deg"]),
+                     np.radians(w["spin_deg"]))
+    nl = certify_poses(ctx.design, [w["x"], w["y"], w["z"]], R, tol, ctx.meta["target"],
+                       ctx.meta["method"], model="nonlinear")
+    if not np.isfinite(nl.upper[0]):
+        print("note: at the worst pose the first-order bound has no nonlinear certificate "
+              "(the tolerances are large for it); --model nonlinear certifies the real robot "
+              "where it can")
+    elif nl.upper[0] > (1 + NONLINEAR_HINT) * w["upper"]:
+        print(f"note: at the worst pose the real robot may exceed the first-order bound by up to "
+              f"{100 * (nl.upper[0] / w['upper'] - 1):.1f} % (witnessed "
+              f"{100 * (nl.lower[0] / w['upper'] - 1):+.2f} %); --model nonlinear certifies the "
+              "real robot")
 
 
 def _summary_json(ctx, out, args) -> dict:
@@ -593,11 +642,12 @@ def cmd_compare(args) -> int:
     if args.out:
         _check_writable(Path(args.out), TABLE_SUFFIXES)
     df = compare(ds, tol, args.spacing, args.cone_deg, args.target, args.method,
-                 _ws_options(args), jobs=args.jobs)
+                 _ws_options(args), jobs=args.jobs, model=args.model)
     units = sorted({d.units for d in ds})
     err = units[0] if args.target == "position" else "rad"
     print(f"units: lengths {', '.join(units)}, volumes {', '.join(u + '³' for u in units)}, "
-          f"{args.target} errors {err}")
+          f"{args.target} errors {err}; certified for the "
+          f"{'real robot' if args.model == 'nonlinear' else 'first-order model'}")
     cols = ["design", "volume", "points", "lower_avg", "upper_avg", "upper_max", "upper_worst",
             "max_relative_gap"]
     print(df[cols].to_string(index=False, formatters={
@@ -701,6 +751,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="bound method (default auto: the cheapest sound path)")
         p.add_argument("--jobs", type=_jobs, default=1,
                        help="worker processes, a count (at most the number of cores; default 1)")
+        p.add_argument("--model", choices=MODELS, default="first-order",
+                       help="what the bounds hold for: first-order (the linearised model G x, "
+                       "the default) or nonlinear (the real robot, proved where possible)")
 
     def shown(p):
         p.add_argument("--spec", type=_number("non-negative"), metavar="E",

@@ -37,7 +37,7 @@ from .errors import Tolerances, error_problem
 from .exceptions import InputError
 from .rotations import tilt_azimuth
 from .store import read_table
-from .tables import per_point, summarize
+from .tables import model_of, per_point, summarize
 
 ANGLE_UNITS = {"deg": 180.0 / np.pi, "urad": 1e6, "mrad": 1e3, "rad": 1.0}
 """Units an orientation error may be shown in, and their factor from radians."""
@@ -306,7 +306,8 @@ def _headline(ctx: ReportContext) -> str:
     t, d = ctx.table, ctx.display
     worst = t.loc[t["upper"].idxmax()]
     status = t["status"].value_counts().to_dict()
-    words = {"exact": "exact (the worst case is known)", "certified": "certified with a gap"}
+    words = {"exact": "exact (the worst case is known)", "certified": "certified with a gap",
+             "nonlinear-unbounded": "without a proof for the real robot"}
     passed = margin = n_over = n_over_w = None
     if ctx.spec is not None:
         limit = ctx.spec / d.factor
@@ -324,7 +325,12 @@ def _headline(ctx: ReportContext) -> str:
         orientations=int(t["orientation"].nunique()), cone=num(ctx.meta["cone_deg"]),
         tolerances=_describe_tolerances(ctx),
         status=", ".join(f"{n:,} poses {words.get(k, k)}" for k, n in status.items()),
-        gap=f"{t['relative_gap'].max():.1e}")
+        gap=f"{t['relative_gap'].max():.1e}", model_words=MODEL_WORDS[model_of(t)],
+        n_unbounded=int((t["status"] == "nonlinear-unbounded").sum()))
+
+
+MODEL_WORDS = {"first-order": "the first-order model", "nonlinear": "the real robot"}
+"""How the report and the command line name the model a table certifies."""
 
 
 def _description(ctx: ReportContext) -> str:
@@ -434,6 +440,7 @@ def _worst_pose(ctx: ReportContext) -> str:
 
 def _assumptions(ctx: ReportContext) -> str:
     return render("assumptions.html", target=ctx.meta["target"], length=ctx.units["length"],
+                  nonlinear=model_of(ctx.table) == "nonlinear",
                   linear_limit=num(2e-3 * ctx.design.size, 2), spacing=num(ctx.meta["spacing"]),
                   cone=num(ctx.meta["cone_deg"]))
 
@@ -587,6 +594,7 @@ def summary(ctx: ReportContext) -> dict:
            "poses": int(len(t)), "status": {k: int(v) for k, v in
                                             t["status"].value_counts().items()},
            "max_relative_gap": float(t["relative_gap"].max()),
+           "model": model_of(t),
            "per_point_mean": {k: {c: float(s.loc[k, c] * d.factor) for c in s.columns}
                               for k in s.index},
            "spec": ctx.spec,

@@ -29,6 +29,7 @@ from .bounds.core import METHODS
 from .budget import SHARE_COLUMNS, share_columns
 from .errors import TARGETS, Tolerances
 from .exceptions import ClusterLostError, InputError
+from .nonlinear import MODELS
 from .poses import CHUNK as POSE_BATCH
 from .poses import certify_poses
 from .runs import DaskOptions, LocalPool, Progress, close_client, dask_client, run_chunks
@@ -42,10 +43,11 @@ __all__ = ["COLUMNS", "certify_workspace", "compare", "per_point", "read_table",
            "summarize", "write_table"]
 
 COLUMNS = ["x", "y", "z", "point", "orientation", "tilt_deg", "azimuth_deg", "spin_deg",
-           "lower", "upper", "gap", "relative_gap", "status", "method", "cond_J",
-           "top1", "top2", "top3", *SHARE_COLUMNS]
+           "lower", "upper", "gap", "relative_gap", "status", "method", "model",
+           "upper_first_order", "cond_J", "top1", "top2", "top3", *SHARE_COLUMNS]
 """The columns of a certified table, in order (with ``statistics=``, also the statistical
-columns of :data:`hexcert.statistics.STAT_COLUMNS`)."""
+columns of :data:`hexcert.statistics.STAT_COLUMNS`). ``lower``, ``upper``, ``status`` are for
+the table's ``model``; ``upper_first_order`` is the first-order bound beside them."""
 CHUNK_ROWS = 8192
 """Rows of one chunk: the unit of parallel work and of resumption."""
 PROGRESS_ROWS = POSE_BATCH
@@ -58,26 +60,28 @@ _ROWS_DONE: Callable[[int], None] | None = None
 :data:`PROGRESS_ROWS` piece as it finishes (None in workers and on other backends)."""
 
 
-def _chunk_table(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az, spin):
+def _chunk_table(design, tolerances, target, method, stats, model, points, R, pi, oi, tilt, az,
+                 spin):
     """Certify one chunk of poses and return its rows (runs in a worker); ``stats`` (a dict of
     :func:`hexcert.statistics.pose_statistics` arguments) adds the statistical columns. In
     this process, with :data:`_ROWS_DONE` set, in pieces of :data:`PROGRESS_ROWS` rows, each
     reported when done."""
     n, step = points.shape[0], PROGRESS_ROWS
     if _ROWS_DONE is not None and n > step:
-        parts = [_chunk_table(design, tolerances, target, method, stats,
+        parts = [_chunk_table(design, tolerances, target, method, stats, model,
                               *(v[a:a + step] for v in (points, R, pi, oi, tilt, az, spin)))
                  for a in range(0, n, step)]
         return pd.concat(parts, ignore_index=True)
-    df = _chunk_rows(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az,
-                     spin)
+    df = _chunk_rows(design, tolerances, target, method, stats, model, points, R, pi, oi, tilt,
+                     az, spin)
     if _ROWS_DONE is not None:
         _ROWS_DONE(n)
     return df
 
 
-def _chunk_rows(design, tolerances, target, method, stats, points, R, pi, oi, tilt, az, spin):
-    pc = certify_poses(design, points, R, tolerances, target, method)
+def _chunk_rows(design, tolerances, target, method, stats, model, points, R, pi, oi, tilt, az,
+                spin):
+    pc = certify_poses(design, points, R, tolerances, target, method, model=model)
     df = pd.DataFrame({
         "x": points[:, 0], "y": points[:, 1], "z": points[:, 2],
         "point": pi, "orientation": oi,
@@ -85,7 +89,9 @@ def _chunk_rows(design, tolerances, target, method, stats, points, R, pi, oi, ti
         "lower": pc.lower, "upper": pc.upper, "gap": pc.gap, "relative_gap": pc.relative_gap,
         # object arrays of str: pandas makes them its string columns without a round trip
         # through fixed-width numpy strings
-        "status": pc.status, "method": pc.method, "cond_J": pc.cond,
+        "status": pc.status, "method": pc.method,
+        "model": np.full(points.shape[0], pc.model, dtype=object),
+        "upper_first_order": pc.upper_first_order, "cond_J": pc.cond,
         "top1": pc.top[:, 0], "top2": pc.top[:, 1], "top3": pc.top[:, 2],
         **share_columns(design, points, R, tolerances, target, pc),
     })
@@ -99,14 +105,15 @@ def _chunk_rows(design, tolerances, target, method, stats, points, R, pi, oi, ti
 
 
 def run_config(design: Design, tolerances: Tolerances, spacing: float, cone_deg: float,
-               target: str, method: str, ws_options: WorkspaceOptions) -> dict:
+               target: str, method: str, ws_options: WorkspaceOptions,
+               model: str = "first-order") -> dict:
     """Everything that determines a result, for resumption checks and reports."""
     from . import __version__
     from .designs.files import toml_text
 
     return {"hexcert": __version__, "design": design.name, "design_toml": toml_text(design),
             "tolerances": tolerances.to_dict(), "spacing": float(spacing),
-            "cone_deg": float(cone_deg), "target": target, "method": method,
+            "cone_deg": float(cone_deg), "target": target, "method": method, "model": model,
             "workspace_options": {k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in asdict(ws_options).items()},
             "chunk_rows": CHUNK_ROWS}
@@ -153,8 +160,8 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
                       scheduler: Any = None, parts=None, resume: bool = False,
                       quiet: bool = True, timings: dict | None = None,
                       statistics: str | None = None, spec: float | None = None,
-                      statistics_options=None, dask_options: DaskOptions | None = None
-                      ) -> pd.DataFrame:
+                      statistics_options=None, dask_options: DaskOptions | None = None,
+                      model: str = "first-order") -> pd.DataFrame:
     """One row per (workspace point, orientation) with the certified interval.
 
     Parameters
@@ -202,6 +209,10 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     dask_options : hexcert.runs.DaskOptions, optional
         With ``scheduler``: how long to wait for the scheduler (10 s) and for a worker when
         the cluster has none (60 s).
+    model : {"first-order", "nonlinear"}
+        What the intervals hold for: the first-order model ``G x``, or the real robot
+        (:mod:`hexcert.nonlinear`; ``status`` ``"nonlinear-unbounded"`` and ``upper = inf``
+        where no proof is possible). ``upper_first_order`` is the first-order bound either way.
 
     Returns
     -------
@@ -229,11 +240,12 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     check_instance(tolerances, "tolerances", Tolerances)
     check_option(target, "target", TARGETS)
     check_option(method, "method", METHODS)
+    check_option(model, "model", MODELS)
     if int(jobs) != jobs or jobs < 1:
         raise InputError(f"jobs: expected a positive integer, got {jobs}")
     ws_opts = workspace_options or WorkspaceOptions()
     timings = {} if timings is None else timings
-    config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts)
+    config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts, model)
     stats = None
     if statistics is not None:
         from .statistics import DISTRIBUTIONS, StatisticsOptions
@@ -248,7 +260,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
 
     # the workers start (and receive the design once) while the workspace is computed; a
     # scheduler is reached (or refused) before it
-    shared = (design, tolerances, target, method, stats)
+    shared = (design, tolerances, target, method, stats, model)
     pool = client = None
     try:
         if jobs > 1 and scheduler is None:
@@ -288,7 +300,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
 def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
                     timings, dask_options=None) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
-    workers get ``shared`` (design, tolerances, target, method, statistics) once and each
+    workers get ``shared`` (design, tolerances, target, method, statistics, model) once and each
     chunk's poses."""
     global _ROWS_DONE
     bounds = poses.chunks()
@@ -360,25 +372,39 @@ def per_point(table: pd.DataFrame) -> pd.DataFrame:
 
 def summarize(table: pd.DataFrame) -> pd.DataFrame:
     """The paper's Tables 2 / 4: avg, min, max, stdev over points of the per-point mean error,
-    for the lower bound (witnessed) and the upper bound (certified)."""
+    for the lower bound (witnessed) and the upper bound (certified); ``attrs["model"]`` says
+    which model they are for (``"nonlinear"``: the real robot; a point with an unbounded pose
+    has an infinite upper mean)."""
     pts = per_point(table)
     rows = {}
     for col in ("lower", "upper"):
         v = pts[f"{col}_mean"]
-        rows[col] = {"avg": v.mean(), "min": v.min(), "max": v.max(), "stdev": v.std(ddof=0)}
-    return pd.DataFrame(rows).T[["avg", "min", "max", "stdev"]]
+        with np.errstate(invalid="ignore"):   # inf - inf in the stdev of unbounded points
+            rows[col] = {"avg": v.mean(), "min": v.min(), "max": v.max(),
+                         "stdev": v.std(ddof=0)}
+    out = pd.DataFrame(rows).T[["avg", "min", "max", "stdev"]]
+    out.attrs["model"] = model_of(table)
+    return out
+
+
+def model_of(table: pd.DataFrame) -> str:
+    """The model a table certifies (``"first-order"`` for tables written before the column)."""
+    if "model" in table.columns and len(table):
+        return str(table["model"].iloc[0])
+    return str(table.attrs.get("config", {}).get("model", "first-order"))
 
 
 def compare(designs, tolerances: Tolerances, spacing: float = 2.0, cone_deg: float = 20.0,
             target: str = "position", method: str = "auto",
-            workspace_options: WorkspaceOptions | None = None, jobs: int = 1) -> pd.DataFrame:
+            workspace_options: WorkspaceOptions | None = None, jobs: int = 1,
+            model: str = "first-order") -> pd.DataFrame:
     """One row per design: workspace volume, the statistics of :func:`summarize` over points
     (``lower_avg`` … ``upper_stdev``), and ``upper_worst``, the largest certified error at any
     single pose."""
     rows = []
     for d in designs:
         t = certify_workspace(d, tolerances, spacing, cone_deg, target, method,
-                              workspace_options, jobs=jobs)
+                              workspace_options, jobs=jobs, model=model)
         s = summarize(t) if len(t) else None
         row = {"design": d.name, "volume": t.attrs["volume"],
                "points": int(t["point"].nunique()) if len(t) else 0, "poses": len(t)}
