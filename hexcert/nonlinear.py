@@ -25,33 +25,24 @@ and, exactly, ``F(y, z) = J y - K z + Φ(y, z)`` with
 
 ``W = [ω]×``, ``E = exp(W)``. So ``y`` is a fixed point of ``T_z(y) = G z - J⁻¹ Φ(y, z)``.
 
-**Existence, uniqueness, continuation (a Krawczyk-type test).** On the box
-``Y = {|y_j| ≤ η_j}`` with ``θ = ‖ω‖ ≤ ω̄ = ‖η_ω‖``, ``‖δr‖ ≤ r̄ = ‖η_r‖``, every ``|Φ_i|`` is
-at most ``Φ̄_i`` and every gradient ``‖∂Φ_i/∂δr‖``, ``‖∂Φ_i/∂ω‖`` at most ``D̄_ir``, ``D̄_iω``
-(:func:`_closure_bounds`). If for every pose
+**Existence, uniqueness, continuation.** ``Δ = y - G z`` is a fixed point of
+``T_z(Δ) = -J⁻¹ Φ(G z + Δ, z)``. On the box ``|Δ| ≤ δ`` the image and the derivative of
+``T_z`` are bounded for every ``z`` at once (:func:`enclose`: the second-order term by
+:func:`second_order_bound`, the linear part of ``∂Φ₂/∂y`` by :func:`linear_parts`, the rest by
+the rotation constants below). If the image stays in the box and the derivative is a
+contraction, then for every ``z`` the perturbed robot has exactly one assembly with
+``|y - G z| ≤ δ``; it is continuous in ``z`` and ``y = 0`` at ``z = 0``, so it is the assembly
+continued from the nominal pose, and its Jacobian is regular. Where the test fails
+(tolerances too large for the pose, a singularity within reach) the status is
+``"nonlinear-unbounded"`` and ``upper = inf``.
 
-    γ + |J⁻¹| Φ̄ ≤ η        (T_z maps Y into Y for every z ∈ Z; γ = |G| t)
-    max_j (|J⁻¹| (D̄_r r̄ + D̄_ω ω̄))_j / η_j < 1   (T_z is a contraction of Y, η-weighted ∞-norm)
+**The bound.** ``e(z) = (G z)[rows] + h(z) + ε(z)`` with ``h(z) = -J⁻¹[rows] Φ₂(G z, z)``
+(``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so
 
-then for every ``z`` of the box the perturbed robot has exactly one assembly with its error in
-``Y``, it depends continuously on ``z`` and is the one continued from the nominal pose
-(``y = 0`` at ``z = 0``), and its Jacobian is regular there. Where the test fails (tolerances
-too large for the pose, a singularity within reach) the status is ``"nonlinear-unbounded"`` and
-``upper = inf``.
+    upper_nl = U₁ + ‖b[rows]‖ + ‖rest[rows]‖,
 
-**The bound.** With ``Δ = y* - G z = -J⁻¹ Φ(y*, z)`` (``|Δ| ≤ δ = |J⁻¹| Φ̄``) and ``Φ₂`` the
-quadratic part of ``Φ``,
-
-    e(z) = (G z)[rows] + h(z) + ε(z),     h(z) = -J⁻¹[rows] Φ₂(G z, z),
-    ‖ε‖ ≤ ρ₃ = ‖ |J⁻¹[rows]| (A + B) ‖,
-
-``A_i`` bounding the cubic-and-higher part ``|Φ_i - Φ₂,i|`` on ``Y × Z`` and ``B_i`` the
-change ``|Φ₂,i(y*) - Φ₂,i(G z)|`` (mean value, ``|Δ| ≤ δ``). Each ``h_k(z) = zᵀ H_k z`` is a
-quadratic form, bounded over the box by :func:`_quadratic_bound`. So
-
-    upper_nl = U₁ + H̄ + ρ₃,     H̄ ≥ max_z ‖h(z)‖,
-
-with ``U₁`` the first-order certificate. Every term is multiplied by a rounding pad.
+``U₁`` the first-order certificate; every computed term carries a rounding pad
+(:func:`rounding_pad`).
 
 **The lower bound** is a true error: the perturbed robot's exact pose (batched Newton on the
 closure, :func:`true_errors`) at the best corner found by sign-gradient ascent on the true

@@ -394,3 +394,54 @@ def test_property_upper_above_random_true_errors(designs, seed, frac, name, targ
         for x in [np.where(rng.random(ts.size) < 0.5, -ts, ts) for _ in range(4)]:
             e = np.linalg.norm(continued_error(d, p[i], R[i], x, target, steps=2))
             assert e <= pc.upper[i]
+
+
+# -- tables, command line, report ---------------------------------------------------------------
+
+def test_workspace_table_for_the_real_robot(designs):
+    d = designs["jelenkovic2004-table1"]
+    tol = hc.Tolerances.uniform(0.01)
+    fo = hc.certify_workspace(d, tol, spacing=8.0)
+    t = hc.certify_workspace(d, tol, spacing=8.0, model="nonlinear")
+    assert list(t.columns) == hc.tables.COLUMNS
+    assert (t["model"] == "nonlinear").all() and (fo["model"] == "first-order").all()
+    np.testing.assert_array_equal(t["upper_first_order"], fo["upper"])
+    assert (t["upper"] >= t["upper_first_order"]).all()
+    assert t.attrs["config"]["model"] == "nonlinear"
+    assert hc.summarize(t).attrs["model"] == "nonlinear"
+    with pytest.raises(ValueError, match="model"):
+        hc.certify_workspace(d, tol, spacing=8.0, model="quadratic")
+
+
+def test_cli_model_option_and_hint(capsys, tmp_path):
+    from hexcert.cli import main
+
+    code = main(["certify", "jelenkovic2004-table1", "--tolerance", "0.01", "--spacing", "8",
+                 "--out", str(tmp_path / "fo.csv")])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "certified for the first-order model" in out.splitlines()[0]
+    assert "--model nonlinear certifies the real robot" in out   # 2.7 % at the worst pose
+    code = main(["certify", "jelenkovic2004-table1", "--tolerance", "0.01", "--spacing", "8",
+                 "--model", "nonlinear", "--out", str(tmp_path / "nl.csv"), "--report",
+                 str(tmp_path / "nl.html")])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "certified for the real robot" in out.splitlines()[0]
+    html = (tmp_path / "nl.html").read_text()
+    assert "certified for the real robot" in html and "nonlinear-unbounded" in html
+    code = main(["certify", "jelenkovic2004-table1", "--model", "second-order",
+                 "--out", str(tmp_path / "x.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--model" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_unbounded_poses_are_said(capsys, tmp_path):
+    from hexcert.cli import main
+
+    code = main(["certify", "jelenkovic2004-table1", "--tolerance", "0.5", "--spacing", "8",
+                 "--model", "nonlinear", "--out", str(tmp_path / "nl.csv"), "--spec", "1"])
+    out = capsys.readouterr().out
+    assert code == 3    # no proof: the specification is not met
+    assert "not certified at any" in out.splitlines()[0]
+    assert "nonlinear-unbounded" in out

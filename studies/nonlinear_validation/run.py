@@ -19,7 +19,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import NO_FIGURES, command_line, md_table, parse_args, pyplot, save_figure, write  # noqa: E402, I001
+
+import certificate as cert  # noqa: E402
 
 import hexcert as hc  # noqa: E402
 from hexcert.perturb import true_error  # noqa: E402
@@ -205,6 +208,72 @@ def figures_section(s: Setup, curves: dict, hists: dict) -> list[str]:
     return ["![residual](residual.png)", "", "![Monte Carlo](monte_carlo.png)", ""]
 
 
+def certificate_section(s: Setup) -> list[str]:
+    """The nonlinear certificate beside the first-order one, over a tolerance sweep, and an
+    adversarial search on the real robot against it."""
+    fractions = np.geomspace(1e-4, 3e-2, 4 if s.quick else 9)
+    n_sweep, n_sound = (40, 24) if s.quick else (300, 120)
+    rows = cert.sweep(s, fractions, n_sweep)
+    lines = ["## The nonlinear certificate (`model=\"nonlinear\"`)", "",
+             f"{n_sweep} poses of each design's own workspace map (spacing size/19, 20° cone), "
+             "every source within ±t. *proved*: the fraction of poses with a finite bound for "
+             "the real robot (the rest are `nonlinear-unbounded`); *ratio*: `upper / "
+             "upper_first_order`; *gap*: `(upper − lower) / upper`, both over the proved poses "
+             "(docs/nonlinear.md).", ""]
+
+    def f(v, spec=".3f"):
+        return "–" if not np.isfinite(v) else format(v, spec)
+
+    lines.append(md_table(["design", "target", "t/size", "proved", "ratio median", "ratio max",
+                           "gap median", "gap max"],
+                          [[r["design"], r["target"], f"{r['t/size']:.1e}", f(r["proved"], ".2f"),
+                            f(r["ratio_med"], ".4f"), f(r["ratio_max"], ".4f"),
+                            f(r["gap_med"], ".4f"), f(r["gap_max"], ".4f")] for r in rows]))
+    lines += ["", "Where the certificate stops holding (fewer than half of the poses proved):", ""]
+    for name in cert.DESIGNS:
+        for target in ("position", "orientation"):
+            stop = cert.stop_fraction(rows, name, target)
+            lines.append(f"- {name}, {target}: " + (f"from t/size = {stop:.1e}" if stop else
+                                                     "beyond the sweep"))
+    sound = cert.soundness(s, n_sound)
+    lines += ["", f"Soundness: {n_sound} poses a design, at each proved pose an adversarial "
+              "search on the exact closure (the witness, 12 random corners, 4 random interior "
+              "points, 1-flip ascent on 8 sources from the best), every candidate followed from "
+              "the nominal pose in four steps. *found/upper*: the largest true error found over "
+              "the certified upper bound (must stay ≤ 1); *lower vs truth*: the largest relative "
+              "difference between `lower` and the continued true error at its witness.", ""]
+    lines.append(md_table(["design", "target", "t/size", "poses", "proved", "found/upper max",
+                           "violations", "lower vs truth"],
+                          [[r["design"], r["target"], f"{r['t/size']:.0e}", r["poses"],
+                            r["proved"], f(r["found/upper max"], ".4f"), r["violations"],
+                            f(r["lower vs truth"], ".1e")] for r in sound]))
+    lines.append("")
+    lines += certificate_figure(s, rows)
+    return lines
+
+
+def certificate_figure(s: Setup, rows) -> list[str]:
+    plt = pyplot()
+    if plt is None:
+        return [NO_FIGURES, ""]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name in cert.DESIGNS:
+        for target, style in (("position", "-"), ("orientation", "--")):
+            rs = [r for r in rows if r["design"] == name and r["target"] == target]
+            x = [r["t/size"] for r in rs]
+            axes[0].semilogx(x, [r["proved"] for r in rs], style, marker="o",
+                             label=f"{name} {target}")
+            axes[1].loglog(x, [r["ratio_med"] - 1 for r in rs], style, marker="o")
+    axes[0].set_xlabel("t / size")
+    axes[0].set_ylabel("poses proved")
+    axes[0].legend(fontsize=6)
+    axes[1].set_xlabel("t / size")
+    axes[1].set_ylabel("median upper / upper_first_order − 1")
+    fig.tight_layout()
+    save_figure(fig, s.out / "certificate.png")
+    return ["![nonlinear certificate](certificate.png)", ""]
+
+
 def main():
     s = Setup.from_args(parse_args(__doc__, Path(__file__).parent))
     out = header_section(s)
@@ -214,6 +283,7 @@ def main():
     mc_lines, hists = monte_carlo_section(s)
     out += mc_lines
     out += figures_section(s, curves, hists)
+    out += certificate_section(s)
     write(s.out / "results.md", "\n".join(out))
 
 

@@ -507,9 +507,40 @@ def main_job_section(quick):
             f"--jobs 2 against --jobs 1: {med['1'] / med['2']:.2f}×.", ""]
 
 
+def nonlinear_section(quick):
+    """The main job's map (Table 1, spacing 2, 17 orientations) for the real robot against the
+    first-order map, end to end through ``certify_workspace``, taken in turn."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    tol = hc.Tolerances.uniform(0.01)
+    h = 4.0 if quick else 2.0
+    reps = 1 if quick else 3
+    tables = {}
+
+    def run(model):
+        def go():
+            tables[model] = hc.certify_workspace(d, tol, spacing=h, model=model)
+        return go
+
+    t_fo, t_nl = _alternating([run("first-order"), run("nonlinear")], reps)
+    nl_table = tables["nonlinear"]
+    proved = np.isfinite(nl_table["upper"])
+    ratio = (nl_table["upper"] / nl_table["upper_first_order"])[proved]
+    poses = len(nl_table)
+    print(t_fo, t_nl, file=sys.stderr)
+    return ["## The map for the real robot (`model=\"nonlinear\"`)", "",
+            f"`certify_workspace(jelenkovic2004-table1, ±0.01, spacing={h:g})` ({poses:,} poses, "
+            f"17 orientations), first-order and nonlinear taken in turn, median of {reps}.", "",
+            md_table(["model", "time (s)", "poses/s"],
+                     [["first-order", f"{t_fo:.2f}", f"{poses / t_fo:,.0f}"],
+                      ["nonlinear", f"{t_nl:.2f}", f"{poses / t_nl:,.0f}"]]), "",
+            f"nonlinear against first-order: {t_nl / t_fo:.1f}× the time (the issue's target: "
+            f"at most 3×). Proved at {proved.mean():.1%} of the poses; `upper / "
+            f"upper_first_order` median {np.median(ratio):.4f}, max {ratio.max():.4f}.", ""]
+
+
 SECTIONS = {"exact-pipeline": exact_pipeline_section, "relaxation": relaxation_section,
             "main-job": main_job_section, "workspace": workspace_section,
-            "end-to-end": end_to_end_section}
+            "end-to-end": end_to_end_section, "nonlinear": nonlinear_section}
 """Sections that ``--only`` runs alone."""
 
 

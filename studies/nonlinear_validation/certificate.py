@@ -1,0 +1,126 @@
+"""The nonlinear certificate (``model="nonlinear"``) against the first-order one and against an
+adversarial search on the real robot: the sections of ``run.py`` that concern it.
+
+For each design, map poses (the design's own workspace, spacing ~ size/19, 20° cone) and
+tolerances t/size from 1e-4 to 3e-2: the fraction of poses proved, ``upper / upper_first_order``
+and the relative gap over the proved poses; at t/size ∈ {2e-4, 2e-3, 1e-2}, the largest true
+error an adversarial search finds (the witness, random corners, random interior points, and
+1-flip ascent from the best corners, every one solved by continuation on the exact closure)
+against ``upper``. The truth is batched: :func:`hexcert.nonlinear.true_errors` with the
+perturbation followed from 0 in four steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import hexcert as hc
+from hexcert import nonlinear as nl
+from hexcert.errors import TARGETS, source_widths
+from hexcert.kinematics import legs
+from hexcert.workspace import workspace
+
+DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
+SOUNDNESS_FRACTIONS = (2e-4, 2e-3, 1e-2)
+
+
+def map_poses(design, k, rng):
+    p, R, *_ = workspace(design, design.size / 75 * 4, 20.0).poses()
+    idx = rng.choice(len(p), min(k, len(p)), replace=False)
+    return p[idx], R[idx]
+
+
+def continued(design, p, R, X, target):
+    """``‖e‖`` of the continued assembly for corners ``X`` ``(N, n)`` at poses ``(p, R)``
+    (NaN where the continuation fails)."""
+    ts = np.abs(X).max(axis=0)
+    pm = nl.PartsMap.of(design, np.maximum(ts, 1e-300) * (ts > 0))
+    z = np.zeros((X.shape[0], pm.m))
+    used = pm.merged >= 0
+    np.add.at(z.T, pm.merged[used], X[:, used].T)
+    lg = legs(design, p, R)
+    y = np.zeros((len(p), 6))
+    good = np.ones(len(p), dtype=bool)
+    for s in (0.25, 0.5, 0.75, 1.0):
+        tp = nl.true_errors(design, p, R, lg.B, lg.q, pm, s * z, y0=y)
+        good &= tp.converged
+        y = np.where(good[:, None], tp.y, 0.0)
+    out = np.linalg.norm(y[:, TARGETS[target].rows], axis=1)
+    return np.where(good, out, np.nan)
+
+
+def adversarial(design, p, R, tol, target, witness, rng, corners=12, interior=4, climbs=8):
+    """The largest continued true error found at each pose (batched over poses)."""
+    ts = source_widths(design, tol)
+    N, n = len(p), ts.size
+    cands = [witness]
+    cands += [np.where(rng.random((N, n)) < 0.5, -1.0, 1.0) * ts for _ in range(corners)]
+    cands += [rng.uniform(-1, 1, (N, n)) * ts for _ in range(interior)]
+    vals = np.stack([continued(design, p, R, X, target) for X in cands], axis=1)
+    best = np.nanmax(np.where(np.isnan(vals), -np.inf, vals), axis=1)
+    x = np.stack(cands, axis=1)[np.arange(N), np.nanargmax(np.nan_to_num(vals, nan=-1), axis=1)]
+    v = best.copy()
+    active = np.flatnonzero(ts > 0)
+    for j in rng.choice(active, min(climbs, active.size), replace=False):
+        x2 = x.copy()
+        x2[:, j] = -x2[:, j]
+        v2 = continued(design, p, R, x2, target)
+        up = np.nan_to_num(v2, nan=-1) > v
+        x[up], v[up] = x2[up], v2[up]
+    return np.maximum(best, v)
+
+
+def sweep(s, fractions, n_poses):
+    """Rows of the tolerance sweep: design, target, t/size, proved, ratio and gap statistics."""
+    rows = []
+    for name in DESIGNS:
+        d = hc.designs.load(name)
+        p, R = map_poses(d, n_poses, s.rng)
+        for target in ("position", "orientation"):
+            for f in fractions:
+                pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(f * d.size), target=target,
+                                      model="nonlinear")
+                ok = np.isfinite(pc.upper) & (pc.upper_first_order > 0)
+                ratio = pc.upper[ok] / pc.upper_first_order[ok]
+                gap = pc.relative_gap[ok]
+                rows.append({"design": name, "target": target, "t/size": f,
+                             "proved": ok.mean(),
+                             "ratio_med": np.median(ratio) if ok.any() else np.nan,
+                             "ratio_max": ratio.max() if ok.any() else np.nan,
+                             "gap_med": np.median(gap) if ok.any() else np.nan,
+                             "gap_max": gap.max() if ok.any() else np.nan})
+    return rows
+
+
+def soundness(s, n_poses):
+    """Rows: design, target, t/size, poses proved, largest (found / upper) over them."""
+    rows = []
+    for name in DESIGNS:
+        d = hc.designs.load(name)
+        p, R = map_poses(d, n_poses, s.rng)
+        for target in ("position", "orientation"):
+            for f in SOUNDNESS_FRACTIONS:
+                tol = hc.Tolerances.uniform(f * d.size)
+                pc = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+                ok = np.isfinite(pc.upper)
+                lower_check = continued(d, p[ok], R[ok], pc.witness[ok], target) if ok.any() \
+                    else np.zeros(0)
+                found = adversarial(d, p[ok], R[ok], tol, target, pc.witness[ok], s.rng) \
+                    if ok.any() else np.zeros(0)
+                rows.append({"design": name, "target": target, "t/size": f,
+                             "poses": len(p), "proved": int(ok.sum()),
+                             "found/upper max": float(np.max(found / pc.upper[ok]))
+                             if ok.any() else np.nan,
+                             "violations": int((found > pc.upper[ok]).sum()),
+                             "lower vs truth": float(np.max(np.abs(lower_check - pc.lower[ok])
+                                                            / np.maximum(pc.lower[ok], 1e-300)))
+                             if ok.any() else np.nan})
+    return rows
+
+
+def stop_fraction(rows, design, target, level=0.5):
+    """The smallest t/size of the sweep at which fewer than ``level`` of the poses are proved."""
+    for r in rows:
+        if r["design"] == design and r["target"] == target and r["proved"] < level:
+            return r["t/size"]
+    return None
