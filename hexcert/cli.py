@@ -467,10 +467,11 @@ def _nonlinear_hint(ctx, tol: Tolerances) -> None:
               "(the tolerances are large for it); --model nonlinear certifies the real robot "
               "where it can")
     elif nl.upper[0] > (1 + NONLINEAR_HINT) * w["upper"]:
-        print(f"note: at the worst pose the real robot may exceed the first-order bound by up to "
-              f"{100 * (nl.upper[0] / w['upper'] - 1):.1f} % (witnessed "
-              f"{100 * (nl.lower[0] / w['upper'] - 1):+.2f} %); --model nonlinear certifies the "
-              "real robot")
+        change = 100 * (nl.lower[0] / w["upper"] - 1)
+        print(f"note: the real robot is not the first-order model: at the worst pose its proved "
+              f"bound is {100 * (nl.upper[0] / w['upper'] - 1):.1f} % higher (its true error at "
+              f"the witness {abs(change):.2f} % {'higher' if change > 0 else 'lower'}); "
+              "--model nonlinear certifies the real robot")
 
 
 def _summary_json(ctx, out, args) -> dict:

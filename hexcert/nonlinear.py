@@ -76,8 +76,10 @@ MAX_ROTATION = 0.5
 """Largest ``ω̄`` (radians) the test accepts: beyond it the rotation bounds are not needed by
 any design here and the parametrisation ``log(R' Rᵀ) = ω`` stays far from its branch cut π."""
 
-ASCENT_STEPS = 3
-"""Sign-gradient steps of the lower-bound search on the true model."""
+ASCENT_STEPS = 2
+"""Corners tried by the lower-bound search on the true model: the first-order witness, then
+sign-gradient steps (measured on the three built-ins at t/size = 2e-4: more steps than one
+change no gap, the first-order witness is nearly always a fixed point of the step)."""
 
 
 @dataclass(frozen=True)
