@@ -445,3 +445,54 @@ def test_cli_unbounded_poses_are_said(capsys, tmp_path):
     assert code == 3    # no proof: the specification is not met
     assert "not certified at any" in out.splitlines()[0]
     assert "nonlinear-unbounded" in out
+
+
+def _continued_batch(design, p, R, X, target):
+    """Continued true errors for corners ``X`` ``(N, n)`` at N poses (batched, four steps)."""
+    ts = np.abs(X).max(axis=0)
+    pm = nl.PartsMap.of(design, ts)
+    z = np.zeros((X.shape[0], pm.m))
+    used = pm.merged >= 0
+    np.add.at(z.T, pm.merged[used], X[:, used].T)
+    lg = legs(design, p, R)
+    y, good = np.zeros((len(p), 6)), np.ones(len(p), dtype=bool)
+    for s in (0.25, 0.5, 0.75, 1.0):
+        tp = nl.true_errors(design, p, R, lg.B, lg.q, pm, s * z, y0=y)
+        good &= tp.converged
+        y = np.where(good[:, None], tp.y, 0.0)
+    return np.where(good, np.linalg.norm(y[:, TARGETS[target].rows], axis=1), np.nan)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", DESIGNS)
+@pytest.mark.parametrize("frac", [2e-4, 2e-3, 1e-2])
+def test_sound_on_hundreds_of_poses(designs, name, frac):
+    """The issue's check: hundreds of map poses, both targets; 40 random corners, 10 interior
+    points and 1-flip ascent on the exact closure never exceed ``upper``."""
+    d = designs[name]
+    p, R = map_poses(d, 200, seed=21)
+    tol = hc.Tolerances.uniform(frac * d.size)
+    ts = source_widths(d, tol)
+    rng = np.random.default_rng(22)
+    for target in ("position", "orientation"):
+        pc = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+        ok = np.isfinite(pc.upper)
+        if not ok.any():
+            continue
+        P, Rs, up = p[ok], R[ok], pc.upper[ok]
+        best = _continued_batch(d, P, Rs, pc.witness[ok], target)
+        x_best = pc.witness[ok].copy()
+        for k in range(50):
+            X = (np.where(rng.random((len(P), ts.size)) < 0.5, -1.0, 1.0) if k < 40
+                 else rng.uniform(-1, 1, (len(P), ts.size))) * ts
+            v = _continued_batch(d, P, Rs, X, target)
+            assert not (v > up).any()
+            better = np.nan_to_num(v, nan=-1) > best
+            best[better], x_best[better] = v[better], X[better]
+        for j in rng.permutation(np.flatnonzero(ts))[:20]:
+            X = x_best.copy()
+            X[:, j] = -X[:, j]
+            v = _continued_batch(d, P, Rs, X, target)
+            assert not (v > up).any()
+            better = np.nan_to_num(v, nan=-1) > best
+            best[better], x_best[better] = v[better], X[better]
