@@ -39,10 +39,10 @@ continued from the nominal pose, and its Jacobian is regular. Where the test fai
 **The bound.** ``e(z) = (G z)[rows] + h(z) + ε(z)`` with ``h(z) = -J⁻¹[rows] Φ₂(G z, z)``
 (``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so
 
-    upper_nl = U₁ + ‖b[rows]‖ + ‖rest[rows]‖,
+    upper_nl = (U₁² + 2 C + ‖b[rows]‖²)^½ + ‖rest[rows]‖      (≤ U₁ + ‖b‖ + ‖rest‖),
 
-``U₁`` the first-order certificate; every computed term carries a rounding pad
-(:func:`rounding_pad`).
+``U₁`` the first-order certificate and ``C ≥ max ⟨|G z|, b⟩`` (:func:`with_second_order`);
+every computed term carries a rounding pad (:func:`rounding_pad`).
 
 **The lower bound** is a true error: the perturbed robot's exact pose (batched Newton on the
 closure, :func:`true_errors`) at the best corner found by sign-gradient ascent on the true
@@ -618,8 +618,8 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
                       rho, lg.q, pm.part_radii)
-        excess = (np.linalg.norm(b[:, rows], axis=1)
-                  + np.linalg.norm(enc.rest[:, rows], axis=1)) * (1 + pad[:, 0])
+        second = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0])
+        excess = second - U1 + np.linalg.norm(enc.rest[:, rows], axis=1) * (1 + pad[:, 0])
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
     lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)
@@ -627,6 +627,26 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
     out.witness[idx] = _source_corner(pm, z, witness_fo)
     out.excess[idx] = np.where(proved, excess, np.inf)
     out.contraction[idx] = enc.contraction
+
+
+SIGNS3 = np.array([[1.0, a, c] for a in (1.0, -1.0) for c in (1.0, -1.0)])
+"""Sign patterns of three rows up to a common sign."""
+
+
+def with_second_order(U1: FloatArray, b: FloatArray, G: FloatArray, t: FloatArray) -> FloatArray:
+    """A bound on ``max ‖G z + h(z)‖`` over the box from ``max ‖G z‖ ≤ U1`` and ``|h_k| ≤ b_k``:
+
+        ‖G z + h‖ ≤ ‖ |G z| + b ‖ = (‖G z‖² + 2 ⟨|G z|, b⟩ + ‖b‖²)^½ ≤ (U1² + 2 C + ‖b‖²)^½,
+
+    ``C = max_z ⟨|G z|, b⟩ = max_ε Σ_m |Σ_k ε_k b_k G_km| t_m`` over the sign patterns ε
+    (exact: a linear function's maximum over a box). ``C ≤ ‖b‖ U1``, so this is never above the
+    triangle inequality ``U1 + ‖b‖``; it is below it where the worst first-order error and the
+    second-order term point along different axes."""
+    eb = SIGNS3[None, :, :b.shape[1]] * b[:, None, :]            # (N, 4, k)
+    C = (np.abs(np.einsum("nek,nkm->nem", eb, G)) @ t).max(axis=1)
+    C = C * (1 + 8 * (G.shape[2] + 3) * EPS)
+    bound = np.sqrt(U1**2 + 2 * C + np.einsum("nk,nk->n", b, b)) * (1 + 4 * EPS)
+    return np.minimum(bound, (U1 + np.linalg.norm(b, axis=1)) * (1 + 4 * EPS))
 
 
 def _source_corner(pm: PartsMap, z: FloatArray, witness_fo: FloatArray) -> FloatArray:

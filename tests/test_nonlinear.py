@@ -496,3 +496,21 @@ def test_sound_on_hundreds_of_poses(designs, name, frac):
             assert not (v > up).any()
             better = np.nan_to_num(v, nan=-1) > best
             best[better], x_best[better] = v[better], X[better]
+
+
+def test_second_order_combination_against_brute_force():
+    """``max ‖G z + h‖ ≤ (U1² + 2C + ‖b‖²)^½`` for every corner and every ``|h| ≤ b``, with
+    ``U1`` the exact first-order maximum (8 variables, all 256 corners, h at the extremes)."""
+    rng = np.random.default_rng(23)
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 8)).reshape(8, -1).T
+    for _ in range(30):
+        G = rng.normal(size=(1, 3, 8))
+        t = rng.uniform(0.1, 1, 8)
+        b = rng.uniform(0, 0.3, (1, 3))
+        V = signs * t @ G[0].T                      # every corner's G z
+        U1 = np.linalg.norm(V, axis=1).max()
+        bound = nl.with_second_order(np.array([U1]), b, G, t)[0]
+        hs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T * b[0]
+        worst = max(np.linalg.norm(V + h, axis=1).max() for h in hs)
+        assert worst <= bound * (1 + 1e-12)
+        assert bound <= U1 + np.linalg.norm(b) + 1e-12
