@@ -666,27 +666,43 @@ def _merged_corner(pm: PartsMap, x: FloatArray) -> FloatArray:
 
 
 def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
-    """The best true error found and its merged corner: from the first-order witness,
-    :data:`ASCENT_STEPS` sign-gradient steps on the true model (the next corner is the sign
-    of ``G'ᵀ e`` with ``G'`` the perturbed robot's sensitivity). A solution counts only where
+    """The best true error found and its merged corner. Candidates: the first-order witness
+    ``z`` and ``-z`` (the same first-order value; the second-order term is even, so either may
+    be larger on the real robot), then :data:`ASCENT_STEPS` − 1 sign-gradient steps on the
+    true model from the better (the next corner is the sign of ``G'ᵀ e``, ``G'`` the
+    perturbed robot's sensitivity). A solution counts only where
     it is the continued assembly: inside the proved enclosure ``|y - G z| ≤ δ``, or, where the
     test failed, reached by continuation ``z/4, z/2, 3z/4, z``."""
     z = _merged_corner(pm, witness_fo)
-    best = np.zeros(p.shape[0])
+    N = z.shape[0]
+    best = np.zeros(N)
     best_z = np.zeros_like(z)
-    for step in range(ASCENT_STEPS):
-        y, ok, tp, err = _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta)
+    keep: dict[str, TruePoses] = {}
+
+    def take(z_try, name):
+        y, ok, tp, err = _continued(design, pm, lg, p, R, G, Jinv, z_try, proved, delta)
         with np.errstate(invalid="ignore"):
             val = np.where(ok, np.maximum(np.linalg.norm(y[:, rows], axis=1) - err, 0.0), 0.0)
         better = val > best
-        best = np.where(better, val, best)
-        best_z[better] = z[better]
-        if step + 1 < ASCENT_STEPS:
-            g = tp.ascent(pm, rows)
-            nz = np.where(g >= 0, 1.0, -1.0) * pm.t
-            if np.array_equal(nz, z):
-                break
-            z = nz
+        best[better] = val[better]
+        best_z[better] = z_try[better]
+        keep[name] = tp
+
+    # the second-order term is even in z: the witness and its opposite have the same
+    # first-order value, and either may be the larger on the real robot
+    take(z, "z")
+    take(-z, "-z")
+    tp = TruePoses(*(np.where(((best_z == -z).all(axis=1) & (best > 0)).reshape(
+        (N,) + (1,) * (getattr(keep["z"], f).ndim - 1)), getattr(keep["-z"], f),
+        getattr(keep["z"], f)) for f in ("y", "converged", "residual", "Jinv", "u", "rotation")))
+    z = np.where((best == 0)[:, None], z, best_z)
+    for step in range(ASCENT_STEPS - 1):
+        nz = np.where(tp.ascent(pm, rows) >= 0, 1.0, -1.0) * pm.t
+        if np.array_equal(nz, z):
+            break
+        z = nz
+        take(z, f"ascent{step}")
+        tp = keep[f"ascent{step}"]
     return best, best_z
 
 
