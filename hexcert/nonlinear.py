@@ -254,9 +254,29 @@ def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArr
     return A, D_r, D_w, th
 
 
+def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArray:
+    """``L`` ``(N,)``: the contraction constant of a map whose derivative is entrywise at most
+    ``E ≥ 0`` ``(N, 6, 6)``, in the ``v``-weighted max norm ``max_j |x_j| / v_j``, for which
+    ``‖∂T‖ ≤ max_j (E v)_j / v_j`` for *any* ``v > 0`` (Collatz–Wielandt). ``v`` is the better
+    of ``δ`` and the power iteration of ``E`` from ``δ`` (its Perron vector: ``L`` tends to
+    the spectral radius of ``E``, the smallest constant any weights give)."""
+    def ratio(v):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = (np.einsum("njl,nl->nj", E, v) / v).max(axis=1)
+        return np.where(np.isfinite(r), r, np.inf)
+
+    v = delta / delta.max(axis=1, keepdims=True)
+    best = ratio(v)
+    floor = 1e-12
+    for _ in range(steps):
+        v = np.einsum("njl,nl->nj", E, v) + floor * v
+        v = v / v.max(axis=1, keepdims=True)
+    return np.minimum(best, ratio(v))
+
+
 def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
             Ez: FloatArray, Ed: FloatArray, rho: FloatArray, q: FloatArray,
-            radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 6
+            radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 30
             ) -> Enclosure:
     """The existence-and-uniqueness test for ``Δ = y - G z`` at N poses.
 
@@ -276,8 +296,9 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     ``ē'_i = c₂(θ̄)‖ρ_i‖ + (e^θ̄ - 1) ā_i``.
 
     The test: the image bound is ``≤ δ`` (``T_z`` maps the box into itself for every ``z``)
-    and ``L = max_j (E δ)_j / δ_j < 1`` (a contraction in the δ-weighted max norm). ``δ``
-    starts at ``b`` and follows the image bound, then is widened by 1 %.
+    and ``L = max_j (E v)_j / v_j < 1`` for weights ``v > 0`` (a contraction of the box in the
+    v-weighted max norm, :func:`_contraction`). ``δ`` starts at ``b`` and follows the image
+    bound, then is widened by 1 %.
     """
     a, _, _ = radii
     absJi = np.abs(Jinv)
@@ -304,7 +325,7 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         D = np.concatenate([np.repeat(D_r[..., None], 3, axis=2),
                             np.repeat(D_w[..., None], 3, axis=2)], axis=2)   # (N, 6, 6)
         E = Ez + Edd + absJi @ D
-        lip = (np.einsum("njl,nl->nj", E, delta) * slack / delta).max(axis=1)
+        lip = _contraction(E, delta) * slack
         proved = (inside & (lip < 1) & (th[:, 0] <= MAX_ROTATION)
                   & np.isfinite(delta).all(axis=1) & np.isfinite(rest).all(axis=1))
     return Enclosure(proved, delta, rest, np.where(np.isfinite(lip), lip, np.inf))

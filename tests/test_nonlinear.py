@@ -515,3 +515,18 @@ def test_second_order_combination_against_brute_force():
         worst = max(np.linalg.norm(V + h, axis=1).max() for h in hs)
         assert worst <= bound * (1 + 1e-12)
         assert bound <= U1 + np.linalg.norm(b) + 1e-12
+
+
+def test_contraction_constant_is_a_norm_of_the_derivative_bound():
+    """``L`` is ``max_j (E v)_j / v_j`` for some ``v > 0``: never below the spectral radius of
+    ``E`` (no norm is), never above the δ-weighted one, and close to the spectral radius."""
+    rng = np.random.default_rng(24)
+    E = rng.random((200, 6, 6)) ** 3
+    E[:100, 0, 1:] *= 50                       # badly scaled rows, as δ weights see them
+    delta = rng.uniform(0.01, 1, (200, 6))
+    L = nl._contraction(E, delta)
+    spectral = np.abs(np.linalg.eigvals(E)).max(axis=1)
+    weighted = (np.einsum("njl,nl->nj", E, delta) / delta).max(axis=1)
+    assert (L >= spectral * (1 - 1e-9)).all()
+    assert (L <= weighted * (1 + 1e-12)).all()
+    assert np.median(L / spectral) < 1.01
