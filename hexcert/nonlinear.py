@@ -254,6 +254,16 @@ def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArr
     return A, D_r, D_w, th
 
 
+def rotation_radius(Jinv: FloatArray, gamma: FloatArray, tau: FloatArray) -> FloatArray:
+    """``(N,)`` a bound on ``‖ω‖ = ‖G_ω z‖`` over the box: the smaller of the box norm
+    ``‖γ_ω‖`` and ``max ‖J⁻¹_ω s‖`` over the ``s`` box (``|s| ≤ τ`` contains ``K Z``), a convex
+    function, so its maximum is at one of the 32 corners (even) — exact where every merged
+    variable moves one strut (the 6-6 designs)."""
+    corners = CORNERS.T[None] * tau[:, :, None]                       # (N, 6, 32)
+    at = np.linalg.norm(np.matmul(Jinv[:, 3:], corners), axis=1).max(axis=1)
+    return np.minimum(np.linalg.norm(gamma[:, 3:], axis=1), at * (1 + 16 * EPS))
+
+
 def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArray:
     """``L`` ``(N,)``: the contraction constant of a map whose derivative is entrywise at most
     ``E ≥ 0`` ``(N, 6, 6)``, in the ``v``-weighted max norm ``max_j |x_j| / v_j``, for which
@@ -302,7 +312,7 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     """
     a, _, _ = radii
     absJi = np.abs(Jinv)
-    omega1 = np.linalg.norm(gamma[:, 3:], axis=1)
+    omega1 = rotation_radius(Jinv, gamma, ss.tau)
     floor = 1e-9 * np.maximum(b.max(axis=1, keepdims=True), gamma.max(axis=1, keepdims=True))
     floor = floor + np.finfo(float).tiny
     delta = np.maximum(b, floor)
@@ -389,13 +399,18 @@ class StrutSpace:
 
 def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, Ra: FloatArray,
                 radii: tuple[FloatArray, FloatArray, FloatArray]) -> StrutSpace:
-    """:class:`StrutSpace` at N poses (``ζ_i = R α_i - β_i``: ``‖ζ_i‖ ≤ ā_i + b̄_i``)."""
+    """:class:`StrutSpace` at N poses (``ζ_i = R α_i - β_i``: ``‖ζ_i‖ ≤ ā_i + b̄_i``;
+    ``‖N_i J⁻¹ s‖`` at most the smaller of its box norm and its largest value at the 32
+    corners of the ``s`` box, where the convex function peaks)."""
     a, b, _ = radii
     tau = np.abs(K) @ t
     Jr, Jw = Jinv[:, :3], Jinv[:, 3:]
     NJ = Jr[:, None] + np.cross(Jw.swapaxes(1, 2)[:, None], Ra[:, :, None]).swapaxes(2, 3)
     PNJ = NJ - w[..., None] * np.einsum("nix,nixj->nij", w, NJ)[:, :, None, :]
-    U = np.linalg.norm(np.abs(NJ) @ tau[:, None, :, None], axis=(2, 3)) + a + b
+    box = np.linalg.norm(np.abs(NJ) @ tau[:, None, :, None], axis=(2, 3))
+    corners = CORNERS.T[None, None] * tau[:, None, :, None]            # (N, 1, 6, 32)
+    at = np.linalg.norm(np.matmul(NJ, corners), axis=2).max(axis=2) * (1 + 16 * EPS)
+    U = np.minimum(box, at) + a + b
     return StrutSpace(tau, NJ, PNJ, U, a + b)
 
 

@@ -530,3 +530,22 @@ def test_contraction_constant_is_a_norm_of_the_derivative_bound():
     assert (L >= spectral * (1 - 1e-9)).all()
     assert (L <= weighted * (1 + 1e-12)).all()
     assert np.median(L / spectral) < 1.01
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_rotation_and_joint_radii_hold_over_the_box(designs, name):
+    """``‖G_ω z‖ ≤ rotation_radius`` and ``‖u_i¹(G z)‖ ≤ U_i`` at random corners (exact at a
+    corner of the 6-6 designs)."""
+    d = designs[name]
+    p, R = map_poses(d, 5, seed=25)
+    s = Setup(d, p, R, hc.Tolerances.uniform(1e-3 * d.size))
+    om = nl.rotation_radius(s.Jinv, s.gamma, s.ss.tau)
+    rng = np.random.default_rng(26)
+    for i in range(len(p)):
+        Z = s.corners(2000, rng)
+        Y = Z @ s.G[i].T
+        assert (np.linalg.norm(Y[:, 3:], axis=1) <= om[i]).all()
+        dq, beta, alpha = s.pm.move(Z)
+        u1 = (Y[:, None, :3] + np.cross(Y[:, None, 3:], s.lg.Ra[i]) +
+              np.einsum("xy,niy->nix", R[i], alpha) - beta)
+        assert (np.linalg.norm(u1, axis=2) <= s.ss.U[i] * (1 + 1e-12)).all()
