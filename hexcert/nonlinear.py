@@ -45,9 +45,9 @@ continued from the nominal pose, and its Jacobian is regular. Where the test fai
 every computed term carries a rounding pad (:func:`rounding_pad`).
 
 **The lower bound** is a true error: the perturbed robot's exact pose (batched Newton on the
-closure, :func:`true_errors`) at the best corner found by sign-gradient ascent on the true
-model from the first-order witness; at proved poses the solution lies in ``Y``, so it is the
-continued assembly.
+closure, :func:`true_errors`) at the better of the first-order witness and its opposite, then a
+sign-gradient step on the true model; at proved poses the solution lies in the enclosure, so it
+is the continued assembly.
 """
 
 from __future__ import annotations
@@ -59,6 +59,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import inverse_jacobian
+from .kinematics import legs
 from .rotations import exp_so3, log_so3
 from .sources import RobotParts
 
@@ -77,9 +79,10 @@ MAX_ROTATION = 0.5
 any design here and the parametrisation ``log(R' Rᵀ) = ω`` stays far from its branch cut π."""
 
 ASCENT_STEPS = 2
-"""Corners tried by the lower-bound search on the true model: the first-order witness, then
-sign-gradient steps (measured on the three built-ins at t/size = 2e-4: more steps than one
-change no gap, the first-order witness is nearly always a fixed point of the step)."""
+"""Rounds of the lower-bound search on the true model: the first-order witness and its
+opposite, then ``ASCENT_STEPS - 1`` sign-gradient steps (measured on the three built-ins at
+t/size = 2e-4: more steps change no gap, the corners are nearly always fixed points of the
+step)."""
 
 
 @dataclass(frozen=True)
@@ -635,9 +638,7 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
 
 
 def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
-    from .errors import inverse_jacobian
-    from .kinematics import legs
-
+    """The nonlinear interval at one chunk of regular poses, written into ``out[idx]``."""
     lg = legs(design, p, R)
     Jinv, cond, singular = inverse_jacobian(lg.J)
     ok = ~singular
