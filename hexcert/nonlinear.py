@@ -78,11 +78,11 @@ MAX_ROTATION = 0.5
 """Largest ``ω̄`` (radians) the test accepts: beyond it the rotation bounds are not needed by
 any design here and the parametrisation ``log(R' Rᵀ) = ω`` stays far from its branch cut π."""
 
-ASCENT_STEPS = 2
+ASCENT_STEPS = 1
 """Rounds of the lower-bound search on the true model: the first-order witness and its
-opposite, then ``ASCENT_STEPS - 1`` sign-gradient steps (measured on the three built-ins at
-t/size = 2e-4: more steps change no gap, the corners are nearly always fixed points of the
-step)."""
+opposite, then ``ASCENT_STEPS - 1`` sign-gradient steps. None by default: measured on the three
+built-ins at t/size = 2e-4, a step moves the largest gap by less than 10⁻⁴ and costs a third
+of the search (the corners are nearly always fixed points of the step)."""
 
 
 @dataclass(frozen=True)
@@ -311,7 +311,8 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     The test: the image bound is ``≤ δ`` (``T_z`` maps the box into itself for every ``z``)
     and ``L = max_j (E v)_j / v_j < 1`` for weights ``v > 0`` (a contraction of the box in the
     v-weighted max norm, :func:`_contraction`). ``δ`` starts at ``b`` and follows the image
-    bound, then is widened by 1 %.
+    bound (until it moves by less than 10⁻⁴, at most ``iterations`` times), then is widened by
+    1 %.
     """
     a, _, _ = radii
     absJi = np.abs(Jinv)
@@ -331,7 +332,11 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     with np.errstate(over="ignore", invalid="ignore"):
         for _ in range(iterations):
             rest, *_ = image(delta)
-            delta = np.maximum(b + rest, floor)
+            new = np.maximum(b + rest, floor)
+            settled = np.nanmax(np.abs(new / delta - 1)) < 1e-4
+            delta = new
+            if settled or not np.isfinite(delta).any():
+                break
         delta = delta * 1.01
         rest, Edd, D_r, D_w, th = image(delta)
         inside = ((b + rest) * slack <= delta).all(axis=1)
