@@ -162,11 +162,6 @@ def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
 
 # -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
 
-def _c1(theta):
-    """``‖(E - I) v‖ ≤ θ ‖v‖`` (exactly ``2 sin(θ/2) ‖v_⊥‖``)."""
-    return theta
-
-
 def _c2(theta):
     """``‖E - I - W‖ ≤ Σ_{k≥2} θ^k / k! = e^θ - 1 - θ``."""
     return np.expm1(theta) - theta
@@ -175,13 +170,6 @@ def _c2(theta):
 def _c3(theta):
     """``‖E - I - W - W²/2‖ ≤ e^θ - 1 - θ - θ²/2``."""
     return np.expm1(theta) - theta - theta**2 / 2
-
-
-def _d2(theta):
-    """``‖∂/∂ω [(E - I - W) v]‖ ≤ (θ + (e^θ - 1 - θ)/θ) ‖v‖`` (left Jacobian ``‖J_l‖ ≤ 1``,
-    ``‖J_l - I‖ ≤ (e^θ - 1 - θ)/θ``)."""
-    safe = np.where(theta > 0, theta, 1.0)
-    return theta + np.where(theta > 0, (np.expm1(theta) - theta) / safe, 0.0)
 
 
 @dataclass(frozen=True)

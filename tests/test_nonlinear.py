@@ -549,3 +549,34 @@ def test_rotation_and_joint_radii_hold_over_the_box(designs, name):
         u1 = (Y[:, None, :3] + np.cross(Y[:, None, 3:], s.lg.Ra[i]) +
               np.einsum("xy,niy->nix", R[i], alpha) - beta)
         assert (np.linalg.norm(u1, axis=2) <= s.ss.U[i] * (1 + 1e-12)).all()
+
+
+def test_rotation_constants():
+    """The series bounds of ``exp([ω]×)`` (docs/nonlinear.md §2), and the derivative of the
+    tails by finite differences, over random ω up to the accepted 0.5 rad."""
+    from hexcert.rotations import skew
+
+    rng = np.random.default_rng(27)
+    for _ in range(300):
+        w = rng.normal(size=3) * rng.uniform(0, 0.5)
+        v = rng.normal(size=3)
+        th = np.linalg.norm(w)
+        E, W = exp_so3(w), skew(w)
+        nv = np.linalg.norm(v)
+        assert np.linalg.norm((E - np.eye(3)) @ v) <= th * nv + 1e-15
+        assert np.linalg.norm((E - np.eye(3) - W) @ v) <= nl._c2(th) * nv + 1e-15
+        assert np.linalg.norm((E - np.eye(3) - W - W @ W / 2) @ v) <= nl._c3(th) * nv + 1e-15
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        h = 1e-6
+
+        def tail2(x, v=v):
+            return (exp_so3(x) - np.eye(3) - skew(x) - skew(x) @ skew(x) / 2) @ v
+
+        def tail1(x, v=v):
+            return (exp_so3(x) - np.eye(3) - skew(x)) @ v
+
+        g2 = (tail2(w + h * d) - tail2(w - h * d)) / (2 * h)
+        g1 = (tail1(w + h * d) - tail1(w - h * d)) / (2 * h)
+        assert np.linalg.norm(g2) <= nl._c2(th) * nv * (1 + 1e-5) + 1e-9
+        assert np.linalg.norm(g1) <= nl._expm1(th) * nv * (1 + 1e-5) + 1e-9
