@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from functools import cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -183,7 +182,31 @@ def loop_matrix(design: Design, w: FloatArray, R: FloatArray) -> FloatArray:
     return _loop_matrix(design, w, in_platform_frame(R, w))[0]
 
 
-@cache
+def _per_sources(build: Callable[..., Any]) -> Callable[..., Any]:
+    """``build(sources, *key)`` cached by the identity of the design's ``sources`` tuple (and
+    the small hashable ``key``): :func:`functools.cache` would hash the 60-78 sources field by
+    field on every call, about 0.1 ms per batch. The cache keeps each tuple alive, so that its
+    id is not reused; it is cleared beyond :data:`LAYOUT_CACHE_SIZE` entries."""
+    store: dict[tuple, tuple] = {}
+
+    def cached(sources: tuple, *key):
+        hit = store.get((id(sources),) + key)
+        if hit is None or hit[0] is not sources:
+            if len(store) >= LAYOUT_CACHE_SIZE:
+                store.clear()
+            hit = (sources, build(sources, *key))
+            store[(id(sources),) + key] = hit
+        return hit[1]
+
+    cached.__doc__ = build.__doc__
+    return cached
+
+
+LAYOUT_CACHE_SIZE = 256
+"""Most designs whose layouts (:func:`_loop_layout` and the others) are kept at once."""
+
+
+@_per_sources
 def _loop_layout(sources: tuple) -> tuple[tuple, NDArray[np.int_], NDArray[np.int_]]:
     """Where each coefficient goes in ``K``: the column rules in order, and for every nonzero
     entry its flat index in ``K[n]`` (``6 × n``) and in the stacked coefficients ``(6, Q)``
@@ -301,48 +324,43 @@ def _frobenius(A: FloatArray) -> FloatArray:
     return np.sqrt(np.einsum("nk,nk->n", A, A))
 
 
-def _box_bounds(design: Design, C: FloatArray, t: FloatArray) -> FloatArray:
-    """``T_i = Σ_j |K_ij| t_j`` ``(N, 6)`` from the stacked coefficients ``C`` of
-    :func:`_loop_matrix`, without forming ``K``: the entries of ``K`` grouped by strut, each
-    group summed."""
-    order, starts, c_idx, col = _box_layout(design.error_sources)
-    terms = np.abs(C.reshape(C.shape[0], -1)[:, c_idx]) * t[col]
-    return np.add.reduceat(terms, starts, axis=1)
+def _box_bounds(width: FloatArray, wh: FloatArray, shared, shared_t) -> FloatArray:
+    """``T_i = Σ_j |K_ij| t_j`` ``(N, 6)`` without forming ``K``: the merged half-width of
+    strut i (``width``: every source acting on strut i alone, ``Σ |coefficient| t``) plus, for
+    a strut of a shared platform joint, ``Σ_k |ŵ_ik| t_k`` of the joint's sources (their
+    half-widths ``shared_t``, one ``(3,)`` per joint of ``shared``). The terms are those of
+    ``Σ_j |K_ij| t_j`` grouped differently, so the two agree up to rounding, which
+    :func:`_solve_error`'s final factor covers."""
+    T = np.array(np.broadcast_to(width, wh.shape[:2]), dtype=float)
+    for g, tj in zip(shared, shared_t):
+        T[:, list(g)] += np.abs(wh[:, list(g), :]) @ tj
+    return T
 
 
 def _source_signs(design: Design, C: FloatArray, merged: NDArray[np.int_]) -> FloatArray:
     """``(N, n)`` sign of each per-strut source's coefficient (``K[merged_j, j]``) read from the
-    stacked coefficients ``C``; +1 where zero and for the sources of a shared joint."""
-    cols, c_idx = _sign_layout(design.error_sources, tuple(merged.tolist()))
+    stacked coefficients ``C``; +1 where zero and for the sources of a shared joint (the signs
+    are taken on ``C``, 7-10 coefficients a strut, before they are spread over the sources)."""
+    cols, c_idx = _sign_layout(design.error_sources, merged.tobytes())
+    sC = np.sign(C.reshape(C.shape[0], -1))
+    sC[sC == 0] = 1.0
+    if cols.size == merged.size:  # every source acts on one strut (no shared joint)
+        return np.take(sC, c_idx, axis=1)
     sign = np.ones((C.shape[0], merged.size))
-    sign[:, cols] = np.sign(np.take(C.reshape(C.shape[0], -1), c_idx, axis=1))
-    sign[sign == 0] = 1.0
+    sign[:, cols] = np.take(sC, c_idx, axis=1)
     return sign
 
 
-@cache
-def _sign_layout(sources: tuple, merged: tuple):
+@_per_sources
+def _sign_layout(sources: tuple, merged_bytes: bytes):
     """The per-strut sources and, for each, its entry in the stacked coefficients."""
+    merged = np.frombuffer(merged_bytes, dtype=np.intp)
     _, k_idx, c_idx = _loop_layout(sources)
     n = len(sources)
     where = {int(k): int(c) for k, c in zip(k_idx, c_idx)}
     cols = [j for j in range(n) if merged[j] < 6]
     return np.array(cols, dtype=np.intp), np.array([where[merged[j] * n + j] for j in cols],
                                                    dtype=np.intp)
-
-
-@cache
-def _box_layout(sources: tuple):
-    """The entries of ``K`` (:func:`_loop_layout`) sorted by strut: the order, where each
-    strut's entries start, their coefficient index and their source."""
-    _, k_idx, c_idx = _loop_layout(sources)
-    n = len(sources)
-    order = np.argsort(k_idx // n, kind="stable")
-    strut = (k_idx // n)[order]
-    starts = np.searchsorted(strut, np.arange(6))
-    # every design has a source on every strut (δq at least): no empty group for reduceat
-    assert np.all(np.diff(np.append(starts, strut.size)) > 0), "a strut without error sources"
-    return order, starts, c_idx[order], (k_idx % n)[order]
 
 
 def error_matrices(design: Design, positions, rotations, tolerances: Tolerances,
@@ -356,7 +374,7 @@ def error_matrices(design: Design, positions, rotations, tolerances: Tolerances,
     K = loop_matrix(design, lg.w, R)
     G = np.einsum("nij,njk->nik", Jinv[:, rows], K)
     labels = tuple(s.label for s in design.error_sources)
-    return ErrorMatrices(G, t, labels, cond, singular, (lg.flags & NO_REAL_ROOT) != 0,
+    return ErrorMatrices(G, t, labels, cond, singular, (lg.solved_flags & NO_REAL_ROOT) != 0,
                          solve_error(lg.J, Jinv, K, t, rows))
 
 
@@ -521,22 +539,26 @@ def reduced_from_legs(design: Design, lg: Legs, R: FloatArray, inverse, toleranc
             width = np.array(width, copy=True)
             width[:, idx] += np.einsum("nik,ik->ni", c[:, idx], t[idx])
     widths = [width]
+    shared_t = []
     for g in layout.shared:
         # each source of the shared joint takes the larger of its struts' tolerances
         tj = _widths(PLATFORM_RULE, tolerances, kinds, list(g))
+        shared_t.append(tj)
+        Jg = Jinv[:, rows][:, :, list(g)]
         for k in range(3):
-            col = np.einsum("nrs,ns->nr", Jinv[:, rows][:, :, list(g)], -wh[:, list(g), k])
+            col = np.einsum("nrs,ns->nr", Jg, -wh[:, list(g), k])
             cols.append(col[..., None])
             widths.append(np.full((w.shape[0], 1), tj[k]))
     G = np.concatenate(cols, axis=-1)
     t = np.concatenate(widths, axis=-1)
-    unassembled = (lg.flags & NO_REAL_ROOT) != 0
+    unassembled = (lg.solved_flags & NO_REAL_ROOT) != 0
     extra: dict[str, Any] = {}
     if with_sources:
         K, C = _loop_matrix(design, w, wh)
-        t_src = source_widths(design, tolerances)
-        extra = dict(merged=layout.merged, K=K, Jinv_rows=Jinv[:, rows], t_sources=t_src,
-                     model_error=_solve_error(lg.J, Jinv, _box_bounds(design, C, t_src), rows),
+        extra = dict(merged=layout.merged, K=K, Jinv_rows=Jinv[:, rows],
+                     t_sources=source_widths(design, tolerances),
+                     model_error=_solve_error(lg.J, Jinv, _box_bounds(width, wh, layout.shared,
+                                                                      shared_t), rows),
                      source_signs=_source_signs(design, C, layout.merged))
     return ReducedErrors(G, t, cond, singular | unassembled, unassembled,
                          len(design.error_sources), layout.planes, **extra)

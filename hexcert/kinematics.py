@@ -20,7 +20,8 @@ equations once; its error is of the order of ``τ``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -62,23 +63,37 @@ class Legs:
     """``(N, 6, 3)`` unit strut directions from ``B_i`` to ``A_i``."""
     actuators: FloatArray
     """``(N, 6)`` actuator values."""
-    flags: NDArray[np.int_]
-    """``(N,)`` reason bits (:mod:`hexcert.flags`)."""
+    solved_flags: NDArray[np.int_]
+    """``(N,)`` the design's own reason bits (``design.solve_legs``: actuator range, no real
+    root), without the joint cones."""
     J: FloatArray
     """``(N, 6, 6)`` the Jacobian; ``(N, 0, 0)`` when not asked for."""
+    design: Design | None = field(default=None, repr=False, compare=False)
+    """The design, for the joint-cone test of :attr:`flags`."""
+    R: FloatArray | None = field(default=None, repr=False, compare=False)
+    """``(N, 3, 3)`` the rotations, for the joint-cone test of :attr:`flags`."""
+
+    @cached_property
+    def flags(self) -> NDArray[np.int_]:
+        """``(N,)`` every reason bit (:mod:`hexcert.flags`): :attr:`solved_flags` and the joint
+        cones (:func:`joint_cone_flags`), computed on first use: certification needs only
+        ``NO_REAL_ROOT`` of :attr:`solved_flags`, and the cone test is about 5% of the
+        exact Gough-Stewart path's time."""
+        if self.design is None or self.R is None:
+            return self.solved_flags
+        return self.solved_flags | joint_cone_flags(self.design, self.w, self.R)
 
 
 def legs(design: Design, p: FloatArray, R: FloatArray, branch: str | None = None,
          jacobian: bool = True) -> Legs:
     """Leg geometry of ``design`` at checked, batched poses ``p`` ``(N, 3)``, ``R`` ``(N, 3, 3)``;
-    ``J`` is empty unless ``jacobian``."""
+    ``J`` is empty unless ``jacobian``; the joint cones are tested when ``flags`` is first read."""
     Ra = platform_in_base(R, design.platform_joints)
     A = p[:, None, :] + Ra
     sol = design.solve_legs(A, branch)
     q, w = struts(A, sol.base)
-    flags = sol.flags | joint_cone_flags(design, w, R)
     J = jacobian_rows(Ra, w) if jacobian else np.empty((p.shape[0], 0, 0))
-    return Legs(A, sol.base, Ra, q, w, sol.actuators, flags, J)
+    return Legs(A, sol.base, Ra, q, w, sol.actuators, sol.flags, J, design, R)
 
 
 def joint_cone_flags(design: Design, w: FloatArray, R: FloatArray) -> NDArray[Any]:

@@ -228,9 +228,23 @@ def exact_applies(m: int, rank: NDArray[np.int_], options: CertifyOptions) -> ND
 
 
 def _result(N: int, m: int, path: str) -> BoundResult:
-    return BoundResult(np.zeros(N), np.ones((N, m)), np.full(N, path, dtype=object),
-                       np.ones(N, dtype=bool), np.full(N, "", dtype=object),
-                       np.full(N, "enumeration", dtype=object))
+    return BoundResult(np.zeros(N), np.ones((N, m)), _constant(N, path).copy(),
+                       np.ones(N, dtype=bool), _constant(N, "").copy(),
+                       _constant(N, "enumeration").copy())
+
+
+def _constant(N: int, word: str) -> NDArray[np.object_]:
+    """``(N,)`` object array of one string, read-only (a view of a cached array where N fits:
+    filling an object array costs about 0.1 µs a pose)."""
+    base = _CONSTANTS.get(word)
+    if base is None or base.size < N:
+        base = np.full(max(N, 4096), word, dtype=object)
+        base.setflags(write=False)
+        _CONSTANTS[word] = base
+    return base[:N]
+
+
+_CONSTANTS: dict[str, NDArray[np.object_]] = {}
 
 
 @register_method("auto")
@@ -292,6 +306,11 @@ def exact_bound(Gh, options: CertifyOptions, planes=(), rank=None) -> BoundResul
         return _result(N, m, "exact")
     out = _result(N, m, "exact-zonotope")
     enum = (m <= min(options.enumeration_limit, ENUMERATE_UP_TO)) | (rank > ZONOTOPE_MAX_RANK)
+    if enum.all():  # every problem enumerated (a 6-6 design): no masked copies
+        val, sigma = exact.enumerate_max(Gh)
+        return BoundResult(np.sqrt(val) + exact.rounding_pad(Gh), sigma,
+                           _constant(N, "exact-enumeration"), np.ones(N, dtype=bool),
+                           _constant(N, ""), _constant(N, "enumeration"))
     if enum.any():
         val, out.sigma[enum] = exact.enumerate_max(Gh[enum])
         out.upper[enum] = np.sqrt(val) + exact.rounding_pad(Gh[enum])

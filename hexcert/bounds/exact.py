@@ -75,13 +75,19 @@ CHUNK_ELEMENTS = 2 ** 19
 CHUNK = 4096
 
 
+@cache
 def sign_patterns(m: int) -> np.ndarray:
-    """All ``2^(m-1)`` sign vectors with ``σ_0 = +1``, shape ``(2^(m-1), m)``."""
+    """All ``2^(m-1)`` sign vectors with ``σ_0 = +1``, shape ``(2^(m-1), m)`` (read-only,
+    cached)."""
     if m == 0:
-        return np.ones((1, 0))
+        out = np.ones((1, 0))
+        out.setflags(write=False)
+        return out
     k = np.arange(2 ** (m - 1))[:, None]
     bits = (k >> np.arange(m - 1)) & 1
-    return np.concatenate([np.ones((k.shape[0], 1)), 1.0 - 2.0 * bits], axis=1)
+    out = np.concatenate([np.ones((k.shape[0], 1)), 1.0 - 2.0 * bits], axis=1)
+    out.setflags(write=False)
+    return out
 
 
 def rounding_pad(Gh: np.ndarray) -> np.ndarray:
