@@ -236,19 +236,44 @@ def _unit_columns(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` along axis 1 of ``(n, 3, ...)`` arrays."""
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+    """``a × b`` along axis 1 of ``(n, 3, ...)`` arrays (each component ``a_k b_l - a_l b_k``,
+    written into one array)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    tmp = np.empty(out[:, 0].shape)
+    for k, (x, y) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.multiply(a[:, x], b[:, y], out=out[:, k])
+        np.multiply(a[:, y], b[:, x], out=tmp)
+        np.subtract(out[:, k], tmp, out=out[:, k])
+    return out
 
 
 def _corner_layout(m: int, planes) -> np.ndarray:
     """The pairs ``(i, j)`` whose corner ``d_i × d_j`` is a candidate: all pairs not inside one
     of the ``planes`` (those all meet at the plane's normal, a corner of its own)."""
+    return _corner_layout_of(m, tuple(tuple(int(c) for c in g) for g in planes))
+
+
+@cache
+def _corner_layout_of(m: int, planes: tuple) -> np.ndarray:
+    """:func:`_corner_layout` for planes given as tuples (cached, read-only)."""
     in_plane = np.full((m, m), False)
     for grp in planes:
         in_plane[np.ix_(grp, grp)] = True
-    return np.array([(i, j) for i, j in combinations(range(m), 2) if not in_plane[i, j]],
-                    dtype=int).reshape(-1, 2)
+    out = np.array([(i, j) for i, j in combinations(range(m), 2) if not in_plane[i, j]],
+                   dtype=int).reshape(-1, 2)
+    out.setflags(write=False)
+    return out
+
+
+@cache
+def _plane_layout(m: int, grp: tuple) -> tuple[np.ndarray, np.ndarray, list]:
+    """The pairs of a plane group (indices into the group, ``(q, 2)``), the columns outside it,
+    and the group's pairs as column indices (cached, read-only)."""
+    ij = np.array(list(combinations(range(len(grp)), 2)))
+    outside = np.array([k for k in range(m) if k not in grp], dtype=np.intp)
+    for a in (ij, outside):
+        a.setflags(write=False)
+    return ij, outside, [(grp[a], grp[b]) for a, b in ij]
 
 
 class _Best:
@@ -264,13 +289,29 @@ class _Best:
         if rows.size == 0:
             return
         if rows.size != self.val.size or np.any(rows != np.arange(rows.size)):
-            order = np.lexsort((-val, rows))
-            rows, val, sig = rows[order], val[order], sig[order]
-            first = np.concatenate([[True], rows[1:] != rows[:-1]])
-            rows, val, sig = rows[first], val[first], sig[first]
+            rows, val, sig = _row_maxima(rows, val, sig)
         win = val > self.val[rows]
         self.val[rows[win]] = val[win]
         self.sig[rows[win]] = sig[win]
+
+
+def _row_maxima(rows: np.ndarray, val: np.ndarray, sig: np.ndarray):
+    """Per distinct row, its largest ``val`` (the first of equal ones, in the given order) with
+    its σ, rows ascending. Sorted rows (as :func:`_distinct_corners` leaves them) are split into
+    runs without a sort; otherwise, or with a NaN, a stable sort by row and value."""
+    starts = np.concatenate([[True], rows[1:] != rows[:-1]])
+    if np.all(rows[1:] >= rows[:-1]):
+        first = np.flatnonzero(starts)
+        top = np.maximum.reduceat(val, first)
+        if not np.isnan(top).any():
+            run = np.cumsum(starts) - 1
+            hit = np.flatnonzero(val == top[run])
+            pick = hit[np.concatenate([[True], run[hit[1:]] != run[hit[:-1]]])]
+            return rows[pick], val[pick], sig[pick]
+    order = np.lexsort((-val, rows))
+    rows, val, sig = rows[order], val[order], sig[order]
+    first = np.concatenate([[True], rows[1:] != rows[:-1]])
+    return rows[first], val[first], sig[first]
 
 
 def _dot3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -292,10 +333,11 @@ def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
                 best: _Best) -> None:
     """The four cells around each pair corner (every other column at the sign of ``s``): with
     ``v₀`` the sum of the fixed columns, ``‖v₀ + σ_i g_i + σ_j g_j‖²`` is largest at
-    ``σ_i = σ_j = sign(b_i + b_j)`` or ``σ_i = -σ_j = sign(b_i - b_j)``, ``b = v₀ᵀg``."""
+    ``σ_i = σ_j = sign(b_i + b_j)`` or ``σ_i = -σ_j = sign(b_i - b_j)``, ``b = v₀ᵀg``. The
+    signs are written over ``s`` (no second array of its size)."""
     n, m, P = s.shape
     i, j = pairs[:, 0], pairs[:, 1]
-    S = np.copysign(1.0, s)
+    S = np.copysign(1.0, s, out=s)
     S[:, i, np.arange(P)] = 0.0
     S[:, j, np.arange(P)] = 0.0
     v0 = np.matmul(G, S)  # (n, 3, P)
@@ -316,10 +358,11 @@ def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
 def _extra_ties(s: np.ndarray, thr: np.ndarray, pairs: np.ndarray, valid: np.ndarray):
     """Pair corners where a third column ties: ``(problem, corner)`` indices."""
     n, m, P = s.shape
-    A = np.abs(s)
-    A[:, pairs[:, 0], np.arange(P)] = np.nan
-    A[:, pairs[:, 1], np.arange(P)] = np.nan
-    return np.nonzero((np.fmin.reduce(A, axis=1) <= thr) & valid)
+    t = thr[:, None, :]
+    tied = (s <= t) & (s >= -t)  # |s| <= thr; NaN (a zero column) compares False
+    tied[:, pairs[:, 0], np.arange(P)] = False
+    tied[:, pairs[:, 1], np.arange(P)] = False
+    return np.nonzero(np.logical_or.reduce(tied, axis=1) & valid)
 
 
 def _plane_corner(D: np.ndarray, grp: np.ndarray):
@@ -328,7 +371,7 @@ def _plane_corner(D: np.ndarray, grp: np.ndarray):
     of the group's pair corners around ``u`` (its columns are coplanar only up to rounding),
     ``2(2 max_k |d_kᵀu| + TIE_EPS·eps) / min sin_ik`` over the pairs with ``sin_ik ≥ SIN_DROP``
     (those below are near-parallel: :func:`_near_parallel`). Also the in-group ``sin`` and pairs."""
-    ij = np.array(list(combinations(range(grp.size), 2)))
+    ij, _, near = _plane_layout(D.shape[2], tuple(grp.tolist()))
     C = _cross(D[:, :, grp[ij[:, 0]]], D[:, :, grp[ij[:, 1]]])  # (n, 3, q)
     sin = np.linalg.norm(C, axis=1)
     k = np.argmax(np.nan_to_num(sin, nan=-1.0), axis=1)
@@ -340,7 +383,6 @@ def _plane_corner(D: np.ndarray, grp: np.ndarray):
     small = np.fmin.reduce(valid, axis=1)
     spread = 2.0 * (2.0 * off + TIE_EPS * EPS) / small
     thr = TIE_RTOL + TIE_EPS * EPS / top + spread
-    near = [(grp[a], grp[b]) for a, b in ij]
     return u, np.nan_to_num(thr, nan=np.inf), sin, near
 
 
@@ -371,7 +413,7 @@ def _tied_cells(G: np.ndarray, rows: np.ndarray, fixed: np.ndarray, tied: np.nda
         r, F = rows[sel], fixed[sel]
         idx = np.nonzero(tied[sel])[1].reshape(sel.size, t)
         Ge = G[r]
-        Gt = np.take_along_axis(Ge, idx[:, None, :], axis=2)  # (e, 3, t)
+        Gt = np.ascontiguousarray(G[r[:, None], :, idx].transpose(0, 2, 1))  # (e, 3, t)
         combos = _all_signs(int(t))  # (2^t, t)
         V = np.matmul(Ge, F[:, :, None]) + np.matmul(Gt, combos.T)  # (e, 3, 2^t)
         val = _dot3(V, V)
@@ -389,14 +431,19 @@ def _distinct_corners(rows, fixed, tied):
         return rows, fixed, tied
     m = tied.shape[1]
     if 2 * m + int(rows.max()).bit_length() < 62:
-        bits = np.int64(1) << np.arange(m, dtype=np.int64)
-        key = (rows.astype(np.int64) << (2 * m)) | ((tied @ bits) << m) | ((fixed > 0) @ bits)
+        key = (rows.astype(np.int64) << (2 * m)) | (_bit_values(tied) << m) | _bit_values(fixed > 0)
     else:
         key = np.concatenate([rows[:, None].view(np.uint8).reshape(rows.size, -1),
                               np.packbits(tied, axis=1), np.packbits(fixed > 0, axis=1)], axis=1)
         key = np.ascontiguousarray(key).view(np.dtype((np.void, key.shape[1]))).ravel()
     _, first = np.unique(key, return_index=True)
     return rows[first], fixed[first], tied[first]
+
+
+def _bit_values(flags: np.ndarray) -> np.ndarray:
+    """``Σ_k flags[:, k] 2^k`` as int64 ``(E,)`` for at most 52 columns: one floating-point
+    product with the powers of two, exact (every partial sum is an integer below ``2^53``)."""
+    return (flags @ np.ldexp(1.0, np.arange(flags.shape[1]))).astype(np.int64)
 
 
 @cache
@@ -413,7 +460,7 @@ def _plane_cells(G, D, grp, best: _Best, ties: list) -> tuple[np.ndarray, list]:
     n, _, m = G.shape
     u, thr, sin, near = _plane_corner(D, grp)
     so = np.einsum("nr,nrk->nk", u, D)  # (n, m)
-    outside = np.flatnonzero(~np.isin(np.arange(m), grp))
+    outside = _plane_layout(m, tuple(grp.tolist()))[1]
     fixed = np.copysign(1.0, so)
     fixed[:, grp] = 0.0
     with np.errstate(invalid="ignore"):
@@ -462,7 +509,6 @@ def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarra
         best = _Best(n, m)
         ties = []
         s, sin, thr = _pair_corners(D, pairs)
-        _four_cells(G, np.matmul(G.transpose(0, 2, 1), G), s, pairs, best)
         with np.errstate(invalid="ignore"):
             rr, pp = _extra_ties(s, thr, pairs, sin >= SIN_DROP)
         if rr.size:
@@ -471,6 +517,7 @@ def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarra
             tied[np.arange(rr.size), pairs[pp, 0]] = True
             tied[np.arange(rr.size), pairs[pp, 1]] = True
             ties.append((rr, np.copysign(1.0, se), tied))
+        _four_cells(G, np.matmul(G.transpose(0, 2, 1), G), s, pairs, best)  # overwrites s
         sins, near_pairs = [sin], [pairs]
         bad = np.zeros(n, dtype=bool)
         for grp in planes:

@@ -171,15 +171,24 @@ def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOpti
         else:
             group[j] = len(refs)
             refs.append(j)
-    out = np.zeros((N, r, len(refs)))
-    sign = np.ones((N, m))
+    # every column at once, with the operations of one column at a time: each column's α, its
+    # residual and its share |α|·u; the widening and the merged columns are summed column by
+    # column in order (the same sums, bit for bit)
+    Ur = U[:, :, np.array(refs, dtype=np.intp)[group]]  # (N, r, m) each column's reference
+    alpha = np.einsum("nrj,nrj->nj", Ur, Gh)
+    resid = np.linalg.norm(Gh - alpha[:, None, :] * Ur, axis=1)
+    share = np.abs(alpha)[:, None, :] * Ur
     widening = np.zeros(N)
     for j in range(m):
-        i = refs[group[j]]
-        alpha = np.einsum("nr,nr->n", U[:, :, i], Gh[:, :, j])
-        widening += np.linalg.norm(Gh[:, :, j] - alpha[:, None] * U[:, :, i], axis=1)
-        sign[:, j] = np.where(alpha >= 0, 1.0, -1.0)
-        out[:, :, group[j]] += np.abs(alpha)[:, None] * U[:, :, i]
+        widening += resid[:, j]
+    sign = np.where(alpha >= 0, 1.0, -1.0)
+    out = np.zeros((N, r, len(refs)))
+    rank = np.zeros(m, dtype=np.intp)  # place of each column within its group
+    for j in range(1, m):
+        rank[j] = np.count_nonzero(group[:j] == group[j])
+    for k in range(int(rank.max(initial=0)) + 1):
+        cols = np.flatnonzero(rank == k)
+        out[:, :, group[cols]] += share[:, :, cols]
     return BatchReduction(out, group, sign, widening)
 
 
