@@ -71,6 +71,9 @@ TIE_MAX = 10
 PLANE_SPREAD_MAX = 1e-6
 #: Entries ``(problem, corner, column)`` per chunk of the batched zonotope path (bounds memory).
 CHUNK_ELEMENTS = 2 ** 19
+#: Relative pad, on ``Σ_k ‖ĝ_k‖``, of the bound by which a tied corner is dropped
+#: (:func:`_may_win`); rounding moves the values compared by a few ``m·eps`` of it.
+PRUNE_RTOL = 1e-9
 #: Poses per chunk in batched enumeration (bounds memory).
 CHUNK = 4096
 
@@ -330,11 +333,12 @@ def _pair_corners(D: np.ndarray, pairs: np.ndarray):
 
 
 def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
-                best: _Best) -> None:
+                best: _Best) -> np.ndarray:
     """The four cells around each pair corner (every other column at the sign of ``s``): with
     ``v₀`` the sum of the fixed columns, ``‖v₀ + σ_i g_i + σ_j g_j‖²`` is largest at
     ``σ_i = σ_j = sign(b_i + b_j)`` or ``σ_i = -σ_j = sign(b_i - b_j)``, ``b = v₀ᵀg``. The
-    signs are written over ``s`` (no second array of its size)."""
+    signs are written over ``s`` (no second array of its size). Returns that largest value
+    of each corner as ranked, ``(n, P)``."""
     n, m, P = s.shape
     i, j = pairs[:, 0], pairs[:, 1]
     S = np.copysign(1.0, s, out=s)
@@ -353,6 +357,34 @@ def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
     sig[rows, i[p]] = si
     sig[rows, j[p]] = np.where(use_same, si, -si)
     best.offer(rows, val[rows, p], sig)
+    return val
+
+
+def _may_win(best: _Best, norms: np.ndarray, rows: np.ndarray, tied: np.ndarray,
+             base: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    """Which tied corners can still give the winner, ``(E,)``.
+
+    Each candidate at a tied corner (:func:`_tied_cells`) is one of the cells already valued
+    there (the four cells of a pair corner, :func:`_four_cells`, or the cells of a plane
+    group at its normal, :func:`_plane_cells`: every other column at its sign there) with some
+    of the columns ``flip`` (the other tied columns) flipped, so in exact arithmetic
+    ``‖Ĝσ‖ ≤ c + 2 Σ_{k ∈ flip} ‖ĝ_k‖``, ``c²`` the largest value of those cells. With
+    ``T = Σ_k ‖ĝ_k‖`` and ``ρ = PRUNE_RTOL``: ``base``, that value as computed or ranked, is
+    within a few ``m·eps·T²`` of ``c²`` (module docstring), so ``c ≤ √(base + ρT²)``; the
+    slack's rounding, a candidate's computed value against its exact one and the rounding of
+    the bound are each a few ``m·eps·T²``, far below the final ``+ ρT²``. A corner whose bound
+    ``(√(base + ρT²) + slack)² + ρT²`` is below the best value offered so far can offer
+    nothing that :meth:`_Best.offer` takes (it takes only larger values): dropping it leaves
+    the winner, and the order of every candidate that can win, as they were. Corners with
+    more than ``TIE_MAX`` tied columns are kept (they send their problem to
+    :func:`zonotope_max`)."""
+    nr = norms[rows]
+    slack = 2.0 * np.einsum("ek,ek->e", nr, flip)
+    pad = PRUNE_RTOL * np.square(nr.sum(axis=1))
+    root = np.sqrt(np.maximum(base, 0.0) + pad) + slack
+    with np.errstate(invalid="ignore"):
+        below = root * root + pad < best.val[rows]
+    return ~below | (tied.sum(axis=1) > TIE_MAX)
 
 
 def _extra_ties(s: np.ndarray, thr: np.ndarray, pairs: np.ndarray, valid: np.ndarray):
@@ -478,7 +510,9 @@ def _plane_cells(G, D, grp, best: _Best, ties: list) -> tuple[np.ndarray, list]:
         tied = np.zeros((int(extra.sum()), m), dtype=bool)
         tied[:, grp] = True
         tied[:, outside] = tied_out[extra]
-        ties.append((np.flatnonzero(extra), fixed[extra], tied))
+        flip = tied.copy()
+        flip[:, grp] = False
+        ties.append((np.flatnonzero(extra), fixed[extra], tied, val[extra, c[extra]], flip))
     bad = thr > PLANE_SPREAD_MAX
     return bad, [sin, near]
 
@@ -505,9 +539,9 @@ def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarra
     for a in range(0, N, per):
         G = Gh[a:a + per]
         n = G.shape[0]
-        _, D = _unit_columns(G)
+        norms, D = _unit_columns(G)
         best = _Best(n, m)
-        ties = []
+        ties: list[tuple] = []
         s, sin, thr = _pair_corners(D, pairs)
         with np.errstate(invalid="ignore"):
             rr, pp = _extra_ties(s, thr, pairs, sin >= SIN_DROP)
@@ -516,8 +550,8 @@ def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarra
             tied = np.abs(se) <= thr[rr, pp][:, None]
             tied[np.arange(rr.size), pairs[pp, 0]] = True
             tied[np.arange(rr.size), pairs[pp, 1]] = True
-            ties.append((rr, np.copysign(1.0, se), tied))
-        _four_cells(G, np.matmul(G.transpose(0, 2, 1), G), s, pairs, best)  # overwrites s
+            fixed = np.copysign(1.0, se)
+        four = _four_cells(G, np.matmul(G.transpose(0, 2, 1), G), s, pairs, best)  # overwrites s
         sins, near_pairs = [sin], [pairs]
         bad = np.zeros(n, dtype=bool)
         for grp in planes:
@@ -525,8 +559,14 @@ def zonotope_max_batch(Gh: np.ndarray, planes=()) -> tuple[np.ndarray, np.ndarra
             bad |= b
             sins.append(gsin)
             near_pairs.append(gpairs)
-        for rows, fixed, tied in ties:
-            bad[_tied_cells(G, rows, fixed, tied, best)] = True
+        if rr.size:  # the pair corners' ties first, as they were found
+            flip = tied.copy()
+            flip[np.arange(rr.size), pairs[pp, 0]] = False
+            flip[np.arange(rr.size), pairs[pp, 1]] = False
+            ties.insert(0, (rr, fixed, tied, four[rr, pp], flip))
+        for rows, fixed, tied, base, flip in ties:
+            keep = _may_win(best, norms, rows, tied, base, flip)
+            bad[_tied_cells(G, rows[keep], fixed[keep], tied[keep], best)] = True
         bad |= _near_parallel(n, m, np.concatenate(sins, axis=1), np.concatenate(
             [np.asarray(q).reshape(-1, 2) for q in near_pairs]))
         sig = best.sig
