@@ -30,6 +30,10 @@ The batched path (:func:`zonotope_max_batch`) uses the same corners, from unit c
   with such a corner ``a ∩ b`` has an edge on circle a leading to a next corner ``a ∩ c``;
   while every column has at most one near-parallel partner, ``(a, c)`` is a kept pair, so the
   cell is still covered. Zero columns meet every corner and are left out (σ = +1).
+- *Pruning.* A tied corner whose candidates are all provably below the best value already
+  found (a bound from its four-cell or plane value and the norms of its other tied columns,
+  padded far beyond rounding: :func:`_may_win`) is dropped before its sign choices are
+  valued; the maximum over the rest is the maximum over all, with the same winner.
 - *Degenerate* problems are flagged (``needs``) for :func:`zonotope_max`: a column with two
   near-parallel partners (three near-coincident circles can bound a cell of their own), more
   than ``TIE_MAX`` tied columns at one corner (e.g. rank below 3), a plane group whose spread
@@ -318,8 +322,14 @@ def _row_maxima(rows: np.ndarray, val: np.ndarray, sig: np.ndarray):
 
 
 def _dot3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``xᵀy`` along axis 1 of ``(n, 3, ...)`` arrays."""
-    return x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1] + x[:, 2] * y[:, 2]
+    """``xᵀy`` along axis 1 of ``(n, 3, ...)`` arrays: ``(x₀y₀ + x₁y₁) + x₂y₂``, summed in
+    place."""
+    out = np.multiply(x[:, 0], y[:, 0])
+    tmp = np.multiply(x[:, 1], y[:, 1])
+    out += tmp
+    np.multiply(x[:, 2], y[:, 2], out=tmp)
+    out += tmp
+    return out
 
 
 def _pair_corners(D: np.ndarray, pairs: np.ndarray):
@@ -347,13 +357,22 @@ def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
     v0 = np.matmul(G, S)  # (n, 3, P)
     bi, bj = _dot3(v0, G[:, :, i]), _dot3(v0, G[:, :, j])
     c = A[:, i, j]
-    same, opposite = np.abs(bi + bj) + c, np.abs(bi - bj) - c
-    val = _dot3(v0, v0) + A[:, i, i] + A[:, j, j] + 2.0 * np.maximum(same, opposite)
+    same = np.abs(bi + bj)
+    same += c
+    opposite = np.abs(bi - bj)
+    opposite -= c
+    top = np.maximum(same, opposite)
+    top *= 2.0
+    val = _dot3(v0, v0)  # ((v₀ᵀv₀ + a_ii) + a_jj) + 2·max, summed in place
+    val += A[:, i, i]
+    val += A[:, j, j]
+    val += top
     p = np.argmax(val, axis=1)
     rows = np.arange(n)
     sig = S[rows, :, p]
     use_same = same[rows, p] >= opposite[rows, p]
-    si = np.copysign(1.0, np.where(use_same, (bi + bj)[rows, p], (bi - bj)[rows, p]))
+    b_i, b_j = bi[rows, p], bj[rows, p]
+    si = np.copysign(1.0, np.where(use_same, b_i + b_j, b_i - b_j))
     sig[rows, i[p]] = si
     sig[rows, j[p]] = np.where(use_same, si, -si)
     best.offer(rows, val[rows, p], sig)
