@@ -382,16 +382,24 @@ def map_poses(name, spacing, n=None):
     return d, p[:n], R[:n]
 
 
-def _alternating(fns, reps):
+def _alternating(fns, reps, clock=time.perf_counter):
     """Median seconds of each function, run in turn ``reps`` times (so that the load of the
-    shared machine falls on all of them alike)."""
-    ts = [[] for _ in fns]
+    shared machine falls on all of them alike), by ``clock``."""
+    return [w for w, _ in _alternating_clocks(fns, reps, (clock,))]
+
+
+def _alternating_clocks(fns, reps, clocks=(time.perf_counter, time.process_time)):
+    """:func:`_alternating` read on several clocks at once: for each function, the median of
+    each clock (wall time, and this process's CPU time, which other work on the machine
+    inflates far less)."""
+    ts = [[[] for _ in clocks] for _ in fns]
     for _ in range(reps):
         for k, fn in enumerate(fns):
-            t0 = time.perf_counter()
+            t0 = [c() for c in clocks]
             fn()
-            ts[k].append(time.perf_counter() - t0)
-    return [float(np.median(t)) for t in ts]
+            for c, (clock, start) in enumerate(zip(clocks, t0)):
+                ts[k][c].append(clock() - start)
+    return [tuple(float(np.median(t)) for t in per) for per in ts]
 
 
 def _check_same(d, p, R, target):
@@ -408,19 +416,27 @@ def _check_same(d, p, R, target):
 def exact_pipeline_section(quick):
     """``certify_poses`` (method auto, the exact path) on workspace-map poses, against the
     previous implementation in the same run: the Table 1 map at spacing 2 (Gough-Stewart,
-    enumeration of 32 corners) and 5,000 poses of the 6-3 map at spacing 0.5 (zonotope)."""
-    cases = [("jelenkovic2004-table1", 4.0 if quick else 2.0, None, "position"),
-             ("jelenkovic2004-table1", 4.0 if quick else 2.0, None, "orientation"),
-             ("wang-xu-6-3", 0.5, 5000, "position"), ("wang-xu-6-3", 0.5, 5000, "orientation")]
+    enumeration of 32 corners), and 5,000 poses of each built-in's map (Table 1 and Table 3 at
+    spacing 2, the 6-3 map at spacing 0.5: zonotope), the measure of the issue's targets."""
+    h = 4.0 if quick else 2.0
+    cases = [(name, spacing, n, target)
+             for name, spacing, n in (("jelenkovic2004-table1", h, None),
+                                      ("jelenkovic2004-table1", h, 5000),
+                                      ("jelenkovic2004-table3", h, 5000),
+                                      ("wang-xu-6-3", 0.5, 5000))
+             for target in ("position", "orientation")]
     rows = []
     reps = 3 if quick else 7
     for name, h, n, target in cases:
         d, p, R = map_poses(name, h, n)
         _check_same(d, p, R, target)
-        t_new, t_old = _alternating([partial(certify_poses, d, p, R, TOL, target),
-                                     partial(certify_poses_previous, d, p, R, TOL, target)], reps)
-        rows.append([name, f"{h:g}", target, f"{p.shape[0]:,}", f"{p.shape[0] / t_old:,.0f}",
-                     f"{p.shape[0] / t_new:,.0f}", f"{t_old / t_new:.2f}×"])
+        (t_new, c_new), (t_old, c_old) = _alternating_clocks(
+            [partial(certify_poses, d, p, R, TOL, target),
+             partial(certify_poses_previous, d, p, R, TOL, target)], reps)
+        k = p.shape[0]
+        rows.append([name, f"{h:g}", target, f"{k:,}", f"{k / t_old:,.0f}", f"{k / t_new:,.0f}",
+                     f"{t_old / t_new:.2f}×", f"{k / c_old:,.0f}", f"{k / c_new:,.0f}",
+                     f"{c_old / c_new:.2f}×"])
         print(rows[-1], file=sys.stderr)
     return ["## Exact pipeline on workspace-map poses", "",
             "`certify_poses(design, p, R, Tolerances.uniform(0.01))`, method auto, on the poses of "
@@ -429,9 +445,12 @@ def exact_pipeline_section(quick):
             "in this script: masked copies of K, `np.linalg.cond` on a copy, the loop matrix "
             "column by column, the merge testing every pair of columns on the whole batch, a "
             "full argsort), checked to give the same bounds, statuses and witnesses before it "
-            f"is timed. Medians of {reps} runs taken in turn.", "",
+            f"is timed. Medians of {reps} runs taken in turn, in wall time and in this process's "
+            "CPU time (poses per CPU second: other work sharing the two cores slows the wall "
+            "clock far more).", "",
             md_table(["design", "spacing", "target", "poses", "previous (poses/s)",
-                      "now (poses/s)", "ratio"], rows), ""]
+                      "now (poses/s)", "ratio", "previous (poses/CPU s)", "now (poses/CPU s)",
+                      "ratio (CPU)"], rows), ""]
 
 
 def relaxation_section(quick):
