@@ -385,7 +385,7 @@ def map_poses(name, spacing, n=None):
 def _alternating(fns, reps, clock=time.perf_counter):
     """Median seconds of each function, run in turn ``reps`` times (so that the load of the
     shared machine falls on all of them alike), by ``clock``."""
-    return [w for w, _ in _alternating_clocks(fns, reps, (clock,))]
+    return [t[0] for t in _alternating_clocks(fns, reps, (clock,))]
 
 
 def _alternating_clocks(fns, reps, clocks=(time.perf_counter, time.process_time)):
