@@ -174,7 +174,9 @@ def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOpti
     # every column at once, with the operations of one column at a time: each column's α, its
     # residual and its share |α|·u; the widening and the merged columns are summed column by
     # column in order (the same sums, bit for bit)
-    Ur = U[:, :, np.array(refs, dtype=np.intp)[group]]  # (N, r, m) each column's reference
+    # (N, r, m) each column's reference, C-ordered like Gh (a fancy index on the last axis
+    # would give the (N, m, r) memory order, and every product below would be strided)
+    Ur = np.take(U, np.array(refs, dtype=np.intp)[group], axis=2)
     alpha = np.einsum("nrj,nrj->nj", Ur, Gh)
     resid = np.linalg.norm(Gh - alpha[:, None, :] * Ur, axis=1)
     share = np.abs(alpha)[:, None, :] * Ur
@@ -182,6 +184,10 @@ def merge_parallel_batch(Gh: np.ndarray, options: PresolveOptions = PresolveOpti
     for j in range(m):
         widening += resid[:, j]
     sign = np.where(alpha >= 0, 1.0, -1.0)
+    if len(refs) == m:  # nothing merged: each column is 0 + its share (+0.0 for a -0.0)
+        out = np.ascontiguousarray(share)  # (no copy: Ur is C-ordered) the layout the
+        out += 0.0                          # bounds' products were checked on
+        return BatchReduction(out, group, sign, widening)
     out = np.zeros((N, r, len(refs)))
     rank = np.zeros(m, dtype=np.intp)  # place of each column within its group
     for j in range(1, m):
