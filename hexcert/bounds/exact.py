@@ -336,7 +336,8 @@ def _pair_corners(D: np.ndarray, pairs: np.ndarray):
     """The corners ``u = d_i × d_j`` of every pair (unit columns ``d``): ``s = Dᵀu``
     ``(n, m, P)``, ``sin = ‖u‖`` ``(n, P)`` and the tie threshold ``TIE_RTOL·sin + TIE_EPS·eps``
     on ``|s_k|`` (a column with ``|s_k|`` above it has the sign of ``s_k`` at the exact corner)."""
-    U = _cross(D[:, :, pairs[:, 0]], D[:, :, pairs[:, 1]])  # (n, 3, P)
+    # np.take keeps the C order (a fancy index on the last axis would give strided columns)
+    U = _cross(np.take(D, pairs[:, 0], axis=2), np.take(D, pairs[:, 1], axis=2))  # (n, 3, P)
     sin = np.sqrt(_dot3(U, U))
     s = np.matmul(np.ascontiguousarray(D.transpose(0, 2, 1)), U)  # (n, m, P)
     return s, sin, TIE_RTOL * sin + TIE_EPS * EPS
@@ -355,7 +356,7 @@ def _four_cells(G: np.ndarray, A: np.ndarray, s: np.ndarray, pairs: np.ndarray,
     S[:, i, np.arange(P)] = 0.0
     S[:, j, np.arange(P)] = 0.0
     v0 = np.matmul(G, S)  # (n, 3, P)
-    bi, bj = _dot3(v0, G[:, :, i]), _dot3(v0, G[:, :, j])
+    bi, bj = _dot3(v0, np.take(G, i, axis=2)), _dot3(v0, np.take(G, j, axis=2))
     c = A[:, i, j]
     same = np.abs(bi + bj)
     same += c
