@@ -695,12 +695,18 @@ def _merged_corner(pm: PartsMap, x: FloatArray) -> FloatArray:
     return np.where(z >= 0, 1.0, -1.0) * pm.t
 
 
+STRONG = 0.02
+"""Above this ratio ``‖h‖ / ‖G z‖`` at the witness a chunk's lower-bound search solves the true
+model at both ``z`` and ``-z`` instead of the one the second-order model prefers."""
+
+
 def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
-    """The best true error found and its merged corner. Candidates: the first-order witness
-    ``z`` and ``-z`` (the same first-order value; the second-order term is even, so either may
-    be larger on the real robot), then :data:`ASCENT_STEPS` − 1 sign-gradient steps on the
-    true model from the better (the next corner is the sign of ``G'ᵀ e``, ``G'`` the
-    perturbed robot's sensitivity). A solution counts only where
+    """The best true error found and its merged corner. Of the first-order witness ``z`` and
+    ``-z`` (the same first-order value; the second-order term ``h`` is even, so either may be
+    larger on the real robot), the one the second-order model ``‖G z + h‖`` prefers — the sign
+    of ``⟨G z, h(z)⟩``, and both where the second-order term is large (:data:`STRONG`) — then
+    :data:`ASCENT_STEPS` − 1 sign-gradient steps on the true model
+    (the next corner is the sign of ``G'ᵀ e``, ``G'`` the perturbed robot's sensitivity). A solution counts only where
     it is the continued assembly: inside the proved enclosure ``|y - G z| ≤ δ``, or, where the
     test failed, reached by continuation ``z/4, z/2, 3z/4, z``."""
     z = _merged_corner(pm, witness_fo)
@@ -718,13 +724,24 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
         best_z[better] = z_try[better]
         keep[name] = tp
 
-    # the second-order term is even in z: the witness and its opposite have the same
-    # first-order value, and either may be the larger on the real robot
+    # the second-order term h is even in z: the witness and its opposite have the same first-
+    # order value, and ‖±G z + h‖ is the larger for the sign of ⟨G z, h⟩ — solve that one
+    dq, beta, alpha = pm.move(z)
+    y1 = np.einsum("nim,nm->ni", G, z)
+    h = -np.einsum("nij,nj->ni", Jinv, second_order_phi(
+        y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
+    side = np.where(np.einsum("nk,nk->n", y1[:, rows], h[:, rows]) >= 0, 1.0, -1.0)
+    z = side[:, None] * z
     take(z, "z")
-    take(-z, "-z")
-    tp = TruePoses(*(np.where(((best_z == -z).all(axis=1) & (best > 0)).reshape(
-        (N,) + (1,) * (getattr(keep["z"], f).ndim - 1)), getattr(keep["-z"], f),
-        getattr(keep["z"], f)) for f in ("y", "converged", "residual", "Jinv", "u", "rotation")))
+    tp = keep["z"]
+    # where the second-order term is large the model may choose wrong: solve the other too
+    strong = np.linalg.norm(h[:, rows], axis=1) >= STRONG * np.linalg.norm(y1[:, rows], axis=1)
+    if strong.any():
+        take(-z, "-z")
+        other = (best_z == -z).all(axis=1) & (best > 0)
+        tp = TruePoses(*(np.where(other.reshape((-1,) + (1,) * (getattr(tp, f).ndim - 1)),
+                                  getattr(keep["-z"], f), getattr(tp, f))
+                         for f in ("y", "converged", "residual", "Jinv", "u", "rotation")))
     z = np.where((best == 0)[:, None], z, best_z)
     for step in range(ASCENT_STEPS - 1):
         nz = np.where(tp.ascent(pm, rows) >= 0, 1.0, -1.0) * pm.t
