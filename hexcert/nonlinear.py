@@ -705,10 +705,10 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
     ``-z`` (the same first-order value; the second-order term ``h`` is even, so either may be
     larger on the real robot), the one the second-order model ``‖G z + h‖`` prefers — the sign
     of ``⟨G z, h(z)⟩``, and both where the second-order term is large (:data:`STRONG`) — then
-    :data:`ASCENT_STEPS` − 1 sign-gradient steps on the true model
-    (the next corner is the sign of ``G'ᵀ e``, ``G'`` the perturbed robot's sensitivity). A solution counts only where
-    it is the continued assembly: inside the proved enclosure ``|y - G z| ≤ δ``, or, where the
-    test failed, reached by continuation ``z/4, z/2, 3z/4, z``."""
+    :data:`ASCENT_STEPS` − 1 sign-gradient steps on the true model (the next corner is the sign
+    of ``G'ᵀ e``, ``G'`` the perturbed robot's sensitivity). A solution counts only where it is
+    the continued assembly: inside the proved enclosure ``|y - G z| ≤ δ``, or, where the test
+    failed, reached by continuation ``z/4, z/2, 3z/4, z``."""
     z = _merged_corner(pm, witness_fo)
     N = z.shape[0]
     best = np.zeros(N)
