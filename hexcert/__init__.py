@@ -9,6 +9,7 @@ from .errors import TARGETS, Tolerances, error_problem
 from .exceptions import InputError, InputTypeError, UnassembledPoseError
 from .kinematics import FKResult, IKResult, forward_kinematics, inverse_kinematics, jacobian
 from .poses import PoseCertificates, certify_poses
+from .region import RegionCertificate, RegionOptions, certify_region
 from .rotations import euler_zyx, exp_so3, from_tool_axis, log_so3
 from .statistics import PoseStatistics, StatisticsOptions, pose_statistics
 from .tables import certify_workspace, compare, per_point, summarize
@@ -23,6 +24,7 @@ __all__ = [
     "IKResult", "designs", "euler_zyx", "exp_so3",
     "forward_kinematics", "from_tool_axis", "inverse_kinematics", "jacobian", "log_so3",
     "PoseCertificates", "Workspace", "WorkspaceOptions", "certify_poses", "certify_workspace",
+    "RegionCertificate", "RegionOptions", "certify_region",
     "compare", "per_point", "summarize", "workspace",
     "Allocation", "AllocationOptions", "allocate", "Budget", "budget_table", "pose_budget",
     "PoseStatistics", "StatisticsOptions", "pose_statistics",

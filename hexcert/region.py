@@ -1,0 +1,922 @@
+r"""Certified over the continuous workspace: the worst case anywhere, and the volume as a bracket.
+
+The grid map certifies grid nodes and 17 sampled tool axes. :func:`certify_region` certifies
+*cells*: boxes in position × orientation, bounded over every pose they contain, refined by
+branch and bound. The full derivation, with every constant, is in ``docs/continuous.md``; this
+docstring states it in short, in the order the code runs.
+
+Cells
+-----
+A *position cell* is a box ``P = c ± h`` (``h`` the half-widths, ``(3,)``). An *orientation
+cell* is a box of tool-axis tilt and azimuth ``[θa, θb] × [φa, φb]`` inside the cone
+``0 ≤ θ ≤ θ_cone``, with spin 0 (the workspace's ``spin_policy="zero"``; the rotation of an
+axis is :func:`hexcert.rotations.tilt_azimuth`, ``R(θ, φ) = Rz(φ) Ry(θ) Rz(-φ)``). A *cell* is a
+pair; its centre pose is ``Π0 = (c, R0)``, ``R0 = R(θc, φc)`` at the midpoints.
+
+**Lemma 1 (orientation radius).** Every rotation of the orientation cell is ``R = exp([ω]×) R0``
+with ``‖ω‖ ≤ ρ_R = Δθ + 2 sin(θb/2) Δφ`` (``Δθ, Δφ`` the half-widths). *Proof*: go from
+``(θc, φc)`` along the meridian to ``(θ, φc)`` — a rotation about one fixed axis, angular
+speed 1, length ``≤ Δθ`` — then along the parallel to ``(θ, φ)``: there
+``(∂R/∂φ) Rᵀ = [e_z − R e_z]×``, of norm ``2 sin(θ/2) ≤ 2 sin(θb/2)``, length ``≤ Δφ``. The
+rotation angle of ``R R0ᵀ`` (the geodesic distance on SO(3)) is at most the path's length. ∎
+Hence ``‖R a − R0 a‖ ≤ 2 sin(ρ_R/2) ‖a‖ ≤ ρ_R ‖a‖ =: ρ_i`` for a platform joint ``a_i``, and a
+platform-frame axis ``u`` turns by at most ``ρ_R``.
+
+**Joint sets.** Over the cell the platform joint ``A_i = p + R a_i`` lies in
+``S_i = box(c + R0 a_i, h) ⊕ ball(ρ_i)``, inside the ball of radius ``r_i = ‖h‖ + ρ_i`` about
+the centre's ``A0_i``.
+
+Reachability of a cell (every constraint of :mod:`hexcert.workspace` that is on by default)
+-------------------------------------------------------------------------------------------
+Each constraint is bounded over ``S_i`` by a *range*: an interval that holds every value.
+
+- Strut length (Gough-Stewart), ``q_i = ‖A_i − b_i‖``: over the box the distance to ``b_i``
+  lies in ``[‖max(|c'−b| − h, 0)‖, ‖ |c'−b| + h ‖]`` (``c' = c + R0 a_i``, exact for a box),
+  widened by ``ρ_i`` (distance is 1-Lipschitz).
+- Slider (guideway), with ``e = A_i − B_p,i``, unit rail ``l̂``, rail length ``|L|``: the low
+  root of :meth:`hexcert.Guideway.solve_legs` is ``s = τ − √(l² − d⊥²) / |L|`` with
+  ``τ = e·l̂/|L|`` (linear in ``A``: over the box its range is ``c_e·l̂ ± (|l̂|·h + ρ_i)``)
+  and ``d⊥`` the distance of ``A`` from the rail's line (1-Lipschitz: ``d⊥(c') ± r_i``). A real
+  root exists wherever ``d⊥ ≤ l``; ``√(l² − d⊥²)`` decreases in ``d⊥``, so
+  ``s ∈ [τ_lo − √(l² − d_lo²)/|L|, τ_hi − √(l² − min(d_hi, l)²)/|L|]`` (the high root:
+  ``+`` and the ends swapped).
+- Above the base: ``A_z ∈ c'_z ± (h_z + ρ_i)``.
+- Joint cones γ: the strut vector ``v_i = A_i − B_i`` lies in a ball of radius ``r`` about the
+  centre's ``v0`` (``r = r_i`` for a fixed base joint; ``r_i + max|s − s0| |L|`` on a rail),
+  so its angle to ``v0`` is at most ``δ = asin(r/‖v0‖)`` (π when ``r ≥ ‖v0‖``), and its angle
+  to a base axis ``u`` lies in ``∠(v0, u) ± δ``. A platform axis ``R u'`` is within ``ρ_R`` of
+  ``R0 u'``: the platform angle lies in ``∠(v0, R0 u') ± (δ + ρ_R)``.
+
+A cell is **inside** when every range of every strut meets its constraint. A position cell is
+**outside** when one orientation of the cone violates a constraint at every position of the
+box: the ranges are computed with ``ρ_R = 0`` at the centre orientation ``R0`` of some
+orientation cell, and one of them lies wholly outside its constraint. A position cell is
+**inside** when every orientation cell covering the cone is inside for it. Every comparison
+keeps a margin :data:`REACH_MARGIN` (relative to the design's size) on the safe side, which
+covers the floating-point rounding of these few operations.
+
+Error of a cell
+---------------
+At a pose, ``J δΠ = K x`` (:mod:`hexcert.errors`), ``y = K x`` has ``|y_i| ≤ T_i`` with
+``T_i = Σ_j |K_ij| t_j``. Write ``D = J(Π) − J0`` (``J0`` computed at the centre) and ``M`` the
+computed inverse of ``J0``, ``M J0 = I + E0``. From ``J δΠ = y``:
+
+    δΠ = M y − M D δΠ − E0 δΠ.                                          (1)
+
+**Lemma 2 (row bounds).** With ``w0, m0`` the centre's rows ``[w_i, R a_i × w_i]``:
+``|w_i − w0_i| ≤ Δw_i := 2 sin(δ_i/2)`` (δ_i as above, from the ball about ``v0``);
+``|m_i − m0_i| ≤ Δm_i := ρ_i + ‖a_i‖ Δw_i`` (``Ra×w − R0a×w0 = (Ra − R0a)×w + R0a×(w − w0)``);
+the platform-frame direction ``ŵ = Rᵀ w`` moves by ``Δŵ_i ≤ Δw_i + ρ_R``. So
+``|(D δΠ)_i| ≤ Δw_i ‖δr‖ + Δm_i ‖δΩ‖``, and every entry of ``K`` moves by at most ``Δw_i``
+(base-frame and rail coefficients ``w_k``, ``w·l̂``) or ``Δŵ_i`` (platform-frame ``−ŵ_k``):
+``|(K − K0) x|_i ≤ ΔT_i := Δw_i (‖τ^b_i‖ + τ^s_i) + Δŵ_i ‖τ^p_i‖`` (Cauchy-Schwarz over the
+three axes; ``τ^b_i``, ``τ^p_i``, ``τ^s_i`` the summed half-widths per axis of the base-frame,
+platform-frame and rail sources on strut i).
+
+Let ``β(M_rows, d) = max_{|u| ≤ d} ‖M_rows u‖`` (a convex function over a box of six
+variables: the largest of its 32 sign vectors, computed exactly). Take norms of the position
+rows ``P_r`` and orientation rows ``P_Ω`` of (1), with ``F_r = sup‖δr‖``, ``F_Ω = sup‖δΩ‖``
+over the cell and the tolerance box:
+
+    F ≤ a + N F,    N_k = [β(P_k M, Δw) + e0,  β(P_k M, Δm) + e0]   (k = r, Ω),
+
+``e0 = ‖E0‖_F`` plus its rounding, and ``a_k ≥ sup ‖P_k M y‖`` over the cell and the box:
+``β(P_k M, T0 + ΔT)`` (``|y_i| ≤ T_i(Π) ≤ T0_i + ΔT_i``). Where a platform joint is shared
+(6-3), ``y`` does not fill that box and the target's ``a`` also takes
+``u0 + ε0 + β(P M, ΔT)``, with ``u0`` the certified bound at the centre
+(:func:`hexcert.poses.certify_poses`) and ``ε0`` :func:`hexcert.errors.solve_error` of ``M``.
+
+**Theorem.** If the spectral radius of the non-negative 2×2 matrix ``N`` is below 1
+(``N_rr < 1``, ``N_ΩΩ < 1``, ``det(I − N) > 0``), then ``J`` is regular at every pose of the
+cell and ``F ≤ (I − N)⁻¹ a``. *Proof*: a singular ``J`` has ``J δΠ = 0`` for some
+``δΠ ≠ 0``, and (1) with ``y = 0`` gives ``v ≤ N v`` for ``v = (‖δr‖, ‖δΩ‖) ≥ 0``, ``v ≠ 0``,
+so ``ρ(N) ≥ 1`` (Collatz-Wielandt). Otherwise ``J`` is regular on the compact cell, ``F`` is
+finite, ``(I − N) F ≤ a``, and ``(I − N)⁻¹ = Σ Nᵏ ≥ 0``. ∎ Where the test fails, the cell *may
+contain a singularity*: its upper bound is ``inf``, it is refined, never averaged.
+``upper(cell)`` is the target's component of ``(I − N)⁻¹ a`` times ``1 +`` :data:`SLOP_PAD`,
+and the row bounds carry an absolute pad :data:`ROW_PAD` (×‖a_i‖ for ``Δm``): together they
+cover the rounding of the centre's ``J0``, ``K0`` and of the few hundred operations above.
+
+Branch and bound
+----------------
+*Phase 1 (reachability)*: position cells, from a cube holding the design's reach ball, each
+with its orientation cells still undecided. Each round evaluates those cells; a position cell
+with an outside orientation cell is outside; one with none left undecided is inside;
+otherwise the undecided orientation cells are halved where the orientation's share
+``ρ_R·max‖a_i‖`` exceeds the position's ``‖h‖``, and the position cell is halved along its
+longest side otherwise, its children inheriting only what is still undecided. It stops when
+``(V_outside − V_inside)/V_inside ≤ volume_gap`` or the cells reach ``min_cell``.
+*Phase 2 (error)*: the cells of every inside position cell, each bounded as above;
+``L`` is the largest certified lower bound at a centre (a reachable pose of the workspace,
+with its witness); every cell whose upper bound exceeds ``L / (1 − rel_gap)`` is halved along
+its widest dimension (position sides against ``max‖a_i‖ ×`` orientation half-widths) until
+``(U − L)/U ≤ rel_gap`` or the cell budget is spent, which gives a stated partial result.
+
+>>> import hexcert as hc
+>>> d = hc.designs.load("jelenkovic2004-table1")
+>>> r = certify_region(d, hc.Tolerances.uniform(0.01), cone_deg=20, rel_gap=0.9,
+...                    options=RegionOptions(volume_gap=3.0, min_cell=4.0))
+>>> r.status, r.lower <= r.upper, r.volume_inside <= r.volume_outside
+('converged', True, True)
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from itertools import product
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ._checks import as_scalar, check_instance, check_option
+from .bounds.core import METHODS
+from .designs.gough_stewart import GoughStewart
+from .designs.guideway import Guideway
+from .errors import (
+    TARGETS,
+    Tolerances,
+    _box_bounds,
+    _loop_matrix,
+    check_target,
+    inverse_jacobian,
+    solve_error,
+    source_widths,
+)
+from .exceptions import InputError
+from .geometry import in_platform_frame
+from .kinematics import legs
+from .poses import certify_poses
+from .rotations import tilt_azimuth
+from .sources import merged_layout
+from .workspace import WorkspaceOptions
+
+if TYPE_CHECKING:
+    from .designs.base import Design
+
+FloatArray = NDArray[np.float64]
+
+REGION_MODELS = ("first-order", "nonlinear")
+"""Models :func:`certify_region` knows; ``"nonlinear"`` is not available for regions yet."""
+STATUSES = ("inside", "outside", "undecided")
+"""Status of a position cell."""
+REACH_MARGIN = 1e-9
+"""Safety margin of every reachability comparison, relative to the design's size (lengths)
+or in radians (angles); far above the rounding of the range arithmetic (~1e-15 relative)."""
+ROW_PAD = 1e-12
+"""Absolute pad on the row bounds ``Δw`` (and ``ROW_PAD·‖a_i‖`` on ``Δm``): covers the
+rounding of the centre's Jacobian (entries of order 1 and ‖a‖, rounded to ~1e-16)."""
+SLOP_PAD = 1e-9
+"""Relative pad on a cell's upper bound, covering the rounding of its few hundred operations."""
+DET_MIN = 1e-12
+"""Least ``det(I − N)`` accepted (below it the cell is treated as possibly singular)."""
+CERTIFY_BEST = 16
+"""Centres certified per round of phase 2 (the highest ``β`` first) for the lower bound ``L``."""
+"""Relative pad on a cell's upper bound, covering the rounding of its few hundred operations."""
+_SIGNS = np.array([(1.0,) + s for s in product((1.0, -1.0), repeat=5)])
+"""The 32 sign vectors of six variables up to a global sign (``β`` is even)."""
+
+
+@dataclass(frozen=True)
+class RegionOptions:
+    """Settings of :func:`certify_region`, each with its default."""
+
+    max_cells: int = 20_000_000
+    """Budget: most cells (position × orientation) evaluated, both phases together; when it is
+    spent the result is partial (``status="budget"``) and says what holds."""
+    volume_gap: float = 0.1
+    """Phase 1 stops once ``(V_outside − V_inside) / V_inside`` is at most this."""
+    min_cell: float | None = None
+    """Smallest half-width of a position cell refined for reachability (length units);
+    default ``reach · 2⁻¹²``."""
+    tilt_cells: int = 2
+    """Orientation cells across the tilt range at the start."""
+    azimuth_cells: int = 8
+    """Orientation cells around the azimuth at the start."""
+    chunk: int = 32_768
+    """Cells evaluated at once (memory: about 10 kB each in phase 2)."""
+    method: str = "auto"
+    """Method of the certificates at the cells' centres (:data:`hexcert.bounds.core.METHODS`)."""
+    max_seconds: float | None = None
+    """Optional wall-clock budget; like ``max_cells``, spending it gives a partial result."""
+
+
+@dataclass(frozen=True, eq=False)
+class RegionCertificate:
+    """The worst-case error over a continuous workspace, and its volume as a bracket.
+
+    ``lower ≤ max error ≤ upper`` where the maximum is over every pose of the proved-inside
+    position cells and every orientation of the cone (``upper``: proved; ``lower``: reached at
+    ``worst_position``, ``worst_rotation`` by the corner ``witness``). ``volume_inside ≤
+    volume of the workspace ≤ volume_outside``.
+    """
+
+    lower: float
+    """The largest certified lower bound at a pose of a proved-inside cell."""
+    upper: float
+    """Proved bound over every pose of the proved-inside cells (inf if one may be singular)."""
+    worst_position: FloatArray
+    """``(3,)`` the pose reaching ``lower``."""
+    worst_rotation: FloatArray
+    """``(3, 3)``."""
+    witness: FloatArray
+    """``(n,)`` the corner of the tolerance box reaching ``lower`` (original sources)."""
+    labels: tuple
+    """Names of the error sources of ``witness``."""
+    volume_inside: float
+    """Volume of the proved-inside position cells."""
+    volume_outside: float
+    """Volume of everything not proved outside (an upper bound on the workspace's volume)."""
+    cells: pd.DataFrame
+    """One row per position cell: ``x_lo … z_hi``, ``status``, ``upper`` (NaN unless inside)."""
+    status: str
+    """``"converged"`` (both gaps met), ``"budget"`` (cells or time spent: partial), or
+    ``"empty"`` (no proved-inside cell)."""
+    rel_gap: float
+    """The requested ``(U − L)/U``."""
+    target: str
+    model: str
+    cone_deg: float
+    cells_evaluated: int
+    """Cells (position × orientation) evaluated, both phases."""
+    seconds: float
+    singular_cells: int
+    """Cells of phase 2 that may contain a singularity (upper ``inf``) when it stopped."""
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def gap(self) -> float:
+        """``(U − L) / U`` (1 when ``U`` is inf or nothing is inside)."""
+        if not np.isfinite(self.upper) or self.upper <= 0:
+            return 0.0 if self.upper == 0 else 1.0
+        return float((self.upper - self.lower) / self.upper)
+
+    @property
+    def volume_gap(self) -> float:
+        """``(V_outside − V_inside) / V_inside`` (inf when nothing is proved inside)."""
+        if self.volume_inside <= 0:
+            return float("inf")
+        return float((self.volume_outside - self.volume_inside) / self.volume_inside)
+
+    def statement(self, unit: str = "", factor: float = 1.0) -> str:
+        """The global statement in words (values times ``factor``, in ``unit``)."""
+        u = f" {unit}" if unit else ""
+        head = (f"anywhere in the proved workspace, at every tool axis of the "
+                f"{self.cone_deg:g}° cone: {self.target} error ≤ {self.upper * factor:.4g}{u} "
+                f"(reached: {self.lower * factor:.4g}{u}, gap {100 * self.gap:.2g} %)")
+        if self.status == "budget":
+            head += "; partial: the cell budget was spent before the requested gap"
+        return head
+
+
+# -- orientation cells ---------------------------------------------------------------------
+
+def orientation_radius(ob: FloatArray) -> FloatArray:
+    """``ρ_R = Δθ + 2 sin(θb/2) Δφ`` of orientation boxes ``(K, 4)`` rows ``[θa, θb, φa, φb]``
+    (Lemma 1): every rotation of the box is within angle ``ρ_R`` of the centre's."""
+    dth = 0.5 * (ob[:, 1] - ob[:, 0])
+    dph = 0.5 * (ob[:, 3] - ob[:, 2])
+    return dth + 2.0 * np.sin(0.5 * ob[:, 1]) * dph
+
+
+def orientation_centres(ob: FloatArray) -> FloatArray:
+    """Rotations ``(K, 3, 3)`` at the midpoints of orientation boxes (spin 0)."""
+    return tilt_azimuth(0.5 * (ob[:, 0] + ob[:, 1]), 0.5 * (ob[:, 2] + ob[:, 3]), 0.0)
+
+
+def initial_orientations(cone: float, tilt_cells: int, azimuth_cells: int) -> FloatArray:
+    """The cone ``[0, cone] × [0, 2π]`` cut into ``tilt_cells × azimuth_cells`` boxes."""
+    th = np.linspace(0.0, cone, tilt_cells + 1)
+    ph = np.linspace(0.0, 2 * np.pi, azimuth_cells + 1)
+    return np.array([[th[i], th[i + 1], ph[j], ph[j + 1]]
+                     for i in range(tilt_cells) for j in range(azimuth_cells)])
+
+
+# -- reachability of cells -----------------------------------------------------------------
+
+def _angle(v: FloatArray, u: FloatArray) -> FloatArray:
+    """Angle between vectors ``v`` and ``u`` (broadcast, last axis 3), accurate near 0 and π."""
+    cr = np.linalg.norm(np.cross(v, u), axis=-1)
+    return np.arctan2(cr, np.einsum("...k,...k->...", v, u))
+
+
+def _spread(r: FloatArray, norm: FloatArray) -> FloatArray:
+    """``asin(r/‖v0‖)``: the largest angle between ``v0`` and a vector within ``r`` of it
+    (π when ``r ≥ ‖v0‖``)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = r / norm
+    return np.where(ratio < 1.0, np.arcsin(np.minimum(ratio, 1.0)), np.pi)
+
+
+@dataclass(frozen=True)
+class CellReach:
+    """Reachability of N cells (arrays ``(N,)`` unless noted)."""
+
+    inside: NDArray[np.bool_]
+    """Every pose of the cell satisfies every constraint."""
+    outside: NDArray[np.bool_]
+    """At the centre orientation, every position of the box violates a constraint."""
+    dw: FloatArray
+    """``(N, 6)`` Lemma 2's ``Δw_i``: bound on ``|w_i − w0_i|`` over the cell."""
+    s_range: FloatArray | None
+    """``(N, 6, 2)`` the rail parameters' range over the cell (guideway), else None."""
+
+
+def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho: FloatArray,
+               opts: WorkspaceOptions | None = None) -> CellReach:
+    """Reachability of cells with position boxes ``c ± h`` ``(N, 3)`` and orientations within
+    angle ``rho`` ``(N,)`` of ``R0`` ``(N, 3, 3)`` (see the module docstring)."""
+    opts = opts or WorkspaceOptions()
+    a = design.platform_joints
+    na = np.linalg.norm(a, axis=1)
+    A0 = c[:, None, :] + np.einsum("nij,kj->nki", R0, a)          # (N, 6, 3)
+    rho_i = rho[:, None] * na[None, :]                             # (N, 6)
+    hn = np.linalg.norm(h, axis=1)[:, None]                        # (N, 1)
+    tol = REACH_MARGIN * design.size
+    inside = np.ones(c.shape[0], dtype=bool)
+    outside = np.zeros(c.shape[0], dtype=bool)
+    hb = h[:, None, :]
+    s_range = None
+    if isinstance(design, GoughStewart):                           # fixed base joints
+        B0 = np.broadcast_to(design.base_joints, A0.shape)
+        rel = np.abs(A0 - B0)
+        dmin = np.linalg.norm(np.maximum(rel - hb, 0.0), axis=-1)
+        dmax = np.linalg.norm(rel + hb, axis=-1)
+        lo, hi = design.actuator_range()
+        inside &= ((dmin - rho_i >= lo + tol) & (dmax + rho_i <= hi - tol)).all(axis=1)
+        outside |= ((dmin > hi + tol) | (dmax < lo - tol)).any(axis=1)
+        v0 = A0 - B0
+        r_in = hn + rho_i
+        r_out = np.broadcast_to(hn, rho_i.shape)
+    elif isinstance(design, Guideway):                             # sliders on rails
+        L = design.rails
+        nL = np.linalg.norm(L, axis=1)
+        lh = L / nL[:, None]
+        ell = design.strut_length
+        e0 = A0 - design.rail_start
+        along = np.einsum("nik,ik->ni", e0, lh)
+        dperp0 = np.linalg.norm(e0 - along[..., None] * lh, axis=-1)
+        box_along = np.einsum("nk,ik->ni", h, np.abs(lh))
+        high = design.branch == "high"
+
+        def s_bounds(extra):
+            t_lo = (along - box_along - extra) / nL
+            t_hi = (along + box_along + extra) / nL
+            d_lo = np.maximum(dperp0 - hn - extra, 0.0)
+            d_hi = dperp0 + hn + extra
+            root_lo = np.sqrt(np.maximum(ell**2 - np.minimum(d_lo, ell)**2, 0.0)) / nL
+            root_hi = np.sqrt(np.maximum(ell**2 - np.minimum(d_hi, ell)**2, 0.0)) / nL
+            if high:
+                return t_lo + root_hi, t_hi + root_lo, d_lo, d_hi
+            return t_lo - root_lo, t_hi - root_hi, d_lo, d_hi
+
+        s_lo, s_hi, d_lo, d_hi = s_bounds(rho_i)
+        st = tol / nL
+        inside &= ((d_hi <= ell - tol) & (s_lo >= st) & (s_hi <= 1 - st)).all(axis=1)
+        o_lo, o_hi, od_lo, _ = s_bounds(np.zeros_like(rho_i))
+        outside |= ((od_lo > ell + tol) | (o_hi < -st) | (o_lo > 1 + st)).any(axis=1)
+        s_range = np.stack([s_lo, s_hi], axis=-1)
+        # centre's slider: the root at the centre itself
+        s_mid = np.clip(0.5 * (s_lo + s_hi), 0.0, 1.0)
+        sol = design.solve_legs(A0)
+        s0 = np.where(np.isfinite(sol.actuators), sol.actuators, s_mid)
+        B0 = design.rail_start + s0[..., None] * L
+        v0 = A0 - B0
+        ds = np.maximum(s_hi - s0, s0 - s_lo)
+        os_ = np.maximum(o_hi - s0, s0 - o_lo)
+        r_in = hn + rho_i + np.maximum(ds, 0.0) * nL
+        r_out = hn + np.maximum(os_, 0.0) * nL
+    else:
+        raise InputError(f"design: cells are bounded for Gough-Stewart and guideway designs, "
+                         f"not {type(design).__name__}")
+    if opts.above_base:
+        z = A0[..., 2]
+        inside &= (z - h[:, 2:3] - rho_i >= tol).all(axis=1)
+        outside |= (z + h[:, 2:3] < -tol).any(axis=1)
+    nv = np.linalg.norm(v0, axis=-1)
+    spread_in = _spread(r_in, nv)
+    if opts.joint_cones and design.joint_cone_deg is not None:
+        gamma = np.radians(design.joint_cone_deg)
+        base_axes, plat_axes = design.joint_axis_vectors
+        ang_b = _angle(v0, base_axes[None])
+        ang_p = _angle(v0, np.einsum("nij,kj->nki", R0, plat_axes))
+        spread_out = _spread(r_out, nv)
+        inside &= ((ang_b + spread_in <= gamma - REACH_MARGIN)
+                   & (ang_p + spread_in + rho[:, None] <= gamma - REACH_MARGIN)).all(axis=1)
+        outside |= ((ang_b - spread_out > gamma + REACH_MARGIN)
+                    | (ang_p - spread_out > gamma + REACH_MARGIN)).any(axis=1)
+    dw = np.where(spread_in < np.pi, 2.0 * np.sin(0.5 * spread_in), 2.0) + ROW_PAD
+    return CellReach(inside & ~outside, outside, dw, s_range)
+
+
+# -- error bound of cells ------------------------------------------------------------------
+
+def box_norm(M: FloatArray, d: FloatArray) -> FloatArray:
+    """``β(M, d) = max_{|u| ≤ d} ‖M u‖`` for ``M`` ``(N, r, 6)``, ``d ≥ 0`` ``(N, 6)``: the
+    largest over the 32 sign vectors (exact: a convex function peaks at a corner)."""
+    V = np.matmul(M * d[:, None, :], _SIGNS.T)                  # (N, r, 32)
+    return np.sqrt(np.einsum("nrs,nrs->ns", V, V).max(axis=1))
+
+
+def _strut_widths(design: Design, t_src: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per strut: ``‖τ^b_i‖ + τ^s_i`` (base-frame and rail sources, moved by ``Δw``) and
+    ``‖τ^p_i‖`` (platform-frame sources, moved by ``Δŵ``), from the source table."""
+    tb = np.zeros((6, 3))
+    tp = np.zeros((6, 3))
+    ts = np.zeros(6)
+    for j, s in enumerate(design.error_sources):
+        rule = s.kind.rule.name
+        for i in s.struts:
+            if rule == "base-axis":
+                tb[i, s.axis] += t_src[j]
+            elif rule == "platform-axis":
+                tp[i, s.axis] += t_src[j]
+            elif rule == "rail":
+                ts[i] += t_src[j]
+            elif rule != "length":
+                raise InputError(f"certify_region: error sources of kind {rule!r} have no "
+                                 "cell bound yet")
+    return np.linalg.norm(tb, axis=1) + ts, np.linalg.norm(tp, axis=1)
+
+
+@dataclass(frozen=True)
+class CellErrors:
+    """Error bounds of N cells (arrays ``(N,)``)."""
+
+    upper: FloatArray
+    """Proved bound on the certified worst case over every pose of the cell (inf: may be
+    singular)."""
+    centre: FloatArray
+    """An upper bound at the centre pose: ``β(P M, T0)`` (the exact worst case where every
+    source acts on one strut), or the certified bound; ``inf`` where singular."""
+    singular: NDArray[np.bool_]
+    """The cell may contain a singular pose (the spectral test failed)."""
+
+
+def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatArray,
+                R0: FloatArray, rho: FloatArray, target: str = "position",
+                method: str = "auto", dw: FloatArray | None = None) -> CellErrors:
+    """Upper bound of the certified worst-case first-order error over whole cells (the
+    Theorem of the module docstring); ``dw`` from :func:`cell_reach` when already known.
+
+    Where a platform joint is shared (6-3), ``y = K x`` does not fill the box ``|y| ≤ T`` and
+    the target's ``a`` also takes the certified bound at the centre
+    (:func:`hexcert.poses.certify_poses` with ``method``)."""
+    rows = check_target(target)
+    other = slice(3, 6) if rows.start == 0 else slice(0, 3)
+    if dw is None:
+        dw = cell_reach(design, c, h, R0, rho).dw
+    lg = legs(design, c, R0)
+    Jinv, _, singular = inverse_jacobian(lg.J)
+    t_src = source_widths(design, tolerances)
+    K0, C0 = _loop_matrix(design, lg.w, in_platform_frame(R0, lg.w))
+    T0 = _box_bounds(design, C0, t_src)
+    na = np.linalg.norm(design.platform_joints, axis=1)
+    dm = rho[:, None] * na + na * dw + ROW_PAD * (1.0 + na)
+    dwh = dw + rho[:, None]
+    tw_b, tw_p = _strut_widths(design, t_src)
+    dT = dw * tw_b + dwh * tw_p
+    shared = bool(merged_layout(design).shared)
+    ok = ~singular & np.isfinite(T0).all(axis=1)
+    up = np.full(c.shape[0], np.inf)
+    centre = np.full(c.shape[0], np.inf)
+    sing = ~ok
+    if ok.any():
+        M, J = Jinv[ok], lg.J[ok]
+        E = M @ J
+        E[:, np.arange(6), np.arange(6)] -= 1.0
+        gamma = 8 * 6 * np.finfo(float).eps
+        e0 = (np.linalg.norm(E.reshape(E.shape[0], -1), axis=1)
+              + gamma * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(E.shape[0], -1), axis=1))
+        Mt, Mo = M[:, rows], M[:, other]
+        dwk, dmk, dTk, Tk = dw[ok], dm[ok], dT[ok], T0[ok]
+        a_t = box_norm(Mt, Tk + dTk)
+        c_t = box_norm(Mt, Tk)
+        if shared:
+            cert = certify_poses(design, c[ok], R0[ok], tolerances, target, method)
+            eps0 = solve_error(J, M, K0[ok], t_src, rows)
+            a_t = np.minimum(a_t, cert.upper + eps0 + box_norm(Mt, dTk))
+            c_t = np.minimum(c_t, cert.upper)
+        a_o = box_norm(Mo, Tk + dTk)
+        n_tw, n_tm = box_norm(Mt, dwk) + e0, box_norm(Mt, dmk) + e0
+        n_ow, n_om = box_norm(Mo, dwk) + e0, box_norm(Mo, dmk) + e0
+        # position rows pair with Δw (‖δr‖), orientation rows with Δm (‖δΩ‖)
+        if rows.start == 0:
+            n_tt, n_to, n_ot, n_oo = n_tw, n_tm, n_ow, n_om
+        else:
+            n_tt, n_to, n_ot, n_oo = n_tm, n_tw, n_om, n_ow
+        det = (1.0 - n_tt) * (1.0 - n_oo) - n_to * n_ot
+        good = (n_tt < 1.0) & (n_oo < 1.0) & (det > DET_MIN)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            F = ((1.0 - n_oo) * a_t + n_to * a_o) / det * (1.0 + SLOP_PAD)
+        idx = np.flatnonzero(ok)
+        up[idx[good]] = F[good]
+        centre[idx] = c_t
+        sing[idx[~good]] = True
+    return CellErrors(up, centre, sing)
+
+
+# -- branch and bound ----------------------------------------------------------------------
+
+def _check(design, tolerances, cone_deg, target, model, rel_gap, options, workspace_options):
+    from .designs.base import Design
+
+    check_instance(design, "design", Design)
+    check_instance(tolerances, "tolerances", Tolerances)
+    cone = as_scalar(cone_deg, "cone_deg", nonnegative=True)
+    if cone >= 90:
+        raise InputError(f"cone_deg: expected an angle below 90 degrees, got {cone}")
+    check_target(target)
+    check_option(model, "model", REGION_MODELS)
+    if model == "nonlinear":
+        raise InputError("model: 'nonlinear' is not available for regions yet; certify_region "
+                         "bounds the first-order model (model='first-order')")
+    gap = as_scalar(rel_gap, "rel_gap")
+    if not 0 < gap < 1:
+        raise InputError(f"rel_gap: expected a relative gap in (0, 1), got {gap}")
+    opts = options or RegionOptions()
+    check_instance(opts, "options", RegionOptions)
+    check_option(opts.method, "options.method", METHODS)
+    for name in ("max_cells", "tilt_cells", "azimuth_cells", "chunk"):
+        v = getattr(opts, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"options.{name}: expected a positive integer, got {v!r}")
+    vg = as_scalar(opts.volume_gap, "options.volume_gap", nonnegative=True)
+    if opts.min_cell is not None:
+        as_scalar(opts.min_cell, "options.min_cell", positive=True)
+    if opts.max_seconds is not None:
+        as_scalar(opts.max_seconds, "options.max_seconds", positive=True)
+    wo = workspace_options or WorkspaceOptions()
+    check_instance(wo, "workspace_options", WorkspaceOptions)
+    if wo.spin_policy != "zero":
+        raise InputError("workspace_options.spin_policy: regions support 'zero' only (spin 0 at "
+                         f"every tool axis), got {wo.spin_policy!r}")
+    if wo.strut_diameter is not None or wo.max_cond is not None:
+        raise InputError("workspace_options: strut collisions and max_cond have no cell bound "
+                         "yet; leave strut_diameter and max_cond at None")
+    return np.radians(cone), gap, replace(opts, volume_gap=vg), wo
+
+
+def _halve(lo: FloatArray, hi: FloatArray, axis: NDArray[np.int_]):
+    """Two halves of boxes ``[lo, hi]`` ``(N, k)`` along ``axis`` ``(N,)``: (lo, hi) twice."""
+    n = np.arange(lo.shape[0])
+    mid = 0.5 * (lo[n, axis] + hi[n, axis])
+    hi1, lo2 = hi.copy(), lo.copy()
+    hi1[n, axis] = mid
+    lo2[n, axis] = mid
+    return (lo, hi1), (lo2, hi)
+
+
+def _split_orientations(ob: FloatArray) -> FloatArray:
+    """Each orientation box halved along its wider side (tilt, or azimuth by arc), ``(2K, 4)``."""
+    wide_phi = 2 * np.sin(0.5 * ob[:, 1]) * (ob[:, 3] - ob[:, 2]) > ob[:, 1] - ob[:, 0]
+    axis = np.where(wide_phi, 1, 0)
+    lo = ob[:, [0, 2]]
+    hi = ob[:, [1, 3]]
+    (l1, h1), (l2, h2) = _halve(lo, hi, axis)
+    first = np.stack([l1[:, 0], h1[:, 0], l1[:, 1], h1[:, 1]], axis=1)
+    second = np.stack([l2[:, 0], h2[:, 0], l2[:, 1], h2[:, 1]], axis=1)
+    return np.concatenate([first, second])
+
+
+class _Clock:
+    def __init__(self, opts: RegionOptions):
+        self.t0 = time.perf_counter()
+        self.opts = opts
+        self.evaluated = 0
+
+    def left(self) -> int:
+        if self.opts.max_seconds is not None and \
+                time.perf_counter() - self.t0 > self.opts.max_seconds:
+            return 0
+        return self.opts.max_cells - self.evaluated
+
+
+def _reach_phase(design, cone, opts, wo, clock):
+    """Phase 1: position cells with statuses (0 undecided, 1 inside, 2 outside)."""
+    reach = design.reach()
+    r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
+    min_h = opts.min_cell if opts.min_cell is not None else reach * 2.0**-12
+    lo = [np.full((1, 3), -reach)]
+    hi = [np.full((1, 3), reach)]
+    status: list[NDArray[np.int_]] = [np.zeros(1, dtype=int)]
+    # work: cells being refined (their index in the lists' concatenation) with items
+    ob0 = initial_orientations(cone, opts.tilt_cells, opts.azimuth_cells)
+    w_lo, w_hi = lo[0].copy(), hi[0].copy()
+    w_id = np.zeros(1, dtype=int)                        # index of each working cell
+    it_cell = np.zeros(ob0.shape[0], dtype=int)          # working cell of each item
+    it_ob = ob0.copy()
+    n_cells = 1
+    total = (2 * reach) ** 3
+    budget_hit = False
+    frozen_ids: list[NDArray[np.int_]] = []
+    while w_id.size:
+        left = clock.left()
+        if it_ob.shape[0] > left:
+            budget_hit = True
+            break
+        c = 0.5 * (w_lo + w_hi)
+        h = 0.5 * (w_hi - w_lo)
+        inside = np.zeros(it_ob.shape[0], dtype=bool)
+        outside = np.zeros(it_ob.shape[0], dtype=bool)
+        for a in range(0, it_ob.shape[0], opts.chunk):
+            sl = slice(a, a + opts.chunk)
+            ob = it_ob[sl]
+            cr = cell_reach(design, c[it_cell[sl]], h[it_cell[sl]], orientation_centres(ob),
+                            orientation_radius(ob), wo)
+            inside[sl], outside[sl] = cr.inside, cr.outside
+        clock.evaluated += it_ob.shape[0]
+        cell_out = np.zeros(w_id.size, dtype=bool)
+        np.logical_or.at(cell_out, it_cell, outside)
+        pend = ~inside & ~cell_out[it_cell]
+        has_pend = np.zeros(w_id.size, dtype=bool)
+        np.logical_or.at(has_pend, it_cell, pend)
+        new_status = np.where(cell_out, 2, np.where(has_pend, 0, 1))
+        _set_status(status, w_id, new_status)
+        # volume bracket so far
+        v_in, v_out = _volumes(lo, hi, status, total)
+        if v_in > 0 and (v_out - v_in) / v_in <= opts.volume_gap:
+            break
+        # refine the undecided cells
+        keep = new_status == 0
+        it_keep = pend & keep[it_cell]
+        it_cell, it_ob = it_cell[it_keep], it_ob[it_keep]
+        hn = np.linalg.norm(h, axis=1)
+        rho_share = orientation_radius(it_ob) * r_a
+        small = h.max(axis=1) <= min_h
+        want_orient = rho_share > hn[it_cell]
+        want_pos = np.zeros(w_id.size, dtype=bool)
+        np.logical_or.at(want_pos, it_cell, ~want_orient & ~small[it_cell])
+        # frozen items: position cell at min size and orientation share already small
+        frozen_item = ~want_orient & small[it_cell]
+        orient = want_orient
+        it_cell = np.concatenate([it_cell[~orient & ~frozen_item], np.tile(it_cell[orient], 2)])
+        it_ob = np.concatenate([it_ob[~orient & ~frozen_item], _split_orientations(it_ob[orient])])
+        live = np.zeros(w_id.size, dtype=bool)
+        live[it_cell] = True
+        frozen_ids.append(w_id[keep & ~live])
+        # position splits: a cell that wants one is replaced by two children
+        split = want_pos & live
+        stay = live & ~split
+        axis = np.argmax(w_hi - w_lo, axis=1)
+        (l1, h1), (l2, h2) = _halve(w_lo[split], w_hi[split], axis[split])
+        n_split = int(split.sum())
+        new_ids = n_cells + np.arange(2 * n_split)
+        # the parents give way to their children in the record
+        _set_status(status, w_id[split], np.full(n_split, -1))
+        lo.append(np.concatenate([l1, l2]))
+        hi.append(np.concatenate([h1, h2]))
+        status.append(np.zeros(2 * n_split, dtype=int))
+        n_cells += 2 * n_split
+        # new working set: staying cells, then the children
+        stay_idx = np.flatnonzero(stay)
+        split_idx = np.flatnonzero(split)
+        pos_new = np.full(w_id.size, -1)
+        pos_new[stay_idx] = np.arange(stay_idx.size)
+        child1 = np.full(w_id.size, -1)
+        child1[split_idx] = stay_idx.size + np.arange(n_split)
+        w_lo = np.concatenate([w_lo[stay], l1, l2])
+        w_hi = np.concatenate([w_hi[stay], h1, h2])
+        w_id = np.concatenate([w_id[stay], new_ids])
+        in_stay = stay[it_cell]
+        in_split = split[it_cell]
+        it_new_cell = np.concatenate([pos_new[it_cell[in_stay]], child1[it_cell[in_split]],
+                                      child1[it_cell[in_split]] + n_split])
+        it_ob = np.concatenate([it_ob[in_stay], it_ob[in_split], it_ob[in_split]])
+        it_cell = it_new_cell
+    LO, HI, ST = np.concatenate(lo), np.concatenate(hi), np.concatenate(status)
+    keep = ST >= 0
+    return LO[keep], HI[keep], ST[keep], budget_hit, min_h
+
+
+def _set_status(status: list, ids: NDArray[np.int_], values: NDArray[np.int_]) -> None:
+    """Write ``values`` at the global cell ``ids`` of the list of status blocks."""
+    sizes = np.cumsum([0] + [s.size for s in status])
+    for b, block in enumerate(status):
+        m = (ids >= sizes[b]) & (ids < sizes[b + 1])
+        if m.any():
+            block[ids[m] - sizes[b]] = values[m]
+
+
+def _volumes(lo: list, hi: list, status: list, total: float) -> tuple[float, float]:
+    v_in = v_outside_proved = 0.0
+    for l_, h_, s in zip(lo, hi, status):
+        vol = np.prod(h_ - l_, axis=1)
+        v_in += float(vol[s == 1].sum())
+        v_outside_proved += float(vol[s == 2].sum())
+    return v_in, total - v_outside_proved
+
+
+@dataclass(frozen=True)
+class _Leaves:
+    """Cells of phase 2: position boxes ``[lo, hi]``, orientation boxes ``ob``, the inside
+    position cell each came from, and their bounds."""
+
+    lo: FloatArray
+    hi: FloatArray
+    ob: FloatArray
+    owner: NDArray[np.int_]
+    upper: FloatArray
+    singular: NDArray[np.bool_] | None = None
+
+    @property
+    def size(self) -> int:
+        return int(self.owner.size)
+
+    def take(self, idx) -> _Leaves:
+        sing = None if self.singular is None else self.singular[idx]
+        return _Leaves(self.lo[idx], self.hi[idx], self.ob[idx], self.owner[idx],
+                       self.upper[idx], sing)
+
+    def join(self, other: _Leaves) -> _Leaves:
+        def sg(x):
+            return np.zeros(x.size, dtype=bool) if x.singular is None else x.singular
+        return _Leaves(np.concatenate([self.lo, other.lo]), np.concatenate([self.hi, other.hi]),
+                       np.concatenate([self.ob, other.ob]),
+                       np.concatenate([self.owner, other.owner]),
+                       np.concatenate([self.upper, other.upper]),
+                       np.concatenate([sg(self), sg(other)]))
+
+    def halved(self, r_a: float) -> _Leaves:
+        """Each cell halved along its widest dimension: position sides against ``r_a ×`` the
+        orientation half-widths (tilt, and azimuth by arc ``2 sin(θb/2) Δφ``)."""
+        ob = self.ob
+        ext = np.concatenate([0.5 * (self.hi - self.lo),
+                              r_a * 0.5 * (ob[:, 1:2] - ob[:, 0:1]),
+                              r_a * np.sin(0.5 * ob[:, 1:2]) * (ob[:, 3:4] - ob[:, 2:3])],
+                             axis=1)
+        dim = np.argmax(ext, axis=1)
+        box_lo = np.concatenate([self.lo, ob[:, [0, 2]]], axis=1)
+        box_hi = np.concatenate([self.hi, ob[:, [1, 3]]], axis=1)
+        (l1, h1), (l2, h2) = _halve(box_lo, box_hi, dim)
+        L_, H_ = np.concatenate([l1, l2]), np.concatenate([h1, h2])
+        obs = np.stack([L_[:, 3], H_[:, 3], L_[:, 4], H_[:, 4]], axis=1)
+        return _Leaves(L_[:, :3], H_[:, :3], obs, np.concatenate([self.owner, self.owner]),
+                       np.concatenate([self.upper, self.upper]))
+
+
+def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts):
+    """``upper``, ``singular`` and the centre's value of every leaf, a chunk at a time."""
+    n = leaves.size
+    upper, centre = np.empty(n), np.empty(n)
+    sing = np.zeros(n, dtype=bool)
+    for a in range(0, n, opts.chunk):
+        sl = slice(a, a + opts.chunk)
+        ob = leaves.ob[sl]
+        ce = cell_errors(design, tolerances, 0.5 * (leaves.lo[sl] + leaves.hi[sl]),
+                         0.5 * (leaves.hi[sl] - leaves.lo[sl]), orientation_centres(ob),
+                         orientation_radius(ob), target, opts.method)
+        upper[sl], sing[sl], centre[sl] = ce.upper, ce.singular, ce.centre
+    return upper, sing, centre
+
+
+def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.0,
+                   target: str = "position", model: str = "first-order",
+                   rel_gap: float = 0.01, options: RegionOptions | None = None,
+                   workspace_options: WorkspaceOptions | None = None,
+                   progress: Any = None) -> RegionCertificate:
+    """The certified worst-case error over every pose of the continuous workspace.
+
+    Parameters
+    ----------
+    design : Design
+        The hexapod.
+    tolerances : Tolerances
+        Half-widths of every error source.
+    cone_deg : float
+        Half-angle of the cone of tool axes, degrees, in [0, 90); spin 0 at every axis.
+    target : {"position", "orientation"}
+        ``δr`` (length units) or ``δΩ`` (radians).
+    model : {"first-order"}
+        ``"nonlinear"`` is not available for regions yet (``ValueError``).
+    rel_gap : float
+        Requested ``(U − L) / U``, in (0, 1).
+    options : RegionOptions, optional
+        Budget, volume gap, starting cells.
+    workspace_options : WorkspaceOptions, optional
+        The constraints (joint cones, above the base); ``spin_policy="zero"``, no collision
+        or conditioning limits.
+    progress : callable, optional
+        Called as ``progress(phase, round, message)`` after every round.
+
+    Returns
+    -------
+    RegionCertificate
+        ``[lower, upper]`` over the proved-inside cells, the worst pose with its witness, the
+        volume bracket and the table of position cells.
+
+    Raises
+    ------
+    ValueError
+        ``rel_gap`` not in (0, 1), ``cone_deg`` not in [0, 90), a misspelt target or model,
+        ``model="nonlinear"``, unsupported workspace options, a bad option.
+    TypeError
+        ``design``, ``tolerances`` or ``options`` of the wrong type.
+    """
+    cone, gap, opts, wo = _check(design, tolerances, cone_deg, target, model, rel_gap, options,
+                                 workspace_options)
+    clock = _Clock(opts)
+    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock)
+    t_reach = time.perf_counter() - clock.t0
+    if progress is not None:
+        progress("reach", 0, f"{int((ST == 1).sum())} inside cells")
+    vol = np.prod(HI - LO, axis=1)
+    total = float((2 * design.reach()) ** 3)
+    v_in = float(vol[ST == 1].sum())
+    v_out = total - float(vol[ST == 2].sum())
+    labels = tuple(s.label for s in design.error_sources)
+    n_src = len(labels)
+    cell_upper = np.full(ST.size, np.nan)
+    inside_ids = np.flatnonzero(ST == 1)
+    r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
+    best = (-np.inf, np.zeros(3), np.eye(3), np.zeros(n_src))
+    U_done = -np.inf
+    budget_b = False
+    singular_cells = 0
+    if inside_ids.size:
+        ob0 = initial_orientations(cone, opts.tilt_cells, opts.azimuth_cells)
+        k = ob0.shape[0]
+        p_lo = np.repeat(LO[inside_ids], k, axis=0)
+        p_hi = np.repeat(HI[inside_ids], k, axis=0)
+        obs = np.tile(ob0, (inside_ids.size, 1))
+        owner = np.repeat(inside_ids, k)
+        # leaves of the refinement, each with its bound; the new ones are evaluated first
+        pool = _Leaves(p_lo, p_hi, obs, owner, np.full(owner.size, np.inf))
+        fresh = pool
+        pool = pool.take(np.zeros(0, dtype=int))
+        rnd = 0
+        while fresh.size:
+            up, sing_, centre = _evaluate_leaves(design, tolerances, fresh, target, opts)
+            # a child's bound: its parent's holds too
+            fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
+            clock.evaluated += fresh.size
+            cand = np.flatnonzero(np.isfinite(centre) & (centre > best[0]))
+            if cand.size:       # the lower bound L: certify the centres of highest value
+                cand = cand[np.argsort(-centre[cand])[:CERTIFY_BEST]]
+                R0c = orientation_centres(fresh.ob[cand])
+                cc = 0.5 * (fresh.lo[cand] + fresh.hi[cand])
+                cert = certify_poses(design, cc, R0c, tolerances, target, opts.method)
+                j = int(np.argmax(cert.lower))
+                if cert.lower[j] > best[0]:
+                    best = (float(cert.lower[j]), cc[j].copy(), R0c[j].copy(),
+                            cert.witness[j].copy())
+            pool = pool.join(fresh)
+            rnd += 1
+            thr = best[0] / (1.0 - gap) if best[0] > 0 else 0.0
+            done = pool.upper <= thr
+            if done.any():
+                U_done = max(U_done, float(pool.upper[done].max()))
+                np.fmax.at(cell_upper, pool.owner[done], pool.upper[done])
+                pool = pool.take(np.flatnonzero(~done))
+            singular_cells = int(pool.singular.sum()) if pool.singular is not None else 0
+            if progress is not None:
+                top = float(pool.upper.max()) if pool.size else U_done
+                progress("error", rnd, f"{fresh.size} cells evaluated, L {best[0]:.6g}, "
+                         f"U {max(top, U_done):.6g}, pending {pool.size}")
+            if not pool.size:
+                break
+            # refine the leaves of highest bound first, as many as the budget allows
+            room = min(opts.chunk, clock.left() // 2)
+            if room < 1:
+                budget_b = True
+                break
+            order = np.argsort(-pool.upper, kind="stable")
+            pick, rest = order[:room], order[room:]
+            fresh = pool.take(pick).halved(r_a)
+            pool = pool.take(rest)
+        if pool.size:                       # the budget is spent: the leaves' bounds hold
+            U_done = max(U_done, float(pool.upper.max()))
+            np.fmax.at(cell_upper, pool.owner, pool.upper)
+    U = U_done if inside_ids.size else float("nan")
+    if inside_ids.size == 0:
+        status = "empty"
+    elif budget_a or budget_b:
+        status = "budget"
+    else:
+        status = "converged"
+    cells = pd.DataFrame({"x_lo": LO[:, 0], "x_hi": HI[:, 0], "y_lo": LO[:, 1],
+                          "y_hi": HI[:, 1], "z_lo": LO[:, 2], "z_hi": HI[:, 2],
+                          "status": pd.Categorical(np.array(STATUSES)[_status_index(ST)],
+                                                   categories=list(STATUSES)),
+                          "upper": cell_upper})
+    cells.attrs["units"] = design.units
+    seconds = time.perf_counter() - clock.t0
+    return RegionCertificate(
+        lower=float(best[0]) if np.isfinite(best[0]) else float("nan"), upper=float(U),
+        worst_position=best[1], worst_rotation=best[2], witness=best[3], labels=labels,
+        volume_inside=v_in, volume_outside=v_out, cells=cells, status=status, rel_gap=gap,
+        target=target, model=model, cone_deg=float(np.degrees(cone)),
+        cells_evaluated=clock.evaluated, seconds=seconds, singular_cells=singular_cells,
+        timings={"reach": t_reach, "error": seconds - t_reach})
+
+
+def _status_index(ST: NDArray[np.int_]) -> NDArray[np.int_]:
+    """Phase 1's codes (0 undecided, 1 inside, 2 outside) as indices of :data:`STATUSES`."""
+    return np.array([2, 0, 1])[ST]
+
+
+__all__ = ["CellErrors", "CellReach", "RegionCertificate", "RegionOptions", "box_norm",
+           "cell_errors", "cell_reach", "certify_region", "orientation_radius",
+           "TARGETS"]

@@ -1,0 +1,376 @@
+"""Certified bounds over whole cells and over the continuous workspace (hexcert.region).
+
+Every bound of the module is checked against fine sampling of its cell (seeded), and the
+error bound also against a local search that tries to break it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+import hexcert as hc
+from hexcert import region as rg
+from hexcert.kinematics import legs
+from hexcert.rotations import log_so3, tilt_azimuth
+
+TOL = hc.Tolerances.uniform(0.01)
+BUILTINS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
+CONE = np.radians(20.0)
+
+
+@pytest.fixture(scope="module")
+def maps():
+    """Workspace points of each built-in (spacing of a twentieth of its size)."""
+    out = {}
+    for name in BUILTINS:
+        d = hc.designs.load(name)
+        out[name] = (d, hc.workspace(d, d.size / 10, 20.0).points)
+    return out
+
+
+def random_cells(rng, d, points, n, scale, jitter=0.05):
+    """Cells about workspace points: centres jittered (``jitter``·size), half-widths up to
+    ``scale``·size, orientation boxes anywhere in the cone."""
+    c = points[rng.integers(0, len(points), n)] + rng.normal(0, jitter * d.size, (n, 3))
+    h = rng.uniform(0.002, scale, (n, 3)) * d.size
+    ta = rng.uniform(0, CONE, n)
+    tb = np.minimum(ta + rng.uniform(0, 0.3, n), CONE)
+    pa = rng.uniform(0, 2 * np.pi, n)
+    pb = pa + rng.uniform(0, 0.8, n)
+    return c, h, np.stack([ta, tb, pa, pb], axis=1)
+
+
+def sample_poses(rng, c, h, ob, m):
+    """``m`` poses of one cell: positions in the box (corners included), axes in the box."""
+    u = rng.uniform(-1, 1, (m, 3))
+    u[: min(8, m)] = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T[:m]
+    p = c + u * h
+    th = rng.uniform(ob[0], ob[1], m)
+    ph = rng.uniform(ob[2], ob[3], m)
+    return p, tilt_azimuth(th, ph, 0.0)
+
+
+def reachable(d, p, R):
+    """The workspace's constraints at poses (legs' flags and the base plane)."""
+    lg = legs(d, p, R, jacobian=False)
+    return (lg.flags == 0) & (lg.A[..., 2] >= 0).all(axis=1)
+
+
+# -- orientation cells ----------------------------------------------------------------------
+
+def test_orientation_radius_bounds_every_rotation_of_the_box():
+    rng = np.random.default_rng(1)
+    _, _, ob = random_cells(rng, hc.designs.load("wang-xu-6-3"), np.zeros((1, 3)), 300, 0.1)
+    rho = rg.orientation_radius(ob)
+    R0 = rg.orientation_centres(ob)
+    worst = 0.0
+    for k in range(ob.shape[0]):
+        _, R = sample_poses(rng, np.zeros(3), np.zeros(3), ob[k], 200)
+        ang = np.linalg.norm(log_so3(R @ R0[k].T), axis=1)
+        worst = max(worst, float((ang / rho[k]).max()))
+    assert worst <= 1.0 + 1e-12
+    assert worst > 0.8          # the bound is not loose by much either
+
+
+def test_initial_orientations_cover_the_cone():
+    ob = rg.initial_orientations(CONE, 2, 8)
+    assert ob.shape == (16, 4)
+    assert ob[:, 0].min() == 0 and ob[:, 1].max() == CONE
+    assert np.isclose(ob[:, 3].max(), 2 * np.pi)
+
+
+# -- reachability --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_inside_cells_are_reachable_at_every_sampled_pose(maps, name):
+    d, points = maps[name]
+    rng = np.random.default_rng(2)
+    c, h, ob = random_cells(rng, d, points, 3000, 0.02)
+    cr = rg.cell_reach(d, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    assert not (cr.inside & cr.outside).any()
+    idx = np.flatnonzero(cr.inside)
+    assert idx.size > 30
+    for k in idx[:200]:
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 100)
+        assert reachable(d, p, R).all(), f"cell {k} proved inside has an unreachable pose"
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_outside_cells_fail_at_their_centre_orientation_everywhere(maps, name):
+    d, points = maps[name]
+    rng = np.random.default_rng(3)
+    c, h, ob = random_cells(rng, d, points, 3000, 0.02, jitter=0.2)
+    R0 = rg.orientation_centres(ob)
+    cr = rg.cell_reach(d, c, h, R0, rg.orientation_radius(ob))
+    idx = np.flatnonzero(cr.outside)
+    assert idx.size > 30
+    for k in idx[:200]:
+        p, _ = sample_poses(rng, c[k], h[k], ob[k], 100)
+        assert not reachable(d, p, np.broadcast_to(R0[k], (100, 3, 3))).any()
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_strut_direction_bound_holds_on_samples(maps, name):
+    """Lemma 2's Δw against the strut directions of sampled poses."""
+    d, points = maps[name]
+    rng = np.random.default_rng(4)
+    c, h, ob = random_cells(rng, d, points, 400, 0.02)
+    R0 = rg.orientation_centres(ob)
+    cr = rg.cell_reach(d, c, h, R0, rg.orientation_radius(ob))
+    w0 = legs(d, c, R0, jacobian=False).w
+    checked = 0
+    for k in range(c.shape[0]):
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 60)
+        lg = legs(d, p, R, jacobian=False)
+        ok = np.isfinite(lg.w).all(axis=(1, 2)) & (lg.flags == 0)
+        if not ok.any() or not np.isfinite(w0[k]).all():
+            continue
+        dev = np.linalg.norm(lg.w[ok] - w0[k], axis=2).max(axis=0)
+        if d.file_type == "guideway" and not cr.inside[k]:
+            continue            # the slider's range is only bounded where its root exists
+        assert (dev <= cr.dw[k] + 1e-12).all()
+        checked += 1
+    assert checked > 50
+
+
+# -- error bounds --------------------------------------------------------------------------
+
+def test_box_norm_is_the_maximum_over_the_box():
+    rng = np.random.default_rng(5)
+    M = rng.normal(size=(50, 3, 6))
+    d = rng.uniform(0, 2, (50, 6))
+    b = rg.box_norm(M, d)
+    signs = np.array(np.meshgrid(*[[-1, 1]] * 6)).reshape(6, -1).T       # all 64
+    brute = np.linalg.norm(np.einsum("nrk,sk->nsr", M * d[:, None, :], signs), axis=2).max(1)
+    assert np.allclose(b, brute, rtol=1e-14)
+    u = rng.uniform(-1, 1, (50, 1000, 6)) * d[:, None, :]
+    assert (np.linalg.norm(np.einsum("nrk,nsk->nsr", M, u), axis=2).max(1) <= b + 1e-12).all()
+
+
+@pytest.mark.parametrize("name", ["jelenkovic2004-table1", "jelenkovic2004-table3"])
+def test_centre_value_is_the_certificate_where_sources_act_on_one_strut(maps, name):
+    d, points = maps[name]
+    rng = np.random.default_rng(6)
+    c, h, ob = random_cells(rng, d, points, 50, 0.01)
+    R0 = rg.orientation_centres(ob)
+    ce = rg.cell_errors(d, TOL, c, h, R0, rg.orientation_radius(ob))
+    cert = hc.certify_poses(d, c, R0, TOL)
+    ok = np.isfinite(cert.upper) & np.isfinite(ce.centre)
+    assert ok.sum() > 20
+    assert np.allclose(ce.centre[ok], cert.upper[ok], rtol=1e-9)
+
+
+def _sampled_max(d, c, h, ob, rng, m, target="position"):
+    p, R = sample_poses(rng, c, h, ob, m)
+    return hc.certify_poses(d, p, R, TOL, target).upper
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+@pytest.mark.parametrize("target", ["position", "orientation"])
+def test_cell_upper_bound_holds_at_every_sampled_pose(maps, name, target):
+    """Brute force: the bound against the certified worst case at 300 poses of each cell."""
+    d, points = maps[name]
+    rng = np.random.default_rng(7)
+    c, h, ob = random_cells(rng, d, points, 40, 0.01)
+    ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob),
+                        target)
+    finite = np.flatnonzero(np.isfinite(ce.upper))
+    assert finite.size > 10
+    for k in finite:
+        sampled = _sampled_max(d, c[k], h[k], ob[k], rng, 300, target)
+        assert np.nanmax(sampled) <= ce.upper[k]
+        assert ce.centre[k] <= ce.upper[k]
+
+
+def test_a_search_cannot_break_the_cell_bound(maps):
+    """Adversarial: maximise the certified worst case over the cell by Nelder-Mead from the
+    best of 100 samples, in the cell's own coordinates."""
+    d, points = maps["jelenkovic2004-table1"]
+    rng = np.random.default_rng(8)
+    c, h, ob = random_cells(rng, d, points, 6, 0.004)
+    ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    for k in np.flatnonzero(np.isfinite(ce.upper)):
+        lo = np.concatenate([c[k] - h[k], ob[k, [0, 2]]])
+        hi = np.concatenate([c[k] + h[k], ob[k, [1, 3]]])
+
+        def f(z, k=k, lo=lo, hi=hi):
+            z = np.clip(z, lo, hi)
+            R = tilt_azimuth(z[3], z[4], 0.0)
+            return -float(hc.certify_poses(d, z[None, :3], R[None], TOL).upper[0])
+
+        starts = rng.uniform(lo, hi, (100, 5))
+        vals = [f(s) for s in starts]
+        res = minimize(f, starts[int(np.argmin(vals))], method="Nelder-Mead",
+                       options=dict(maxfev=200, xatol=1e-9, fatol=1e-12))
+        assert -res.fun <= ce.upper[k]
+        assert -min(vals) <= ce.upper[k]
+
+
+def _vertical_design():
+    """Base and platform joints stacked: at the home pose every strut is vertical and J is
+    singular (its translation columns along x and y vanish)."""
+    ang = np.radians([0, 50, 120, 170, 240, 290])
+    pts = np.stack([np.cos(ang), np.sin(ang), np.zeros(6)], axis=1)
+    return hc.GoughStewart(pts, pts, 0.5, 1.5, name="vertical", home_position=[0, 0, 1.0])
+
+
+def test_a_cell_containing_a_singularity_has_no_finite_bound():
+    d = _vertical_design()
+    p, R = d.nominal_pose()
+    assert np.linalg.cond(d.jacobian(p, R)) > 1e12
+    for hw in (1e-6, 1e-3, 0.05, 0.2):
+        for off in (0.0, 0.3):          # the singular pose at the centre, or off it
+            c = (p + off * hw)[None]
+            ob = np.array([[0.0, 0.01, 0.0, 2 * np.pi]])
+            ce = rg.cell_errors(d, TOL, c, np.full((1, 3), hw), rg.orientation_centres(ob),
+                                rg.orientation_radius(ob))
+            assert ce.singular[0] and ce.upper[0] == np.inf
+
+
+def test_cells_near_a_singularity_bound_the_growing_error():
+    """Cells near (not containing) the singular pose: finite bounds above every sample."""
+    d = _vertical_design()
+    p, _ = d.nominal_pose()
+    rng = np.random.default_rng(9)
+    ob = np.array([0.0, 0.005, 0.0, 2 * np.pi])
+    for dist in (0.05, 0.1, 0.2):
+        c = p + np.array([dist, 0.0, 0.0])
+        h = np.full(3, dist / 20)
+        ce = rg.cell_errors(d, TOL, c[None], h[None], rg.orientation_centres(ob[None]),
+                            rg.orientation_radius(ob[None]))
+        if np.isfinite(ce.upper[0]):
+            assert _sampled_max(d, c, h, ob, rng, 200).max() <= ce.upper[0]
+
+
+# -- the region ----------------------------------------------------------------------------
+
+QUICK = hc.RegionOptions(volume_gap=3.0, min_cell=4.0, max_cells=400_000)
+
+
+@pytest.fixture(scope="module")
+def quick_region():
+    d = hc.designs.load("jelenkovic2004-table1")
+    return d, hc.certify_region(d, TOL, cone_deg=20, rel_gap=0.9, options=QUICK)
+
+
+def test_region_statement_is_sound_on_random_poses(quick_region):
+    """Random poses in the proved-inside cells (positions anywhere, tool axes anywhere in the
+    cone) are reachable, and none has a certified worst case above U."""
+    d, r = quick_region
+    assert r.status == "converged" and r.lower <= r.upper < np.inf
+    inside = r.cells[r.cells.status == "inside"]
+    assert len(inside) > 0
+    rng = np.random.default_rng(10)
+    k = rng.integers(0, len(inside), 4000)
+    lo = inside[["x_lo", "y_lo", "z_lo"]].to_numpy()[k]
+    hi = inside[["x_hi", "y_hi", "z_hi"]].to_numpy()[k]
+    p = rng.uniform(lo, hi)
+    cos_t = rng.uniform(np.cos(CONE), 1.0, k.size)        # uniform over the cone's cap
+    R = tilt_azimuth(np.arccos(cos_t), rng.uniform(0, 2 * np.pi, k.size), 0.0)
+    assert reachable(d, p, R).all()
+    up = hc.certify_poses(d, p, R, TOL).upper
+    assert up.max() <= r.upper
+    assert (up <= inside["upper"].to_numpy()[k]).all()
+    # the worst pose is reachable and its witness reaches L
+    assert reachable(d, r.worst_position[None], r.worst_rotation[None]).all()
+    prob = hc.error_problem(d, r.worst_position, r.worst_rotation, TOL)
+    assert np.linalg.norm(prob.G @ r.witness) == pytest.approx(r.lower, rel=1e-9)
+
+
+def test_fine_grid_volume_lies_in_the_bracket(quick_region):
+    d, r = quick_region
+    grid = hc.workspace(d, 1.0, 20.0, rings=3, azimuths=12)
+    assert r.volume_inside <= grid.volume <= r.volume_outside
+    cells = r.cells
+    vol = ((cells.x_hi - cells.x_lo) * (cells.y_hi - cells.y_lo) * (cells.z_hi - cells.z_lo))
+    assert vol[cells.status == "inside"].sum() == pytest.approx(r.volume_inside)
+
+
+def test_grid_points_outside_the_bracket_never_fall_in_outside_cells(quick_region):
+    """Every grid point of the workspace lies in a cell not proved outside."""
+    d, r = quick_region
+    pts = hc.workspace(d, 2.0, 20.0).points
+    out = r.cells[r.cells.status == "outside"]
+    lo = out[["x_lo", "y_lo", "z_lo"]].to_numpy()
+    hi = out[["x_hi", "y_hi", "z_hi"]].to_numpy()
+    # interior of outside cells (a grid point on a cell face may belong to its neighbour)
+    inside_out = ((pts[:, None] > lo[None] + 1e-9) & (pts[:, None] < hi[None] - 1e-9)).all(2)
+    assert not inside_out.any()
+
+
+def test_a_budget_too_small_gives_a_stated_partial_result():
+    d = hc.designs.load("jelenkovic2004-table1")
+    opts = hc.RegionOptions(volume_gap=3.0, min_cell=4.0, max_cells=60_000)
+    r = hc.certify_region(d, TOL, 20, rel_gap=0.001, options=opts)
+    assert r.status == "budget"
+    assert r.cells_evaluated <= 60_000
+    assert "partial" in r.statement()
+    assert r.volume_inside <= r.volume_outside
+    if np.isfinite(r.lower):
+        assert r.lower <= r.upper
+
+
+def test_a_budget_spent_in_the_first_phase_says_so():
+    d = hc.designs.load("jelenkovic2004-table1")
+    r = hc.certify_region(d, TOL, 20, options=hc.RegionOptions(max_cells=200))
+    assert r.status in ("budget", "empty")
+    assert r.volume_inside <= r.volume_outside
+
+
+def test_a_region_with_a_singularity_inside_stays_unbounded():
+    d = _vertical_design()
+    opts = hc.RegionOptions(volume_gap=5.0, min_cell=0.2, max_cells=150_000)
+    r = hc.certify_region(d, TOL, cone_deg=2.0, rel_gap=0.5, options=opts)
+    assert r.volume_inside > 0
+    assert r.upper == np.inf and r.status == "budget"
+    assert r.singular_cells > 0
+
+
+@pytest.mark.parametrize("gap", [0, -0.1, 1.0, 2.0])
+def test_rel_gap_out_of_range_is_refused(gap):
+    with pytest.raises(ValueError, match="rel_gap"):
+        hc.certify_region(hc.designs.load("wang-xu-6-3"), TOL, 20, rel_gap=gap)
+
+
+@pytest.mark.parametrize("cone", [90, 120, -1])
+def test_cone_out_of_range_is_refused(cone):
+    with pytest.raises(ValueError, match="cone_deg"):
+        hc.certify_region(hc.designs.load("wang-xu-6-3"), TOL, cone)
+
+
+def test_models_and_targets_are_checked():
+    d = hc.designs.load("wang-xu-6-3")
+    with pytest.raises(ValueError, match="not available for regions"):
+        hc.certify_region(d, TOL, 20, model="nonlinear")
+    with pytest.raises(ValueError, match="model"):
+        hc.certify_region(d, TOL, 20, model="second-order")
+    with pytest.raises(ValueError, match="target"):
+        hc.certify_region(d, TOL, 20, target="speed")
+    with pytest.raises(TypeError, match="tolerances"):
+        hc.certify_region(d, 0.01, 20)
+    with pytest.raises(ValueError, match="spin_policy"):
+        hc.certify_region(d, TOL, 20,
+                          workspace_options=hc.WorkspaceOptions(spin_policy="first-feasible"))
+    with pytest.raises(ValueError, match="max_cells"):
+        hc.certify_region(d, TOL, 20, options=hc.RegionOptions(max_cells=0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["jelenkovic2004-table3", "wang-xu-6-3"])
+def test_region_statement_is_sound_on_the_other_builtins(name):
+    d = hc.designs.load(name)
+    opts = hc.RegionOptions(volume_gap=2.0, min_cell=d.size / 40, max_cells=600_000)
+    r = hc.certify_region(d, TOL, 20, rel_gap=0.9, options=opts)
+    inside = r.cells[r.cells.status == "inside"]
+    assert len(inside) > 0
+    rng = np.random.default_rng(11)
+    k = rng.integers(0, len(inside), 2000)
+    p = rng.uniform(inside[["x_lo", "y_lo", "z_lo"]].to_numpy()[k],
+                    inside[["x_hi", "y_hi", "z_hi"]].to_numpy()[k])
+    R = tilt_azimuth(np.arccos(rng.uniform(np.cos(CONE), 1.0, k.size)),
+                     rng.uniform(0, 2 * np.pi, k.size), 0.0)
+    assert reachable(d, p, R).all()
+    up = hc.certify_poses(d, p, R, TOL).upper
+    assert up.max() <= r.upper
