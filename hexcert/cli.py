@@ -283,6 +283,8 @@ def cmd_workspace(args) -> int:
 def cmd_certify(args) -> int:
     d = designs.load(args.design)
     tol = _tolerances(args)
+    if args.continuous:
+        _check_continuous(args)
     out = Path(args.out)
     _check_writable(out, TABLE_SUFFIXES)
     if args.report:
@@ -322,6 +324,10 @@ def cmd_certify(args) -> int:
                                   dask_options=DaskOptions(args.scheduler_timeout,
                                                            args.worker_timeout))
         table.attrs["provenance"] = provenance(args, d, tol)
+        region = None
+        if args.continuous:
+            region = _certify_region(d, tol, args, timings)
+            table.attrs["region"] = region.summary()
         t0 = time.perf_counter()
         write_table(table, out, meta=table_meta(table))  # the configuration inside the table
         # timings for the performance study; hexcert itself reads the table's own metadata
@@ -356,7 +362,9 @@ def cmd_certify(args) -> int:
             _nonlinear_hint(ctx, tol)
         if args.distribution is not None:
             _print_statistics(table, args.distribution, args.sigma_factor, stats_spec)
-    elif not len(table):
+    if region is not None and not args.json:
+        _print_region(region, d, ctx, timings, table)
+    if ctx is None and not len(table):
         print("empty workspace: nothing to certify")
     if not args.quiet and not args.json:
         print(f"time: workspace {timings['workspace']:.2f} s, bounds {timings['bounds']:.2f} s, "
@@ -374,6 +382,50 @@ def cmd_certify(args) -> int:
     elif args.report:
         print("no report written: the workspace is empty", file=sys.stderr)
     return 3 if ctx is not None and ctx.spec is not None and _failed(ctx) else 0
+
+
+def _check_continuous(args) -> None:
+    """``--continuous`` options, checked before any work (one line naming the option)."""
+    if not 0 < args.rel_gap < 1:
+        raise BadInput(f"--rel-gap: expected a relative gap in (0, 1), got {args.rel_gap:g}")
+    if args.spin_policy != "zero":
+        raise BadInput("--continuous: regions support --spin-policy zero only")
+    if getattr(args, "model", "first-order") != "first-order":
+        raise BadInput("--continuous: regions are certified for the first-order model only "
+                       "(--model nonlinear is not available for them yet)")
+
+
+def _certify_region(design, tol: Tolerances, args, timings: dict):
+    """The continuous-workspace certificate of ``certify --continuous``."""
+    from .region import RegionOptions, certify_region
+
+    opts = RegionOptions(max_cells=args.max_cells, max_seconds=args.region_seconds,
+                         volume_gap=args.volume_gap)
+    t0 = time.perf_counter()
+    r = certify_region(design, tol, args.cone_deg, args.target, rel_gap=args.rel_gap,
+                       options=opts, workspace_options=_ws_options(args))
+    timings["region"] = time.perf_counter() - t0
+    return r
+
+
+def _print_region(r, design, ctx, timings: dict, table) -> None:
+    """The global statement and the volume bracket, under the grid map's summary."""
+    from .report import Display
+    from .tables import units_of
+
+    disp = ctx.display if ctx is not None else Display.of(units_of(design, r.target), None)
+    length = design.units
+    print("continuous workspace (every pose of the proved-inside cells, every tool axis of "
+          "the cone):")
+    print("  " + r.statement(disp.unit, disp.factor))
+    vg = f"{100 * r.volume_gap:.3g} %" if np.isfinite(r.volume_gap) else "unbounded"
+    print(f"  volume bracket [{num(r.volume_inside)}, {num(r.volume_outside)}] {length}³ "
+          f"(width {vg} of the inside volume); grid volume {num(timings['volume'])} {length}³")
+    if len(table):
+        grid_max = float(table["upper"].max())
+        print(f"  grid maximum {disp(grid_max)} {disp.unit} vs continuous "
+              f"[{disp(r.lower)}, {disp(r.upper)}] {disp.unit}; {r.cells_evaluated:,} cells in "
+              f"{timings['region']:.1f} s ({r.status})")
 
 
 def provenance(args, design, tol: Tolerances) -> dict:
@@ -478,6 +530,8 @@ def _summary_json(ctx, out, args) -> dict:
     from .report import summary
 
     data = summary(ctx) if ctx is not None else {"poses": 0}
+    if ctx is not None and "region" in ctx.table.attrs:
+        data["region"] = {k: v for k, v in ctx.table.attrs["region"].items() if k != "section"}
     data["table"] = str(out)
     if getattr(args, "report", None):
         data["report"] = str(args.report)
@@ -809,6 +863,19 @@ def _parser() -> argparse.ArgumentParser:
                    "uniform on their boxes or normal; with --spec, the chance of exceeding it")
     p.add_argument("--sigma-factor", type=_number("positive"), default=3.0, metavar="K",
                    help="normal errors: a tolerance ±t is K standard deviations (default 3)")
+    p.add_argument("--continuous", action="store_true",
+                   help="also certify the continuous workspace: every pose of proved-inside "
+                   "cells and every tool axis of the cone, with the volume as a proved bracket")
+    p.add_argument("--rel-gap", type=_number("finite"), default=0.01, metavar="G",
+                   help="with --continuous: the requested (U - L)/U (default 0.01)")
+    p.add_argument("--max-cells", type=_count(1), default=20_000_000, metavar="N",
+                   help="with --continuous: most cells evaluated (default 20,000,000); a "
+                   "spent budget gives a stated partial result")
+    p.add_argument("--volume-gap", type=_number("non-negative"), default=0.15, metavar="V",
+                   help="with --continuous: refine the workspace's boundary until "
+                   "(V_outside - V_inside)/V_inside is at most V (default 0.15)")
+    p.add_argument("--region-seconds", type=_number("positive"), default=None, metavar="S",
+                   help="with --continuous: a wall-clock budget, like --max-cells")
     p.set_defaults(func=cmd_certify)
 
     p = sub.add_parser("allocate", help="cheapest tolerances with the worst case below a limit",

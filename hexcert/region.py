@@ -201,6 +201,8 @@ class RegionOptions:
     """Method of the certificates at the cells' centres (:data:`hexcert.bounds.core.METHODS`)."""
     max_seconds: float | None = None
     """Optional wall-clock budget; like ``max_cells``, spending it gives a partial result."""
+    reach_share: float = 0.5
+    """Share of both budgets that phase 1 (reachability) may use; phase 2 has the rest."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -259,6 +261,41 @@ class RegionCertificate:
         if self.volume_inside <= 0:
             return float("inf")
         return float((self.volume_outside - self.volume_inside) / self.volume_inside)
+
+    def section(self, axis: str = "x", value: float = 0.0) -> pd.DataFrame:
+        """The position cells cut by the plane ``axis = value``: their boxes in the two
+        other coordinates and their status (the figure of the report)."""
+        k = "xyz".index(axis)
+        a, b = [c for c in "xyz" if c != axis]
+        t = self.cells
+        cut = t[(t[f"{axis}_lo"] <= value) & (t[f"{axis}_hi"] >= value)]
+        out = cut[[f"{a}_lo", f"{a}_hi", f"{b}_lo", f"{b}_hi", "status"]].copy()
+        out.attrs["axis"], out.attrs["value"] = "xyz"[k], float(value)
+        return out
+
+    def summary(self, axis: str = "x", value: float = 0.0) -> dict:
+        """The result as JSON values (for a table's metadata and ``--json``), with the cells
+        of the section ``axis = value``."""
+        sec = self.section(axis, value)
+        tilt = float(np.degrees(np.arccos(np.clip(self.worst_rotation[2, 2], -1.0, 1.0))))
+
+        def fl(v):
+            return float(v) if np.isfinite(v) else None
+
+        return {"lower": fl(self.lower), "upper": fl(self.upper), "gap": fl(self.gap),
+                "rel_gap": self.rel_gap, "status": self.status, "target": self.target,
+                "model": self.model, "cone_deg": self.cone_deg,
+                "volume_inside": self.volume_inside, "volume_outside": self.volume_outside,
+                "volume_gap": fl(self.volume_gap), "cells_evaluated": self.cells_evaluated,
+                "seconds": self.seconds, "singular_cells": self.singular_cells,
+                "worst_position": [float(v) for v in self.worst_position],
+                "worst_tilt_deg": tilt,
+                "counts": {k: int(v) for k, v in
+                           self.cells["status"].value_counts().to_dict().items()},
+                "section": {"axis": axis, "value": float(value),
+                            "columns": list(sec.columns[:4]),
+                            "boxes": np.round(sec.iloc[:, :4].to_numpy(), 9).tolist(),
+                            "status": [str(v) for v in sec["status"]]}}
 
     def statement(self, unit: str = "", factor: float = 1.0) -> str:
         """The global statement in words (values times ``factor``, in ``unit``)."""
@@ -544,6 +581,9 @@ def _check(design, tolerances, cone_deg, target, model, rel_gap, options, worksp
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InputError(f"options.{name}: expected a positive integer, got {v!r}")
     vg = as_scalar(opts.volume_gap, "options.volume_gap", nonnegative=True)
+    share = as_scalar(opts.reach_share, "options.reach_share", positive=True)
+    if share > 1:
+        raise InputError(f"options.reach_share: expected a share in (0, 1], got {share}")
     if opts.min_cell is not None:
         as_scalar(opts.min_cell, "options.min_cell", positive=True)
     if opts.max_seconds is not None:
@@ -587,11 +627,12 @@ class _Clock:
         self.opts = opts
         self.evaluated = 0
 
-    def left(self) -> int:
+    def left(self, share: float = 1.0) -> int:
+        """Cells still allowed, within ``share`` of the budgets (cells and seconds)."""
         if self.opts.max_seconds is not None and \
-                time.perf_counter() - self.t0 > self.opts.max_seconds:
+                time.perf_counter() - self.t0 > share * self.opts.max_seconds:
             return 0
-        return self.opts.max_cells - self.evaluated
+        return max(int(share * self.opts.max_cells) - self.evaluated, 0)
 
 
 def _reach_phase(design, cone, opts, wo, clock):
@@ -613,7 +654,7 @@ def _reach_phase(design, cone, opts, wo, clock):
     budget_hit = False
     frozen_ids: list[NDArray[np.int_]] = []
     while w_id.size:
-        left = clock.left()
+        left = clock.left(opts.reach_share)
         if it_ob.shape[0] > left:
             budget_hit = True
             break
@@ -890,10 +931,10 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             U_done = max(U_done, float(pool.upper.max()))
             np.fmax.at(cell_upper, pool.owner, pool.upper)
     U = U_done if inside_ids.size else float("nan")
-    if inside_ids.size == 0:
-        status = "empty"
-    elif budget_a or budget_b:
+    if budget_a or budget_b:
         status = "budget"
+    elif inside_ids.size == 0:
+        status = "empty"
     else:
         status = "converged"
     cells = pd.DataFrame({"x_lo": LO[:, 0], "x_hi": HI[:, 0], "y_lo": LO[:, 1],

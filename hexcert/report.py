@@ -326,11 +326,73 @@ def _headline(ctx: ReportContext) -> str:
         tolerances=_describe_tolerances(ctx),
         status=", ".join(f"{n:,} poses {words.get(k, k)}" for k, n in status.items()),
         gap=f"{t['relative_gap'].max():.1e}", model_words=MODEL_WORDS[model_of(t)],
-        n_unbounded=int((t["status"] == "nonlinear-unbounded").sum()))
+        n_unbounded=int((t["status"] == "nonlinear-unbounded").sum()),
+        region=_region_values(ctx))
 
 
 MODEL_WORDS = {"first-order": "the first-order model", "nonlinear": "the real robot"}
 """How the report and the command line name the model a table certifies."""
+
+
+def _region_values(ctx: ReportContext) -> dict | None:
+    """The continuous-workspace result of ``certify --continuous`` as shown, or None."""
+    r = ctx.table.attrs.get("region")
+    if not r:
+        return None
+    d = ctx.display
+
+    def shown(v):
+        return "unbounded" if v is None else d(v)
+
+    words = {"converged": "the requested gap is met",
+             "budget": "partial: the cell budget was spent first", "empty": "nothing proved inside"}
+    return {"upper": shown(r["upper"]), "lower": shown(r["lower"]),
+            "gap": "-" if r["gap"] is None else f"{100 * r['gap']:.3g} %",
+            "rel_gap": f"{100 * r['rel_gap']:.3g} %", "status": words.get(r["status"], r["status"]),
+            "v_in": num(r["volume_inside"]), "v_out": num(r["volume_outside"]),
+            "cone": num(r["cone_deg"]), "cells": f"{r['cells_evaluated']:,}",
+            "seconds": f"{r['seconds']:.1f}",
+            "worst": ", ".join(num(v) for v in r["worst_position"]),
+            "tilt": f"{r['worst_tilt_deg']:.1f}",
+            "counts": ", ".join(f"{k} {v:,}" for k, v in r["counts"].items())}
+
+
+REGION_COLOURS = {"inside": "#3b8c4a", "undecided": "#e0b040", "outside": "#d9d9d9"}
+"""Fill colours of the cells in the report's figure of the continuous workspace."""
+
+
+def _region(ctx: ReportContext) -> str:
+    """The cells of ``certify --continuous`` at a cross-section (empty without them)."""
+    values = _region_values(ctx)
+    if values is None:
+        return ""
+    r = ctx.table.attrs["region"]
+    sec = r["section"]
+    plt = _plt()
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(6.2, 5.0))
+    boxes = np.asarray(sec["boxes"], dtype=float).reshape(-1, 4)
+    status = np.asarray(sec["status"])
+    for name in ("outside", "undecided", "inside"):
+        for a0, a1, b0, b1 in boxes[status == name]:
+            ax.add_patch(Rectangle((a0, b0), a1 - a0, b1 - b0, facecolor=REGION_COLOURS[name],
+                                   edgecolor="white", linewidth=0.2))
+    keep = boxes[status != "outside"] if (status != "outside").any() else boxes
+    if len(keep):
+        ax.set_xlim(keep[:, 0].min(), keep[:, 1].max())
+        ax.set_ylim(keep[:, 2].min(), keep[:, 3].max())
+    a, b = [c for c in "xyz" if c != sec["axis"]]
+    length = ctx.units["length"]
+    ax.set_xlabel(f"{a} ({length})"), ax.set_ylabel(f"{b} ({length})")
+    ax.set_aspect("equal")
+    ax.legend(handles=[Rectangle((0, 0), 1, 1, color=c) for c in REGION_COLOURS.values()],
+              labels=[f"proved {k}" if k != "undecided" else k for k in REGION_COLOURS],
+              loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return render("region.html", axis=sec["axis"], value=num(sec["value"]), length=length,
+                  unit=ctx.display.unit, figure=_png(fig), v_grid=num(ctx.meta["volume"]),
+                  **values)
 
 
 def _description(ctx: ReportContext) -> str:
@@ -518,7 +580,7 @@ def _statistics(ctx: ReportContext) -> dict | None:
             "confidence": num(100 * stats["confidence"])}
 
 
-SECTIONS: list[Section] = [_headline, _design, _interactive, _tolerances, _summary, _figures,
+SECTIONS: list[Section] = [_headline, _region, _design, _interactive, _tolerances, _summary, _figures,
                            _worst_pose, _budget, _assumptions, _provenance]
 """The report's sections in order: each renders its template from the :class:`ReportContext`;
 a new section is one function (and its template) added here."""

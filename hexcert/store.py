@@ -151,7 +151,7 @@ def table_meta(table: pd.DataFrame) -> dict:
         meta["run_id"] = run_id(table.attrs["config"])
     if "volume" in table.attrs:
         meta["volume"] = float(table.attrs["volume"])
-    for key in ("units", "provenance"):
+    for key in ("units", "provenance", "region"):
         if key in table.attrs:
             meta[key] = table.attrs[key]
     return meta
@@ -263,7 +263,7 @@ def read_table(path) -> pd.DataFrame:
     if entries is None:
         raise InputError(f"{path}: carries no hexcert metadata (row count, checksum, "
                          "configuration); not a result table written by this hexcert")
-    for key in ("config", "run_id", "volume", "units", "provenance", "rows_sha256"):
+    for key in ("config", "run_id", "volume", "units", "provenance", "region", "rows_sha256"):
         if key in entries:
             df.attrs[key] = entries[key]
     if "config" in entries and entries.get("run_id") != run_id(entries["config"]):

@@ -302,10 +302,10 @@ def test_grid_points_outside_the_bracket_never_fall_in_outside_cells(quick_regio
 
 def test_a_budget_too_small_gives_a_stated_partial_result():
     d = hc.designs.load("jelenkovic2004-table1")
-    opts = hc.RegionOptions(volume_gap=3.0, min_cell=4.0, max_cells=60_000)
+    opts = hc.RegionOptions(volume_gap=3.0, min_cell=4.0, max_cells=150_000)
     r = hc.certify_region(d, TOL, 20, rel_gap=0.001, options=opts)
-    assert r.status == "budget"
-    assert r.cells_evaluated <= 60_000
+    assert r.status == "budget" and r.volume_inside > 0
+    assert r.cells_evaluated <= 150_000
     assert "partial" in r.statement()
     assert r.volume_inside <= r.volume_outside
     if np.isfinite(r.lower):
@@ -315,7 +315,7 @@ def test_a_budget_too_small_gives_a_stated_partial_result():
 def test_a_budget_spent_in_the_first_phase_says_so():
     d = hc.designs.load("jelenkovic2004-table1")
     r = hc.certify_region(d, TOL, 20, options=hc.RegionOptions(max_cells=200))
-    assert r.status in ("budget", "empty")
+    assert r.status == "budget" and np.isnan(r.upper)
     assert r.volume_inside <= r.volume_outside
 
 
@@ -374,3 +374,40 @@ def test_region_statement_is_sound_on_the_other_builtins(name):
     assert reachable(d, p, R).all()
     up = hc.certify_poses(d, p, R, TOL).upper
     assert up.max() <= r.upper
+
+
+# -- command line and report ---------------------------------------------------------------
+
+def test_cli_continuous_prints_the_statement_and_the_report_shows_it(tmp_path, capsys):
+    from hexcert.cli import main
+
+    out = tmp_path / "r.parquet"
+    html = tmp_path / "r.html"
+    code = main(["certify", "jelenkovic2004-table1", "--tolerance", "0.01", "--spacing", "4",
+                 "--out", str(out), "--continuous", "--rel-gap", "0.9", "--volume-gap", "3",
+                 "--max-cells", "200000", "--quiet", "--report", str(html)])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "anywhere in the proved workspace" in text and "volume bracket [" in text
+    page = html.read_text(encoding="utf-8")
+    assert 'id="region-upper"' in page and "cells of the continuous workspace" in page
+    assert page.index('id="region"') < page.index('id="worst-case"')     # the headline
+    from hexcert.store import read_table
+
+    region = read_table(out).attrs["region"]
+    assert region["lower"] <= region["upper"]
+    assert region["volume_inside"] <= region["volume_outside"]
+
+
+@pytest.mark.parametrize("argv, field", [(["--rel-gap", "0"], "--rel-gap"),
+                                         (["--rel-gap", "-1"], "--rel-gap"),
+                                         (["--rel-gap", "1.5"], "--rel-gap"),
+                                         (["--cone-deg", "90"], "cone_deg")])
+def test_cli_bad_continuous_input_exits_2_with_one_line(tmp_path, capsys, argv, field):
+    from hexcert.cli import main
+
+    code = main(["certify", "wang-xu-6-3", "--out", str(tmp_path / "r.csv"), "--continuous"]
+                + argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and field in err
