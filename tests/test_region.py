@@ -411,3 +411,17 @@ def test_cli_bad_continuous_input_exits_2_with_one_line(tmp_path, capsys, argv, 
     err = capsys.readouterr().err
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and field in err
+
+
+@pytest.mark.slow
+def test_the_study_quick_run_writes_its_results(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, str(root / "studies" / "continuous_workspace" / "run.py"),
+                    "--quick", "--out", str(tmp_path)], check=True, capture_output=True)
+    text = (tmp_path / "results.md").read_text(encoding="utf-8")
+    assert "Produced by `python studies/continuous_workspace/run.py --quick`" in text
+    assert "Where the grid misses the maximum" in text
