@@ -1,0 +1,84 @@
+"""Benchmark of the continuous-workspace certificate (hexcert.certify_region) against the grid map.
+
+    python studies/performance/region.py [--quick] [--out DIR] [--design NAME ...]
+
+For each built-in at ±0.01, a 20° cone, first order: certify_region with the issue's targets
+(``rel_gap`` 0.01, volume bracket 0.15) under a wall-clock budget (5 minutes for Table 1, 10
+for Table 3 and the 6-3 design; a tenth with ``--quick``), the gaps it reached, its cells and
+time, and the grid map (``certify_workspace`` with 17 tool axes at the main job's spacing 2,
+0.2 for the 6-3 design) for the ratio of times. Each design's row is kept in
+``region.json`` (``--design`` reruns some); ``region.md`` is written from all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import command_line, md_table, write  # noqa: E402, I001
+
+import hexcert as hc  # noqa: E402
+
+TOL = hc.Tolerances.uniform(0.01)
+BUDGETS = {"jelenkovic2004-table1": 300.0, "jelenkovic2004-table3": 600.0, "wang-xu-6-3": 600.0}
+GRID = {"jelenkovic2004-table1": 2.0, "jelenkovic2004-table3": 2.0, "wang-xu-6-3": 0.2}
+HEADER = ["design", "status", "L", "U", "(U−L)/U", "V_inside", "V_outside",
+          "(V_out−V_in)/V_in", "cells", "time (reach + error)", "grid max", "grid volume",
+          "grid map time", "time ratio"]
+
+
+def run(name: str, scale: float) -> list:
+    d = hc.designs.load(name)
+    t0 = time.perf_counter()
+    table = hc.certify_workspace(d, TOL, spacing=GRID[name], cone_deg=20.0, quiet=True)
+    t_grid = time.perf_counter() - t0
+    opts = hc.RegionOptions(volume_gap=0.15, max_seconds=BUDGETS[name] * scale,
+                            max_cells=10**9)
+    t0 = time.perf_counter()
+    r = hc.certify_region(d, TOL, cone_deg=20.0, rel_gap=0.01, options=opts)
+    t_reg = time.perf_counter() - t0
+    return [name, r.status, f"{r.lower:.5g}", f"{r.upper:.5g}", f"{100 * r.gap:.3g} %",
+            f"{r.volume_inside:.5g}", f"{r.volume_outside:.5g}", f"{r.volume_gap:.3g}",
+            f"{r.cells_evaluated:,}", f"{r.timings['reach']:.0f} + {r.timings['error']:.0f} s",
+            f"{table['upper'].max():.5g}", f"{table.attrs['volume']:.5g}",
+            f"{t_grid:.1f} s (spacing {GRID[name]:g})", f"{t_reg / t_grid:.0f}×"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a tenth of the budgets")
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent)
+    ap.add_argument("--design", action="append", choices=list(BUDGETS),
+                    help="rerun only these designs (default: all)")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    scale = 0.1 if args.quick else 1.0
+    stem = "region-quick" if args.quick else "region"
+    store = args.out / f"{stem}.json"
+    rows = json.loads(store.read_text()) if store.exists() else {}
+    for name in args.design or list(BUDGETS):
+        rows[name] = run(name, scale)
+        print(rows[name], file=sys.stderr, flush=True)
+        store.write_text(json.dumps(rows, indent=1))
+    text = f"""# Continuous workspace: certify_region against the grid map
+
+Produced by `{command_line('performance/region.py', args.quick)}` (rows may come from
+separate runs with `--design NAME`; `{stem}.json` keeps them) on this project's 2-core machine,
+with other work sharing it: read the ratios. Tolerances ±0.01 (every source), 20° cone, first
+order; requested `rel_gap` 0.01 and volume bracket 0.15, under a wall-clock budget of
+{', '.join(f'{n} {s * scale:.0f} s' for n, s in BUDGETS.items())} (phase 1, reachability, may
+use half of it; a round that started before the half is finished). `status = budget`: the
+budget was spent first; the bounds shown hold, the gaps are what was reached. Lengths in each
+design's units.
+
+{md_table(HEADER, [rows[n] for n in BUDGETS if n in rows])}
+"""
+    write(args.out / f"{stem}.md", text)
+
+
+if __name__ == "__main__":
+    main()
