@@ -138,7 +138,6 @@ from .designs.guideway import Guideway
 from .errors import (
     TARGETS,
     Tolerances,
-    _box_bounds,
     _loop_matrix,
     check_target,
     inverse_jacobian,
@@ -509,7 +508,7 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     Jinv, _, singular = inverse_jacobian(lg.J)
     t_src = source_widths(design, tolerances)
     K0, C0 = _loop_matrix(design, lg.w, in_platform_frame(R0, lg.w))
-    T0 = _box_bounds(design, C0, t_src)
+    T0 = np.abs(K0) @ t_src                      # T_i = Σ_j |K_ij| t_j
     na = np.linalg.norm(design.platform_joints, axis=1)
     dm = rho[:, None] * na + na * dw + ROW_PAD * (1.0 + na)
     dwh = dw + rho[:, None]

@@ -580,3 +580,15 @@ def test_rotation_constants():
         g1 = (tail1(w + h * d) - tail1(w - h * d)) / (2 * h)
         assert np.linalg.norm(g2) <= nl._c2(th) * nv * (1 + 1e-5) + 1e-9
         assert np.linalg.norm(g1) <= nl._expm1(th) * nv * (1 + 1e-5) + 1e-9
+
+
+def test_continuous_regions_refuse_the_nonlinear_model(capsys, tmp_path):
+    from hexcert.cli import main
+
+    code = main(["certify", "jelenkovic2004-table1", "--spacing", "8", "--continuous",
+                 "--model", "nonlinear", "--out", str(tmp_path / "x.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--continuous" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(ValueError, match="model"):
+        hc.certify_region(hc.designs.load("jelenkovic2004-table1"), hc.Tolerances.uniform(0.01),
+                          model="nonlinear")
