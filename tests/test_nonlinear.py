@@ -592,3 +592,18 @@ def test_continuous_regions_refuse_the_nonlinear_model(capsys, tmp_path):
     with pytest.raises(ValueError, match="model"):
         hc.certify_region(hc.designs.load("jelenkovic2004-table1"), hc.Tolerances.uniform(0.01),
                           model="nonlinear")
+
+
+def test_nonlinear_map_on_two_processes_and_resume_identity(designs, tmp_path):
+    """The nonlinear map is the same on two local processes; a run store of the first-order
+    model is not resumed as a nonlinear run (the model is part of the run identity)."""
+    d = designs["jelenkovic2004-table1"]
+    tol = hc.Tolerances.uniform(0.01)
+    one = hc.certify_workspace(d, tol, spacing=8.0, model="nonlinear")
+    two = hc.certify_workspace(d, tol, spacing=8.0, model="nonlinear", jobs=2)
+    pd_testing = pytest.importorskip("pandas.testing")
+    pd_testing.assert_frame_equal(one, two)
+    parts = tmp_path / "t.parts"
+    hc.certify_workspace(d, tol, spacing=8.0, parts=parts)
+    with pytest.raises(ValueError, match="model"):
+        hc.certify_workspace(d, tol, spacing=8.0, parts=parts, resume=True, model="nonlinear")
