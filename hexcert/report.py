@@ -503,7 +503,7 @@ def _worst_pose(ctx: ReportContext) -> str:
 def _assumptions(ctx: ReportContext) -> str:
     return render("assumptions.html", target=ctx.meta["target"], length=ctx.units["length"],
                   nonlinear=model_of(ctx.table) == "nonlinear",
-                  linear_limit=num(2e-3 * ctx.design.size, 2), spacing=num(ctx.meta["spacing"]),
+                  linear_limit=num(2e-4 * ctx.design.size, 2), spacing=num(ctx.meta["spacing"]),
                   cone=num(ctx.meta["cone_deg"]))
 
 
