@@ -288,7 +288,8 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         |T_z(Δ)| ≤ b + E_z δ + ½ E_Δ(δ) δ + |J⁻¹| A,
 
     with ``|J⁻¹ Φ₂(G z, z)| ≤ b`` (:func:`second_order_bound`, all six rows) and ``A_i``
-    bounding the part of ``Φ_i`` beyond second order: with ``θ̄ = ‖γ_ω‖ + ‖δ_ω‖ ≥ ‖ω‖``,
+    bounding the part of ``Φ_i`` beyond second order: with ``θ̄ = ω₁ + ‖δ_ω‖ ≥ ‖ω‖``
+    (:func:`rotation_radius`),
     ``ū_i = U_i + ‖δ_r‖ + ‖ρ_i‖ ‖δ_ω‖ ≥ ‖u_i¹‖`` and ``ē_i = c₂(θ̄)‖ρ_i‖ + θ̄ ā_i ≥
     ‖u_i - u_i¹‖``, ``A_i = c₃(θ̄)‖ρ_i‖ + c₂(θ̄) ā_i + ē_i (2 ū_i + ē_i) / (2 q_i)``.
     The derivative ``∂T_z/∂Δ = -J⁻¹ ∂Φ/∂y`` is entrywise at most
