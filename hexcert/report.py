@@ -549,7 +549,8 @@ def _budget(ctx: ReportContext) -> str:
             for n, r in zip(names, b.itertuples(index=False))]
     return render("budget.html", chart=_png(fig), header=header, rows=rows,
                   length=ctx.units["length"], unit=ctx.display.unit, stats=_statistics(ctx),
-                  note=b.attrs.get("sensitivity_note", ""))
+                  note=b.attrs.get("sensitivity_note", ""),
+                  nonlinear=model_of(ctx.table) == "nonlinear")
 
 
 def readable_field(field: str) -> str:
