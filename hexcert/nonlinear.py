@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import inverse_jacobian
+from .exceptions import InputError
 from .kinematics import legs
 from .rotations import exp_so3, log_so3
 from .sources import RobotParts
@@ -574,6 +575,10 @@ def _solve_batch(A: FloatArray, b: FloatArray) -> FloatArray:
 
 # -- the certificate ---------------------------------------------------------------------------
 
+SMALLEST_TOLERANCE = 1e-120
+"""Half-widths below this fraction of the design's size (all of them) are refused: squares of
+the errors would leave the normal float range (the first-order model has no such limit)."""
+
 CHUNK = 256
 """Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
 cache; 2048 is 1.7× slower per pose)."""
@@ -609,10 +614,23 @@ def rounding_pad(m: int, cond: FloatArray) -> FloatArray:
 
 def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: FloatArray,
                       rows: slice, upper_first_order: FloatArray, witness: FloatArray,
-                      regular: NDArray[np.bool_]) -> NonlinearBounds:
+                      regular: NDArray[np.bool_],
+                      lower_first_order: FloatArray | None = None) -> NonlinearBounds:
     """The nonlinear interval at N poses from their first-order certificates
-    (``upper_first_order``, the first-order ``witness`` in the original sources); poses not
-    ``regular`` (singular, unreachable) are left unbounded."""
+    (``upper_first_order``, ``lower_first_order``, the first-order ``witness`` in the original
+    sources); poses not ``regular`` (singular, unreachable) are left unbounded.
+
+    Raises ``InputError`` for tolerances below :data:`SMALLEST_TOLERANCE` of the design's size
+    (all of them): the certificate is computed at the design's scale, and squares of such
+    errors leave the float range."""
+    if 0 < float(np.max(t_sources, initial=0.0)) < SMALLEST_TOLERANCE * float(design.size):
+        raise InputError(f"tolerances: the nonlinear model is certified for half-widths above "
+                         f"{SMALLEST_TOLERANCE:g} of the design's size (here "
+                         f"{SMALLEST_TOLERANCE * float(design.size):.3g}), got at most "
+                         f"{float(np.max(t_sources)):.3g}; the first-order model covers them "
+                         "(the real robot's difference is below the last digit there)")
+    if lower_first_order is None:
+        lower_first_order = np.zeros(p.shape[0])
     N, n = p.shape[0], t_sources.size
     pm = PartsMap.of(design, t_sources)
     own = OwnColumns.of(pm)
@@ -627,12 +645,16 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     for a in range(0, idx_all.size, CHUNK):
         idx = idx_all[a:a + CHUNK]
         _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
-               out, idx)
+               out, idx, lower_first_order[idx])
     return out
 
 
-def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
-    """The nonlinear interval at one chunk of regular poses, written into ``out[idx]``."""
+def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
+    """The nonlinear interval at one chunk of regular poses, written into ``out[idx]``.
+
+    Where the true FK cannot resolve the error (tolerances so small that the closure's
+    rounding exceeds it), ``lower`` falls back on the proof itself: at the first-order witness
+    ``‖e‖ ≥ ‖G z‖ - ‖h‖ - ‖ε‖ ≥ L₁ - ‖b‖ - ‖rest‖``, ``L₁`` the first-order lower bound."""
     lg = legs(design, p, R)
     Jinv, cond, singular = inverse_jacobian(lg.J)
     ok = ~singular
@@ -654,6 +676,14 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx):
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
     lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)
+    with np.errstate(all="ignore"):
+        proof = (L1 - (np.linalg.norm(b[:, rows], axis=1) + np.linalg.norm(enc.rest[:, rows],
+                                                                             axis=1))
+                 * (1 + pad[:, 0])) * (1 - 4 * EPS)
+    better = proved & (proof > lower)
+    if better.any():
+        lower = np.where(better, proof, lower)
+        z = np.where(better[:, None], _merged_corner(pm, witness_fo), z)
     out.lower[idx], out.upper[idx], out.proved[idx] = lower, upper, proved
     out.witness[idx] = _source_corner(pm, z, witness_fo)
     out.excess[idx] = np.where(proved, excess, np.inf)
@@ -676,8 +706,14 @@ def with_second_order(U1: FloatArray, b: FloatArray, G: FloatArray, t: FloatArra
     eb = SIGNS3[None, :, :b.shape[1]] * b[:, None, :]            # (N, 4, k)
     C = (np.abs(np.einsum("nek,nkm->nem", eb, G)) @ t).max(axis=1)
     C = C * (1 + 8 * (G.shape[2] + 3) * EPS)
-    bound = np.sqrt(U1**2 + 2 * C + np.einsum("nk,nk->n", b, b)) * (1 + 4 * EPS)
-    return np.minimum(bound, (U1 + np.linalg.norm(b, axis=1)) * (1 + 4 * EPS))
+    nb = np.linalg.norm(b, axis=1)
+    # in units of the larger of U1 and ‖b‖, so that no square under- or overflows
+    s = np.maximum(U1, nb)
+    safe = np.where(s > 0, s, 1.0)
+    u, c, r = U1 / safe, C / safe / safe, nb / safe
+    bound = safe * np.sqrt(u * u + 2 * c + r * r) * (1 + 8 * EPS)
+    bound = np.where(s > 0, bound, 0.0)
+    return np.minimum(bound, (U1 + nb) * (1 + 4 * EPS))
 
 
 def _source_corner(pm: PartsMap, z: FloatArray, witness_fo: FloatArray) -> FloatArray:

@@ -234,7 +234,8 @@ def _nonlinear(design: Design, p, R, t_sources, rows: slice, fo: PoseCertificate
                opts: CertifyOptions) -> PoseCertificates:
     """The real robot's interval from the first-order certificates ``fo``."""
     regular = np.isin(fo.status, ("exact", "certified", "fallback"))
-    nl = certify_nonlinear(design, p, R, t_sources, rows, fo.upper, fo.witness, regular)
+    nl = certify_nonlinear(design, p, R, t_sources, rows, fo.upper, fo.witness, regular,
+                           fo.lower)
     status = fo.status.copy()
     proved = regular & nl.proved
     if proved.any():

@@ -607,3 +607,27 @@ def test_nonlinear_map_on_two_processes_and_resume_identity(designs, tmp_path):
     hc.certify_workspace(d, tol, spacing=8.0, parts=parts)
     with pytest.raises(ValueError, match="model"):
         hc.certify_workspace(d, tol, spacing=8.0, parts=parts, resume=True, model="nonlinear")
+
+
+@pytest.mark.parametrize("t", [1e-100, 1e-30, 1e-12, 1e-6])
+def test_tiny_tolerances_keep_a_sound_and_tight_interval(designs, t):
+    """Down to 1e-100 of the size: the bound never falls below the first-order one (squares
+    that underflow once made it 0), and the lower bound, from the proof itself where the
+    closure's rounding hides the error, stays within a millionth of it (the second-order gap,
+    about 100 t/size, where that is larger)."""
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 20, seed=28)
+    pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(t * d.size), model="nonlinear")
+    assert (pc.status == "certified").all() or (pc.status == "exact").all()
+    assert (pc.upper >= pc.upper_first_order).all()
+    assert (pc.lower <= pc.upper).all()
+    assert pc.relative_gap.max() < max(1e-6, 1e3 * t)
+
+
+def test_tolerances_below_the_range_are_refused(designs):
+    d = designs["jelenkovic2004-table1"]
+    p, R = d.nominal_pose()
+    with pytest.raises(ValueError, match="tolerances"):
+        hc.certify_poses(d, p, R, hc.Tolerances.uniform(1e-130 * d.size), model="nonlinear")
+    pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(1e-130 * d.size))   # first order: fine
+    assert np.isfinite(pc.upper).all()
