@@ -152,7 +152,8 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
     model : {"first-order", "nonlinear"}
         ``"first-order"``: the interval holds for ``G x``. ``"nonlinear"``: for the real robot
         (its actuators at the nominal commands, the assembly continued from the nominal pose;
-        :mod:`hexcert.nonlinear`): ``lower`` is a true error at ``witness``, ``upper`` is
+        :mod:`hexcert.nonlinear`): ``lower`` is the true error at ``witness`` (where the
+        closure's rounding hides it, at tiny tolerances, a proved lower bound of it), ``upper`` is
         proved, or ``inf`` with status ``"nonlinear-unbounded"`` where no proof is possible;
         ``upper_first_order`` keeps the first-order bound. ``value``, ``top`` and
         ``field_contribution`` stay those of the first-order witness.
