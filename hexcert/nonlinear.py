@@ -592,14 +592,16 @@ class NonlinearBounds:
     """The nonlinear interval at N poses (arrays ``(N,)`` unless noted)."""
 
     lower: FloatArray
-    """The true error at ``witness`` (0 where no continued assembly was found for it)."""
+    """The true error at ``witness`` (0 where no continued assembly was found for it; where
+    the closure's rounding hides the error, the proof's own lower bound at the witness)."""
     upper: FloatArray
     """Proved ``≥ max ‖e(x)‖`` over the box; ``inf`` where not proved."""
     proved: NDArray[np.bool_]
     witness: FloatArray
     """``(N, n)`` the corner of ``lower`` in the original sources."""
     excess: FloatArray
-    """``H̄ + ρ₃``: what the real robot may add to the first-order bound."""
+    """``upper - U₁`` (before the last rounding): what the real robot may add to the
+    first-order bound (the second-order join and the rest)."""
     contraction: FloatArray
     """The contraction constant of the existence test (``< 1`` where proved)."""
 
