@@ -462,8 +462,14 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     cross = np.matmul(own.t.reshape(1, 1, 1, -1), np.abs(at, out=at))[:, :, 0]  # (N, k, 32)
     z2 = ss.Z**2
     n6 = CORNERS.shape[1]
-    shift_up = n6 * np.maximum(-lam[..., 0], 0)        # Q̂ + |λ_min| I ⪰ 0
-    shift_lo = n6 * np.maximum(lam[..., -1], 0)        # -Q̂ + λ_max I ⪰ 0
+    # Q̂ + D ⪰ 0 for a diagonal D ≥ 0 gives σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ, convex, at most its largest
+    # corner value, which is σ_cᵀQ̂σ_c + tr D. D = |λ_min| I (tr 6|λ_min|), or, term by term,
+    # |λ_a| v_a v_aᵀ ⪯ diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz) with trace |λ_a| ‖v_a‖₁²
+    l1 = np.abs(V).sum(axis=2) ** 2                                  # ‖v_a‖₁², (N, k, 6)
+    shift_up = np.minimum(n6 * np.maximum(-lam[..., 0], 0),
+                          (np.maximum(-lam, 0) * l1).sum(axis=2))
+    shift_lo = np.minimum(n6 * np.maximum(lam[..., -1], 0),
+                          (np.maximum(lam, 0) * l1).sum(axis=2))
     quad = plus - minus
     up = np.minimum((plus + cross).max(axis=2),
                     (quad + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
