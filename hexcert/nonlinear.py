@@ -59,7 +59,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import inverse_jacobian
+from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
 from .kinematics import legs
 from .rotations import exp_so3, log_so3
@@ -147,6 +147,14 @@ class PartsMap:
         out[:, used] = sign[:, self.merged[used]]
         return out
 
+    def merge(self, x: FloatArray) -> FloatArray:
+        """``z`` ``(N, m)`` for points ``x`` ``(N, n)`` in the original sources: each merged
+        variable is the sum of its sources (exact: they act only through the sum)."""
+        z = np.zeros((x.shape[0], self.m))
+        used = self.merged >= 0
+        np.add.at(z.T, self.merged[used], x[:, used].T)
+        return z
+
     def move(self, z: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(δq (N, 6), β (N, 6, 3), α (N, 6, 3))`` for ``z`` ``(N, m)``."""
         return z @ self.Pq.T, np.einsum("ikm,nm->nik", self.PB, z), \
@@ -211,7 +219,7 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     """
     from .rotations import skew
 
-    S = _rotation_forms(w, Ra)
+    S = ss.S
     sk = skew(Ra)                                                 # (N, 6, 3, 3)
     Hy = np.empty(Ra.shape[:2] + (6, 6))
     Hy[..., :3, :3] = np.eye(3)
@@ -393,6 +401,8 @@ class StrutSpace:
     PNJ: FloatArray
     U: FloatArray
     Z: FloatArray
+    S: FloatArray
+    """``(N, 6, 3, 3)`` the rotation forms ``S_i`` (:func:`_rotation_forms`)."""
 
 
 def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, Ra: FloatArray,
@@ -409,7 +419,7 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     corners = CORNERS.T[None, None] * tau[:, None, :, None]            # (N, 1, 6, 32)
     at = np.linalg.norm(np.matmul(NJ, corners), axis=2).max(axis=2) * (1 + 16 * EPS)
     U = np.minimum(box, at) + a + b
-    return StrutSpace(tau, NJ, PNJ, U, a + b)
+    return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
 
 
 def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
@@ -435,7 +445,7 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     Jw = Jinv[:, 3:]
     N, k = mu.shape[:2]
     c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
-    S = _rotation_forms(w, Ra)
+    S = ss.S
     PN = ss.PNJ.reshape(N, 18, 6)                                    # (P⊥ N_i J⁻¹) stacked
     # the y-y part in s: Σ_i c_ki (P⊥ N_i J⁻¹)ᵀ (P⊥ N_i J⁻¹) + ½ (J⁻¹_ω)ᵀ S̄_k J⁻¹_ω
     cw = np.repeat(c, 3, axis=2)                                     # (N, k, 18)
@@ -559,6 +569,35 @@ def _closure_residual(pp, Rp, ap, Bp, qp):
     d = pp[:, None] + Ra - Bp
     length = np.linalg.norm(d, axis=2)
     return Ra, d / length[..., None], length - qp
+
+
+CONTINUATION = (0.25, 0.5, 0.75, 1.0)
+"""The steps ``s`` at which :func:`continuation` solves the robot moved by ``s z``."""
+
+
+def continuation(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: FloatArray,
+                 pm: PartsMap, z: FloatArray) -> tuple[FloatArray, NDArray[np.bool_], TruePoses]:
+    """The assembly continued from the nominal pose: exact FK at ``s z`` for the steps of
+    :data:`CONTINUATION`, each started at the previous solution. Returns ``(y, good, last)``:
+    the errors (0 where a step failed), where every step converged, the last step's poses."""
+    y = np.zeros((p.shape[0], 6))
+    good = np.ones(p.shape[0], dtype=bool)
+    for s in CONTINUATION:
+        tp = true_errors(design, p, R, B, q, pm, s * z, y0=y)
+        good &= tp.converged
+        y = np.where(good[:, None], tp.y, 0.0)
+    return y, good, tp
+
+
+def continued_errors(design: Design, p: FloatArray, R: FloatArray, x: FloatArray,
+                     target: str = "position") -> FloatArray:
+    """``‖e‖`` ``(N,)`` of the continued assembly at points ``x`` ``(N, n)`` of the original
+    sources, one a pose (NaN where the continuation fails): the truth the tests and the study
+    attack the certificate with."""
+    pm = PartsMap.of(design, np.abs(x).max(axis=0))
+    lg = legs(design, p, R)
+    y, good, _ = continuation(design, p, R, lg.B, lg.q, pm, pm.merge(x))
+    return np.where(good, np.linalg.norm(y[:, TARGETS[target].rows], axis=1), np.nan)
 
 
 def _solve_batch(A: FloatArray, b: FloatArray) -> FloatArray:
@@ -734,10 +773,7 @@ def _source_corner(pm: PartsMap, z: FloatArray, witness_fo: FloatArray) -> Float
 def _merged_corner(pm: PartsMap, x: FloatArray) -> FloatArray:
     """The merged corner ``z`` ``(N, m)`` of corners ``x`` in the original sources (a merged
     variable takes the sign of the sum of its sources)."""
-    z = np.zeros((x.shape[0], pm.m))
-    used = pm.merged >= 0
-    np.add.at(z.T, pm.merged[used], x[:, used].T)
-    return np.where(z >= 0, 1.0, -1.0) * pm.t
+    return np.where(pm.merge(x) >= 0, 1.0, -1.0) * pm.t
 
 
 STRONG = 0.02
@@ -816,13 +852,8 @@ def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta):
     err = 2 * np.linalg.norm(np.nan_to_num(tp.Jinv, nan=np.inf), axis=(1, 2)) * tp.residual
     todo = np.flatnonzero(~proved)
     if todo.size:   # no enclosure: follow the perturbation from 0
-        yc = np.zeros((todo.size, 6))
-        good = np.ones(todo.size, dtype=bool)
-        for s in (0.25, 0.5, 0.75, 1.0):
-            tc = true_errors(design, p[todo], R[todo], lg.B[todo], lg.q[todo], pm, s * z[todo],
-                             y0=yc)
-            good &= tc.converged
-            yc = np.where(good[:, None], tc.y, 0.0)
+        yc, good, tc = continuation(design, p[todo], R[todo], lg.B[todo], lg.q[todo], pm,
+                                    z[todo])
         y[todo] = yc
         tp.Jinv[todo], tp.u[todo], tp.rotation[todo] = tc.Jinv, tc.u, tc.rotation
         err[todo] = 2 * np.linalg.norm(np.nan_to_num(tc.Jinv, nan=np.inf), axis=(1, 2)) \

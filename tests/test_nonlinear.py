@@ -106,9 +106,7 @@ def test_parts_map_moves_the_parts_as_the_sources_do(designs, name):
     s = Setup(d, p, R, tol)
     rng = np.random.default_rng(1)
     x = rng.uniform(-1, 1, s.ts.size) * s.ts
-    z = np.zeros((1, s.pm.m))
-    used = s.pm.merged >= 0
-    np.add.at(z[0], s.pm.merged[used], x[used])
+    z = s.pm.merge(x[None])
     robot, q = perturbed_robot(d, p[0], R[0], x)
     dq, beta, alpha = s.pm.move(z)
     np.testing.assert_allclose(robot.base_joints, s.lg.B[0] + beta[0], atol=1e-12)
@@ -126,10 +124,7 @@ def test_merged_loop_matrix_is_the_first_order_model(designs, name):
     em = hc.errors.error_matrices(d, p, R, tol, "position")
     rng = np.random.default_rng(2)
     x = rng.uniform(-1, 1, (5, s.ts.size)) * s.ts
-    z = np.zeros((5, s.pm.m))
-    used = s.pm.merged >= 0
-    for n in range(5):
-        np.add.at(z[n], s.pm.merged[used], x[n, used])
+    z = s.pm.merge(x)
     np.testing.assert_allclose(np.einsum("nkm,nm->nk", s.G[:, :3], z),
                                np.einsum("nkj,nj->nk", em.G, x), rtol=1e-10, atol=1e-14)
 
@@ -450,18 +445,7 @@ def test_cli_unbounded_poses_are_said(capsys, tmp_path):
 
 def _continued_batch(design, p, R, X, target):
     """Continued true errors for corners ``X`` ``(N, n)`` at N poses (batched, four steps)."""
-    ts = np.abs(X).max(axis=0)
-    pm = nl.PartsMap.of(design, ts)
-    z = np.zeros((X.shape[0], pm.m))
-    used = pm.merged >= 0
-    np.add.at(z.T, pm.merged[used], X[:, used].T)
-    lg = legs(design, p, R)
-    y, good = np.zeros((len(p), 6)), np.ones(len(p), dtype=bool)
-    for s in (0.25, 0.5, 0.75, 1.0):
-        tp = nl.true_errors(design, p, R, lg.B, lg.q, pm, s * z, y0=y)
-        good &= tp.converged
-        y = np.where(good[:, None], tp.y, 0.0)
-    return np.where(good, np.linalg.norm(y[:, TARGETS[target].rows], axis=1), np.nan)
+    return nl.continued_errors(design, p, R, X, target)
 
 
 @pytest.mark.slow

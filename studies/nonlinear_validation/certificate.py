@@ -16,8 +16,7 @@ import numpy as np
 
 import hexcert as hc
 from hexcert import nonlinear as nl
-from hexcert.errors import TARGETS, source_widths
-from hexcert.kinematics import legs
+from hexcert.errors import source_widths
 from hexcert.workspace import workspace
 
 DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
@@ -32,21 +31,8 @@ def map_poses(design, k, rng):
 
 def continued(design, p, R, X, target):
     """``‖e‖`` of the continued assembly for corners ``X`` ``(N, n)`` at poses ``(p, R)``
-    (NaN where the continuation fails)."""
-    ts = np.abs(X).max(axis=0)
-    pm = nl.PartsMap.of(design, np.maximum(ts, 1e-300) * (ts > 0))
-    z = np.zeros((X.shape[0], pm.m))
-    used = pm.merged >= 0
-    np.add.at(z.T, pm.merged[used], X[:, used].T)
-    lg = legs(design, p, R)
-    y = np.zeros((len(p), 6))
-    good = np.ones(len(p), dtype=bool)
-    for s in (0.25, 0.5, 0.75, 1.0):
-        tp = nl.true_errors(design, p, R, lg.B, lg.q, pm, s * z, y0=y)
-        good &= tp.converged
-        y = np.where(good[:, None], tp.y, 0.0)
-    out = np.linalg.norm(y[:, TARGETS[target].rows], axis=1)
-    return np.where(good, out, np.nan)
+    (NaN where the continuation fails): :func:`hexcert.nonlinear.continued_errors`."""
+    return nl.continued_errors(design, p, R, X, target)
 
 
 def adversarial(design, p, R, tol, target, witness, rng, corners=12, interior=4, climbs=8):
