@@ -331,9 +331,10 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         for _ in range(iterations):
             rest, *_ = image(delta)
             new = np.maximum(b + rest, floor)
-            settled = np.nanmax(np.abs(new / delta - 1)) < 1e-4
+            change = np.abs(new / delta - 1)
+            change = change[np.isfinite(change)]
             delta = new
-            if settled or not np.isfinite(delta).any():
+            if not change.size or change.max() < 1e-4:   # settled, or nothing left finite
                 break
         delta = delta * 1.01
         rest, Edd, D_r, D_w, th = image(delta)
