@@ -263,8 +263,8 @@ class ErrorMatrices:
 def inverse_jacobian(J: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """``J⁻¹`` batched, with cond(J); singular rows (cond > SINGULAR_COND) come back NaN.
 
-    cond(J) is ``σ₁/σ₆`` from the singular values, as ``np.linalg.cond`` computes it (no copy
-    of the batch where every J is finite and regular)."""
+    cond(J) is ``σ₁/σ₆`` (:func:`_cond`; no copy of the batch where every J is finite and
+    regular)."""
     finite = np.isfinite(J).all(axis=(1, 2))
     if finite.all():
         cond = _cond(J)
@@ -281,12 +281,31 @@ def inverse_jacobian(J: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.
     return Jinv, cond, singular
 
 
+GRAM_COND = 1e3
+"""Below this cond(J) the Gram matrix's eigenvalues give it to 1e-8 relative (:func:`_cond`)."""
+
+
 def _cond(J: FloatArray) -> FloatArray:
-    """``σ₁/σ₆`` of finite ``J`` ``(N, 6, 6)`` (inf where σ₆ = 0), exactly ``np.linalg.cond``."""
-    s = np.linalg.svd(J, compute_uv=False)
+    """``σ₁/σ₆`` of finite ``J`` ``(N, 6, 6)`` (inf where σ₆ = 0), as ``np.linalg.cond`` to 1e-8
+    relative.
+
+    ``(λ₆/λ₁)^½`` from the eigenvalues of the Gram matrix ``A = JᵀJ`` (a third cheaper than
+    the SVD), where that is below :data:`GRAM_COND`; the SVD elsewhere. The computed ``A`` is
+    within ``γ₆ |J|ᵀ|J|`` of ``JᵀJ``, so ``‖ΔA‖₂ ≤ γ₆ ‖J‖_F² ≤ 6 γ₆ σ₁²``; ``eigvalsh`` is
+    backward stable (exact for ``A + E``, ``‖E‖₂ ≤ c u ‖A‖₂`` with ``c`` a modest multiple of
+    6, say 100). By Weyl each eigenvalue is within ``(6 γ₆ + 100 u) σ₁² ≤ 140 u σ₁²`` of
+    ``σ_k²``: relative to ``σ₆² = σ₁²/cond²`` that is ``140 u cond² < 3·10⁻⁸`` at cond < 10³,
+    and the square root halves it (``test_cond_from_the_gram_matrix``)."""
+    lam = np.linalg.eigvalsh(np.swapaxes(J, 1, 2) @ J)
     with np.errstate(all="ignore"):
-        c = s[:, 0] / s[:, -1]
-    return np.where(np.isnan(c), np.inf, c)
+        c = np.sqrt(lam[:, -1] / lam[:, 0])
+    svd = ~(c < GRAM_COND)   # also NaN: λ₆ ≤ 0 from rounding, or a singular J
+    if svd.any():
+        s = np.linalg.svd(J[svd], compute_uv=False)
+        with np.errstate(all="ignore"):
+            cs = s[:, 0] / s[:, -1]
+        c[svd] = np.where(np.isnan(cs), np.inf, cs)
+    return c
 
 
 def solve_error(J: FloatArray, Jinv: FloatArray, K: FloatArray, t: FloatArray,
@@ -372,7 +391,7 @@ def error_matrices(design: Design, positions, rotations, tolerances: Tolerances,
     lg = legs(design, p, R)
     Jinv, cond, singular = inverse_jacobian(lg.J)
     K = loop_matrix(design, lg.w, R)
-    G = np.einsum("nij,njk->nik", Jinv[:, rows], K)
+    G = Jinv[:, rows] @ K
     labels = tuple(s.label for s in design.error_sources)
     return ErrorMatrices(G, t, labels, cond, singular, (lg.solved_flags & NO_REAL_ROOT) != 0,
                          solve_error(lg.J, Jinv, K, t, rows))
@@ -482,10 +501,10 @@ class ReducedErrors:
         ``e = Gx/‖Gx‖``."""
         assert self.K is not None and self.Jinv_rows is not None
         K, Ji = self.K[rows], self.Jinv_rows[rows]
-        v = np.einsum("nri,ni->nr", Ji, np.einsum("nik,nk->ni", K, x))
+        v = (Ji @ (K @ x[:, :, None]))[:, :, 0]
         nv = np.linalg.norm(v, axis=1, keepdims=True)
         e = v / np.where(nv > 0, nv, 1.0)
-        return nv[:, 0], x * np.einsum("nik,ni->nk", K, np.einsum("nri,nr->ni", Ji, e))
+        return nv[:, 0], x * ((e[:, None, :] @ Ji) @ K)[:, 0, :]
 
 
 def reduced_error_matrices(design: Design, positions, rotations, tolerances: Tolerances,

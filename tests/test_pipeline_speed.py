@@ -108,10 +108,11 @@ def test_pipeline_pieces_match_previous_on_map_poses(name, spacing, target):
     rows = errors.check_target(target)
     lg = legs(d, p, R)
     Jinv, cond, singular = errors.inverse_jacobian(lg.J)
-    assert np.array_equal(cond, np.linalg.cond(lg.J))
+    assert np.allclose(cond, np.linalg.cond(lg.J), rtol=3e-8, atol=0)
     assert np.array_equal(Jinv, np.linalg.inv(lg.J))
     K = errors.loop_matrix(d, lg.w, R)
-    assert np.array_equal(K, loop_matrix_reference(d, lg.w, R))
+    # ŵ = Rᵀw by matmul now, by einsum before: the same to a few ulps
+    assert np.allclose(K, loop_matrix_reference(d, lg.w, R), rtol=0, atol=1e-15)
     t = errors.source_widths(d, TOL)
     new, old = errors.solve_error(lg.J, Jinv, K, t, rows), solve_error_reference(lg.J, Jinv, K, t,
                                                                                  rows)
@@ -175,15 +176,38 @@ def test_inverse_and_conditioning_against_numpy_with_singular_and_nonfinite_rows
     fin = np.isfinite(J).all(axis=(1, 2))
     with np.errstate(all="ignore"):
         ref[fin] = np.linalg.cond(J[fin])
-    assert np.array_equal(cond, ref)
+    assert np.array_equal(np.isinf(cond), np.isinf(ref))
+    assert np.allclose(cond[fin], ref[fin], rtol=3e-8, atol=0)
     assert np.array_equal(singular, ~(ref < hc.kinematics.SINGULAR_COND))
     assert singular[[3, 7, 9]].all()
     assert np.isnan(Jinv[singular]).all()
     assert np.array_equal(Jinv[~singular], np.linalg.inv(J[~singular]))
     # every row regular: no masked copies, same answer
     Jinv2, cond2, _ = errors.inverse_jacobian(J[:3])
-    assert np.array_equal(Jinv2, np.linalg.inv(J[:3])) and np.array_equal(cond2,
-                                                                          np.linalg.cond(J[:3]))
+    assert np.array_equal(Jinv2, np.linalg.inv(J[:3]))
+    assert np.allclose(cond2, np.linalg.cond(J[:3]), rtol=3e-8, atol=0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 14.0))
+def test_cond_from_the_gram_matrix(seed, log_cond):
+    """cond(J) from the Gram matrix's eigenvalues (below GRAM_COND) or the SVD (above) is
+    np.linalg.cond to 3e-8 relative, over condition numbers 1 to 10¹⁴ and scales 10⁻³ to 10³
+    (errors._cond's derivation), in one batch so that both paths run together."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    U = np.linalg.qr(rng.normal(size=(n, 6, 6)))[0]
+    V = np.linalg.qr(rng.normal(size=(n, 6, 6)))[0]
+    logs = np.sort(rng.uniform(0.0, 1.0, size=(n, 6)), axis=1)[:, ::-1]
+    logs = (logs - logs[:, -1:]) / np.maximum(logs[:, :1] - logs[:, -1:], 1e-300)
+    spread = rng.uniform(0.0, 1.0, size=(n, 1)) * log_cond
+    s = 10.0 ** (logs * spread) * 10.0 ** rng.uniform(-3, 3, size=(n, 1))
+    J = U * s[:, None, :] @ V
+    ref = np.linalg.cond(J)
+    cond = errors._cond(J)
+    assert np.allclose(cond, ref, rtol=3e-8, atol=0)
+    svd = ref > errors.GRAM_COND * (1 + 1e-6)   # the SVD's rows: np.linalg.cond's own values
+    assert np.array_equal(cond[svd], ref[svd])
 
 
 def test_model_error_bound_covers_a_perturbed_inverse():

@@ -1,12 +1,14 @@
 """The built-in designs' maps against reference tables written before the certification core
 was unified (``tests/data/map-*.csv``: small grids, both targets, uniform ±0.01).
 
-Values agree to 1e-15 relative (the unified core adds the widening parts in one order, and uses
-one formula for a slider's coefficient where two stood before: an ulp), statuses and paths
-exactly. Witnesses and top contributors agree exactly, except where two are tied to rounding:
-two corners of equal value (the 6-3 design's mirror-symmetric poses, where the batched zonotope
-path may pick the other one) or two contributions of mirror-symmetric struts; there either is
-right, and the test checks that the two values agree.
+Values agree to 5e-14 relative (the unified core adds the widening parts in one order, uses one
+formula for a slider's coefficient where two stood before, and computes ``Rᵀw`` and ``J⁻¹K`` by
+matmul rather than einsum: a few ulps of each entry, which the orientation rows, whose terms
+cancel by a factor ~100, turn into up to 2e-14; the bounds' own rounding pads are larger),
+statuses and paths exactly. Witnesses and top contributors agree exactly, except where two
+are tied to rounding: two corners of equal value (the 6-3 design's mirror-symmetric poses,
+where the batched zonotope path may pick the other one) or two contributions of
+mirror-symmetric struts; there either is right, and the test checks that the two values agree.
 """
 
 from pathlib import Path
@@ -34,7 +36,7 @@ def test_map_matches_reference(name, target):
         assert np.array_equal(t[col].to_numpy(), ref[col].to_numpy()), col
     for col in ("lower", "upper"):
         a, b = t[col].to_numpy(), ref[col].to_numpy()
-        assert np.all(np.abs(a - b) <= 1e-15 * np.abs(b)), col
+        assert np.all(np.abs(a - b) <= 5e-14 * np.abs(b)), col
     for col in ("status", "method"):
         assert (t[col].to_numpy() == ref[col].to_numpy()).all(), col
     R = tilt_azimuth(*(np.radians(t[c].to_numpy()) for c in ("tilt_deg", "azimuth_deg",
