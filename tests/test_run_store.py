@@ -17,6 +17,8 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import hexcert as hc
 from hexcert import store, tables
@@ -533,3 +535,27 @@ def test_report_reads_the_configuration_from_the_table_not_a_sidecar(capsys, tmp
     a.with_name("a.parquet.json").unlink()
     assert main(["report", str(a), "-o", str(tmp_path / "again.html")]) == 0
     assert (tmp_path / "again.html").read_text() == text
+
+
+def _text_bytes_one_by_one(col):
+    """The canonical form of a text column value by value (``store._canonical_bytes``'s
+    fallback, and its definition)."""
+    enc = [b"" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v).encode()
+           for v in col.tolist()]
+    return np.array([len(b) for b in enc], dtype="<i8").tobytes() + b"".join(enc)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.just(float("nan")), st.text(max_size=6)), max_size=30),
+       st.integers(0, 3), st.booleans())
+def test_text_checksum_from_arrow_buffers_is_the_canonical_form(values, start, as_str):
+    """Text columns hashed from Arrow's offsets and data give the bytes of the value-by-value
+    form, with missing values, non-ASCII text, slices and both pandas text dtypes; columns
+    that are not all text take the value-by-value path."""
+    col = pd.Series(values, dtype=object)
+    if as_str:
+        col = col.astype("str") if all(isinstance(v, str) for v in values) else col
+    col = col.iloc[start:]
+    assert store._canonical_bytes(col) == _text_bytes_one_by_one(col)
+    mixed = pd.Series([*values, 7, True], dtype=object)
+    assert store._canonical_bytes(mixed) == _text_bytes_one_by_one(mixed)
