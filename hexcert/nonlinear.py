@@ -52,6 +52,7 @@ is the continued assembly.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
@@ -219,15 +220,8 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     """
     from .rotations import skew
 
-    S = ss.S
     sk = skew(Ra)                                                 # (N, 6, 3, 3)
-    Hy = np.empty(Ra.shape[:2] + (6, 6))
-    Hy[..., :3, :3] = np.eye(3)
-    Hy[..., :3, 3:] = -sk
-    Hy[..., 3:, :3] = sk
-    Hy[..., 3:, 3:] = q[..., None, None] * S - sk @ sk
-    Hy /= q[..., None, None]
-    T = np.einsum("nji,nila->njla", Jinv, Hy)                    # (N, 6, 6, 6)
+    T = np.einsum("nji,nila->njla", Jinv, strut_hessians(Ra, q, ss.S))   # (N, 6, 6, 6)
     Ez = np.abs(T @ Jinv[:, None]) @ ss.tau[:, None, :, None]     # (N, 6, 6, 1)
     RPa = np.matmul(R[:, None], own.Pa[None])                     # (N, 6, 3, k)
     C = RPa - own.PB[None]
@@ -238,20 +232,112 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     return Ez, np.abs(T)
 
 
+def strut_hessians(Ra: FloatArray, q: FloatArray, S: FloatArray) -> FloatArray:
+    """``H_i^y`` ``(N, 6, 6, 6)``: the constant Hessians of ``Φ₂,i`` in ``y``,
+    ``[[I, -[ρ_i]×], [[ρ_i]×, q_i S_i - [ρ_i]×²]] / q_i`` (:func:`linear_parts`)."""
+    from .rotations import skew
+
+    sk = skew(Ra)
+    Hy = np.empty(Ra.shape[:2] + (6, 6))
+    Hy[..., :3, :3] = np.eye(3)
+    Hy[..., :3, 3:] = -sk
+    Hy[..., 3:, :3] = sk
+    Hy[..., 3:, 3:] = q[..., None, None] * S - sk @ sk
+    Hy /= q[..., None, None]
+    return Hy
+
+
+def linear_coefficients(pm: PartsMap, Jinv: FloatArray, G: FloatArray, w: FloatArray,
+                        Ra: FloatArray, q: FloatArray, R: FloatArray, S: FloatArray
+                        ) -> FloatArray:
+    """``C`` ``(N, 6, 6, m)`` with ``J⁻¹ M(G z, z) = Σ_m C[..., m] z_m`` exactly: the part of
+    ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z`` that :func:`linear_parts` bounds entrywise, kept as the
+    linear function of ``z`` it is (``M_i = H_i^y G z + m_i(z)``,
+    ``m_i = [ζ_i / q_i ; -[w_i]× R α_i + ρ_i × ζ_i / q_i]``, ``ζ_i = R α_i - β_i``)."""
+    from .rotations import skew
+
+    C = np.einsum("njla,nam->njlm",
+                  np.einsum("nji,nila->njla", Jinv, strut_hessians(Ra, q, S)), G)
+    RPa = np.einsum("nxy,iym->nixm", R, pm.Pa)                   # (N, 6, 3, m)
+    Z = RPa - pm.PB[None]
+    qc = q[..., None, None]
+    m = np.concatenate([Z / qc, -np.matmul(skew(w), RPa) + np.matmul(skew(Ra), Z) / qc],
+                       axis=2)                                   # (N, strut, l, m)
+    return C + np.einsum("nji,nilm->njlm", Jinv, m)
+
+
+def linear_sup(C: FloatArray, t: FloatArray, v: FloatArray) -> FloatArray:
+    """``(N, 6)``: ``max_{z ∈ Z} Σ_l |(J⁻¹ M(G z, z))_jl| v_l`` for ``v ≥ 0`` ``(N, 6)``, exact.
+
+    ``Σ_l v_l |A_jl(z)| = max_ε Σ_l ε_l v_l A_jl(z)`` over the sign patterns ε of the six
+    columns, and for each ε the maximum over the box of the linear function
+    ``Σ_m (Σ_l ε_l v_l C_jlm) z_m`` is ``Σ_m |Σ_l ε_l v_l C_jlm| t_m``; the two maxima commute.
+    So the weighted row sums of ``|J⁻¹ M|`` are bounded for all ``z`` at once by the largest
+    of 32 patterns (ε and -ε give the same value), never above ``E_z v`` (the triangle
+    inequality over ``m`` and ``l``)."""
+    a = np.einsum("el,nl,njlm->njem", CORNERS, v, C)
+    return (np.abs(a) @ t).max(axis=2)
+
+
 def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArray,
-            q: FloatArray, a: FloatArray):
+            q: FloatArray, a: FloatArray, split: bool = False):
     """``(A, D_r, D_ω, θ̄)`` on ``{G z + Δ : z ∈ Z, |Δ| ≤ δ}``: ``|Φ_i - Φ₂,i| ≤ A_i`` and
-    ``‖∂(Φ_i - Φ₂,i)/∂δr‖ ≤ D_r``, ``‖∂(Φ_i - Φ₂,i)/∂ω‖ ≤ D_ω`` (see :func:`enclose`)."""
+    ``‖∂(Φ_i - Φ₂,i)/∂δr‖ ≤ D_r``, ``‖∂(Φ_i - Φ₂,i)/∂ω‖ ≤ D_ω`` (see :func:`enclose`).
+
+    With ``split``, the same for ``Φ_i - Φ₂,i - T1_i``, ``T1_i = w_i·(E - I - W - W²/2) ρ_i``
+    (bounded through ``J⁻¹`` by :func:`rotation_tail`): its terms ``c₃(θ̄)‖ρ_i‖`` of ``A_i``
+    and ``c₂(θ̄)‖ρ_i‖`` of ``D_ω`` drop out."""
     dr = np.linalg.norm(delta[:, :3], axis=1)[:, None]
     dw = np.linalg.norm(delta[:, 3:], axis=1)[:, None]
     th = omega1[:, None] + dw
     u = ss.U + dr + rho * dw
     e = _c2(th) * rho + th * a
-    A = _c3(th) * rho + _c2(th) * a + e * (2 * u + e) / (2 * q)
     e1 = _c2(th) * rho + _expm1(th) * a
+    A = _c2(th) * a + e * (2 * u + e) / (2 * q)
     D_r = e / q
-    D_w = e1 + (e1 * (u + e) + rho * e) / q
+    D_w = _expm1(th) * a + (e1 * (u + e) + rho * e) / q
+    if not split:
+        A = A + _c3(th) * rho
+        D_w = D_w + _c2(th) * rho
     return A, D_r, D_w, th
+
+
+def rotation_tail(delta: FloatArray, th: FloatArray, gamma: FloatArray, Jinv: FloatArray,
+                  S: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(v, M)``: ``|J⁻¹ T1| ≤ v`` ``(N, 6)`` and ``|J⁻¹ ∂T1/∂y| ≤ M`` ``(N, 6, 6)`` entrywise on
+    ``{G z + Δ : z ∈ Z, |Δ| ≤ δ}`` for the rotation's third-order tail
+    ``T1_i = w_i·(E - I - W - W²/2) ρ_i``, kept through ``J⁻¹`` instead of strut by strut.
+
+    Rodrigues: ``E = I + a W + b W²``, ``a = sin θ / θ``, ``b = (1 - cos θ) / θ²``, so
+    ``T1_i = (a - 1) w_i·(ω × ρ_i) + (b - ½) ωᵀ S_i ω``, and ``w_i·(ω × ρ_i) = (J (0, ω))_i``
+    (the rows of ``J`` are ``[w_i, ρ_i × w_i]``): exactly
+
+        J⁻¹ T1 = (a - 1) (0, ω) + (b - ½) J⁻¹ [ωᵀ S_i ω]_i.
+
+    The alternating series give ``0 ≤ 1 - a ≤ θ²/6``, ``0 ≤ ½ - b ≤ θ²/24``,
+    ``|a'| ≤ θ/3``, ``|b'| ≤ θ/12``; with ``|ω_k| ≤ ω̄_k = min(γ_ω,k + δ_ω,k, θ̄)``,
+    ``|ωᵀ S_i ω| ≤ ‖S_i‖ θ²``, ``‖S_i ω‖ ≤ ‖S_i‖ θ`` and ``σ_k = Σ_i |J⁻¹_ki| ‖S_i‖``:
+
+        |J⁻¹ T1|_k ≤ θ̄⁴/24 σ_k + [k ∈ ω] θ̄²/6 ω̄_k,
+
+    and, differentiating (``∂θ/∂ω = ω̂ᵀ``, ``|ω̂_l| ≤ 1``), in the ω columns only,
+
+        |J⁻¹ ∂T1/∂ω|_kl ≤ θ̄³/6 σ_k + [k ∈ ω] (θ̄²/6 [k = l] + θ̄ ω̄_k / 3)
+
+    (the four terms ``(a-1) δ_kl``, ``(0, ω)_k a' ω̂_l``, ``2 (b - ½) J⁻¹[S_i ω]``,
+    ``J⁻¹[ωᵀ S_i ω] b' ω̂_l``). Entry by entry this is never above ``|J⁻¹|`` times the strut
+    terms it replaces (``c₃(θ̄)‖ρ_i‖``, ``c₂(θ̄)‖ρ_i‖``): ``Σ_i |J⁻¹_ki| ‖ρ_i‖ ≥ 1`` for
+    ``k ∈ ω`` (``J⁻¹ J = I``) and ``‖S_i‖ ≤ ‖ρ_i‖``."""
+    t = th[:, 0]
+    wbar = np.minimum(gamma[:, 3:] + delta[:, 3:], t[:, None])
+    sigma = np.einsum("nki,ni->nk", np.abs(Jinv),
+                      np.abs(np.linalg.eigvalsh(S)).max(axis=2))       # (N, 6)
+    v = (t**4 / 24)[:, None] * sigma
+    v[:, 3:] += (t**2 / 6)[:, None] * wbar
+    M = np.zeros(Jinv.shape)
+    M[:, :, 3:] = ((t**3 / 6)[:, None] * sigma)[:, :, None]
+    M[:, 3:, 3:] += (t**2 / 6)[:, None, None] * np.eye(3) + (t[:, None] * wbar / 3)[:, :, None]
+    return v, M
 
 
 def rotation_radius(Jinv: FloatArray, gamma: FloatArray, tau: FloatArray) -> FloatArray:
@@ -286,7 +372,9 @@ def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArra
 
 def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
             Ez: FloatArray, Ed: FloatArray, rho: FloatArray, q: FloatArray,
-            radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 30
+            radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 30,
+            linear: Callable[[FloatArray], FloatArray] | None = None,
+            tail: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray]] | None = None
             ) -> Enclosure:
     """The existence-and-uniqueness test for ``Δ = y - G z`` at N poses.
 
@@ -311,6 +399,13 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     v-weighted max norm, :func:`_contraction`). ``δ`` starts at ``b`` and follows the image
     bound (until it moves by less than 10⁻⁴, at most ``iterations`` times), then is widened by
     1 %.
+
+    ``linear``, where given, replaces ``E_z v`` by a sharper bound on
+    ``max_z Σ_l |(J⁻¹ M(G z, z))_jl| v_l`` (:func:`enclose_sharp`): the image bound takes
+    ``linear(δ)`` and the contraction ``max_j (linear(v) + F v)_j / v_j`` with
+    ``F = E_Δ(δ) + |J⁻¹| D`` (:func:`_contraction_sharp`); ``tail``, where given, takes the
+    rotation's third-order tail out of ``A`` and ``D`` and bounds it through ``J⁻¹``
+    (:func:`rotation_tail`: ``tail(δ, θ̄)`` gives its image and derivative bounds).
     """
     a, _, _ = radii
     absJi = np.abs(Jinv)
@@ -321,10 +416,14 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     slack = 1 + 64 * EPS
 
     def image(delta):
-        A, D_r, D_w, th = _higher(delta, omega1, ss, rho, q, a)
+        A, D_r, D_w, th = _higher(delta, omega1, ss, rho, q, a, split=tail is not None)
         Edd = np.einsum("njla,na->njl", Ed, delta)
-        lin = np.einsum("njl,nl->nj", Ez + 0.5 * Edd, delta)
+        lin = (np.einsum("njl,nl->nj", Ez + 0.5 * Edd, delta) if linear is None
+               else linear(delta) + 0.5 * np.einsum("njl,nl->nj", Edd, delta))
         rest = lin + np.einsum("nij,ni->nj", absJi.swapaxes(1, 2), A)
+        if tail is not None:
+            tv, tm = tail(delta, th)
+            rest, Edd = rest + tv, Edd + tm      # the tail's derivative joins F below
         return rest, Edd, D_r, D_w, th
 
     with np.errstate(over="ignore", invalid="ignore"):
@@ -341,11 +440,78 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         inside = ((b + rest) * slack <= delta).all(axis=1)
         D = np.concatenate([np.repeat(D_r[..., None], 3, axis=2),
                             np.repeat(D_w[..., None], 3, axis=2)], axis=2)   # (N, 6, 6)
-        E = Ez + Edd + absJi @ D
-        lip = _contraction(E, delta) * slack
+        F = Edd + absJi @ D
+        lip = (_contraction(Ez + F, delta) if linear is None
+               else _contraction_sharp(linear, F, Ez + F, delta)) * slack
         proved = (inside & (lip < 1) & (th[:, 0] <= MAX_ROTATION)
                   & np.isfinite(delta).all(axis=1) & np.isfinite(rest).all(axis=1))
     return Enclosure(proved, delta, rest, np.where(np.isfinite(lip), lip, np.inf))
+
+
+def _contraction_sharp(linear: Callable[[FloatArray], FloatArray], F: FloatArray, E: FloatArray,
+                       delta: FloatArray, steps: int = 12) -> FloatArray:
+    """``L`` ``(N,)`` for a derivative ``∂T = A(z) + B`` with ``max_z Σ_l |A_jl(z)| v_l ≤
+    linear(v)_j`` and ``|B| ≤ F`` entrywise: for every ``z`` and any ``v > 0``,
+    ``‖∂T‖_v = max_j Σ_l |∂T_jl| v_l / v_j ≤ max_j (linear(v) + F v)_j / v_j``. Tried at
+    ``v = δ``, the Perron vector of the entrywise bound ``E`` (:func:`_contraction`) and the
+    iterates of ``v ← linear(v) + F v`` (a power iteration for the positively homogeneous,
+    convex map); the smallest is kept (each is a valid constant)."""
+    def ratio(v):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = ((linear(v) + np.einsum("njl,nl->nj", F, v)) / v).max(axis=1)
+        return np.where(np.isfinite(r), r, np.inf)
+
+    v = delta / delta.max(axis=1, keepdims=True)
+    best = ratio(v)
+    for _ in range(30):
+        v = np.einsum("njl,nl->nj", E, v) + 1e-12 * v
+        v = v / v.max(axis=1, keepdims=True)
+    best = np.minimum(best, ratio(v))
+    for _ in range(steps):
+        v = linear(v) + np.einsum("njl,nl->nj", F, v) + 1e-12 * v
+        v = v / v.max(axis=1, keepdims=True)
+        best = np.minimum(best, ratio(v))
+    return best
+
+
+def enclose_sharp(enc: Enclosure, todo: NDArray[np.int_], b: FloatArray, Jinv: FloatArray,
+                  G: FloatArray, gamma: FloatArray, ss: StrutSpace, Ez: FloatArray,
+                  Ed: FloatArray, rho: FloatArray, q: FloatArray, w: FloatArray,
+                  Ra: FloatArray, R: FloatArray, pm: PartsMap, pad: FloatArray) -> Enclosure:
+    """:func:`enclose` again at the poses ``todo`` with the linear part of ``J⁻¹ ∂Φ₂/∂y`` bounded
+    as the linear function of ``z`` it is (:func:`linear_sup`) instead of entrywise; the
+    result merged into ``enc`` (a pose proved by either test is proved, with the enclosure of
+    the test that proved it; the sharp one is at least as tight, being ``≤ E_z v``).
+
+    Only for the poses the entrywise test leaves unproved (large tolerances): it costs a
+    ``32 × 6 × 6 × m`` contraction per call. The computed ``linear_sup`` is padded like the
+    other terms, ``(1 + pad)``, plus ``pad · E_z v`` for the cancellation inside the sign
+    sums (their rounding is at most ``pad`` times the sum of absolute values, ``≤ E_z v``)."""
+    if todo.size == 0:
+        return enc
+    C = linear_coefficients(pm, Jinv[todo], G[todo], w[todo], Ra[todo], q[todo], R[todo],
+                            ss.S[todo])
+    p, Ezt = pad[todo], Ez[todo]
+
+    def linear(v):
+        return (linear_sup(C, pm.t, v) * (1 + p)
+                + p * np.einsum("njl,nl->nj", Ezt, v))
+
+    sub = StrutSpace(ss.tau[todo], ss.NJ[todo], ss.PNJ[todo], ss.U[todo], ss.Z, ss.S[todo])
+    Jt, gt, St = Jinv[todo], gamma[todo], ss.S[todo]
+
+    def tail(delta, th):
+        v, M = rotation_tail(delta, th, gt, Jt, St)
+        return v * (1 + p), M * (1 + p[..., None])
+
+    new = enclose(b[todo], Jt, gt, sub, Ezt, Ed[todo], rho[todo], q[todo], pm.part_radii,
+                  linear=linear, tail=tail)
+    proved, delta, rest, lip = (enc.proved.copy(), enc.delta.copy(), enc.rest.copy(),
+                                enc.contraction.copy())
+    take = todo[new.proved]
+    proved[take], delta[take], rest[take] = True, new.delta[new.proved], new.rest[new.proved]
+    lip[todo] = np.minimum(lip[todo], new.contraction)
+    return Enclosure(proved, delta, rest, lip)
 
 
 # -- the second-order term -------------------------------------------------------------------
@@ -719,6 +885,9 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
                       rho, lg.q, pm.part_radii)
+        enc = enclose_sharp(enc, np.flatnonzero(~enc.proved & ok), b, Jinv, G, gamma, ss,
+                            Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]), rho,
+                            lg.q, lg.w, lg.Ra, R, pm, pad)
         second = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0])
         excess = second - U1 + np.linalg.norm(enc.rest[:, rows], axis=1) * (1 + pad[:, 0])
     proved = enc.proved & ok & np.isfinite(excess)

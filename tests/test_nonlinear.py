@@ -615,3 +615,165 @@ def test_tolerances_below_the_range_are_refused(designs):
         hc.certify_poses(d, p, R, hc.Tolerances.uniform(1e-130 * d.size), model="nonlinear")
     pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(1e-130 * d.size))   # first order: fine
     assert np.isfinite(pc.upper).all()
+
+
+# -- the sharper test for large tolerances ------------------------------------------------------
+
+def _t1(s, i, Y):
+    """``T1_i = w_i·(E - I - W - W²/2) ρ_i`` ``(n, 6)`` at pose i for rows of ``Y``."""
+    from hexcert.rotations import skew
+
+    out = np.empty((Y.shape[0], 6))
+    for r, y in enumerate(Y):
+        W = skew(y[3:])
+        tail = exp_so3(y[3:]) - np.eye(3) - W - W @ W / 2
+        out[r] = np.einsum("ix,ix->i", s.lg.w[i], s.lg.Ra[i] @ tail.T)
+    return out
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_linear_coefficients_are_the_derivative(designs, name):
+    """``Σ_m C[..., m] z_m = J⁻¹ ∂Φ₂/∂y`` at ``y = G z`` (central differences, exact for the
+    quadratic ``Φ₂`` up to rounding), at corners and interior points."""
+    d = designs[name]
+    p, R = map_poses(d, 3, seed=30)
+    s = Setup(d, p, R, hc.Tolerances.uniform(3e-3 * d.size))
+    C = nl.linear_coefficients(s.pm, s.Jinv, s.G, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss.S)
+    rng = np.random.default_rng(31)
+    for i in range(len(p)):
+        Z = np.vstack([s.corners(5, rng), rng.uniform(-1, 1, (5, s.pm.m)) * s.pm.t])
+        Y = Z @ s.G[i].T
+        for l in range(6):
+            step = np.zeros(6)
+            step[l] = 1e-3 * (d.size if l < 3 else 1.0)
+            fd = (s.phi2(i, Y + step, Z) - s.phi2(i, Y - step, Z)) / (2 * step[l])
+            JM = fd @ s.Jinv[i].T
+            lin = np.einsum("jm,nm->nj", C[i, :, l], Z)
+            np.testing.assert_allclose(lin, JM, rtol=1e-7, atol=1e-9 * np.abs(JM).max())
+
+
+def test_linear_sup_is_the_exact_maximum(designs):
+    """Strut lengths only (six variables): ``linear_sup`` is the largest weighted row sum of
+    ``|J⁻¹ M(G z, z)|`` over all 64 corners (where the convex function peaks), and below the
+    entrywise ``E_z v``; with every source: above every sampled point, below ``E_z v``."""
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 4, seed=32)
+    rng = np.random.default_rng(33)
+    for tol in (hc.Tolerances(strut_length=0.2), hc.Tolerances.uniform(3e-3 * d.size)):
+        s = Setup(d, p, R, tol)
+        C = nl.linear_coefficients(s.pm, s.Jinv, s.G, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss.S)
+        Ez, _ = nl.linear_parts(s.own, s.Jinv, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss)
+        v = rng.uniform(0.1, 1, (len(p), 6))
+        sup = nl.linear_sup(C, s.pm.t, v)
+        assert (sup <= np.einsum("njl,nl->nj", Ez, v) * (1 + 1e-12)).all()
+        if s.pm.m == 6:
+            Z = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6)).reshape(6, -1).T * s.pm.t
+        else:
+            Z = np.vstack([s.corners(400, rng), rng.uniform(-1, 1, (100, s.pm.m)) * s.pm.t])
+        vals = np.abs(np.einsum("njlm,km->nkjl", C, Z)) @ v[:, None, :, None]   # (N, k, 6, 1)
+        best = vals[..., 0].max(axis=1)
+        assert (best <= sup * (1 + 1e-12)).all()
+        if s.pm.m == 6:
+            np.testing.assert_allclose(best, sup, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_rotation_tail_and_the_split_remainder(designs, name):
+    """On sampled points of ``{G z + Δ : |Δ| ≤ δ}`` at t/size 3e-3: ``|J⁻¹ T1| ≤ v`` and its
+    derivative in ``y`` (finite differences) within ``M``; ``|Φ - Φ₂ - T1| ≤ A`` and its
+    derivative within ``D_r``, ``D_ω`` of the split remainder; the tail bounds never above
+    ``|J⁻¹|`` times the strut terms they replace."""
+    d = designs[name]
+    p, R = map_poses(d, 4, seed=34)
+    s = Setup(d, p, R, hc.Tolerances.uniform(3e-3 * d.size))
+    rng = np.random.default_rng(35)
+    delta = 0.3 * s.gamma
+    omega1 = nl.rotation_radius(s.Jinv, s.gamma, s.ss.tau)
+    a = s.pm.part_radii[0]
+    A, D_r, D_w, th = nl._higher(delta, omega1, s.ss, s.rho, s.lg.q, a, split=True)
+    v, M = nl.rotation_tail(delta, th, s.gamma, s.Jinv, s.ss.S)
+    absJ = np.abs(s.Jinv)
+    assert (v <= np.einsum("nki,ni->nk", absJ, nl._c3(th) * s.rho) * (1 + 1e-12)).all()
+    assert (M[:, :, 3:] <= np.einsum("nki,ni->nk", absJ, nl._c2(th) * s.rho)[..., None]
+            * (1 + 1e-12)).all()
+    h = 1e-6
+    for i in range(len(p)):
+        Z = np.vstack([s.corners(40, rng), rng.uniform(-1, 1, (20, s.pm.m)) * s.pm.t])
+        Y = Z @ s.G[i].T + rng.uniform(-1, 1, (Z.shape[0], 6)) * delta[i]
+        assert (np.linalg.norm(Y[:, 3:], axis=1) <= th[i, 0]).all()
+        T1 = _t1(s, i, Y)
+        assert (np.abs(T1 @ s.Jinv[i].T) <= v[i] * (1 + 1e-6) + 1e-15).all()
+        rest = s.phi(i, Y, Z) - s.phi2(i, Y, Z) - T1
+        assert (np.abs(rest) <= A[i] * (1 + 1e-6) + 1e-14).all()
+        for l in range(6):
+            step = np.zeros(6)
+            step[l] = h * (s.lg.q[i].mean() if l < 3 else 1.0)
+            t_p, t_m = _t1(s, i, Y + step), _t1(s, i, Y - step)
+            gt = ((t_p - t_m) / (2 * step[l])) @ s.Jinv[i].T
+            assert (np.abs(gt) <= M[i][:, l] * (1 + 1e-4) + 1e-9).all()
+            g = ((s.phi(i, Y + step, Z) - s.phi2(i, Y + step, Z) - t_p)
+                 - (s.phi(i, Y - step, Z) - s.phi2(i, Y - step, Z) - t_m)) / (2 * step[l])
+            bound = D_r[i] if l < 3 else D_w[i]
+            assert (np.abs(g) <= bound * (1 + 1e-3) + 1e-9).all()
+
+
+def test_sharp_contraction_is_a_norm_of_the_derivative(designs):
+    """``_contraction_sharp``: never below the spectral radius of ``|A(z)| + F`` at sampled
+    ``z`` (no norm of a matrix bounded by it is), never above the entrywise constant."""
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 5, seed=36)
+    s = Setup(d, p, R, hc.Tolerances.uniform(3e-3 * d.size))
+    C = nl.linear_coefficients(s.pm, s.Jinv, s.G, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss.S)
+    Ez, _ = nl.linear_parts(s.own, s.Jinv, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss)
+    rng = np.random.default_rng(37)
+    F = rng.random((len(p), 6, 6)) * 0.05
+    delta = s.gamma
+
+    def linear(v):
+        return nl.linear_sup(C, s.pm.t, v)
+
+    L = nl._contraction_sharp(linear, F, Ez + F, delta)
+    assert (L <= nl._contraction(Ez + F, delta) * (1 + 1e-12)).all()
+    Z = s.corners(200, rng)
+    for i in range(len(p)):
+        A = np.abs(np.einsum("jlm,km->kjl", C[i], Z)) + F[i]
+        assert (np.abs(np.linalg.eigvals(A)).max(axis=1) <= L[i] * (1 + 1e-9)).all()
+
+
+@pytest.mark.parametrize("name, frac", [("jelenkovic2004-table1", 3.5e-3),
+                                        ("wang-xu-6-3", 1.7e-3)])
+def test_sharp_test_is_sound_beyond_the_entrywise_one(designs, name, frac):
+    """Where only the sharp test proves (poses the entrywise test leaves unbounded): every
+    continued true solution at random corners lies in the enclosure ``|y - G z| ≤ δ``, and no
+    true error an adversarial search finds exceeds ``upper``."""
+    d = designs[name]
+    p, R = map_poses(d, 40, seed=38)
+    tol = hc.Tolerances.uniform(frac * d.size)
+    s = Setup(d, p, R, tol)
+    b = nl.second_order_bound(-s.Jinv, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
+    Ez, Ed = nl.linear_parts(s.own, s.Jinv, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss)
+    plain = nl.enclose(b, s.Jinv, s.gamma, s.ss, Ez, Ed, s.rho, s.lg.q, s.pm.part_radii)
+    pad = nl.rounding_pad(s.pm.m, s.cond)[:, None]
+    todo = np.flatnonzero(~plain.proved)
+    sharp = nl.enclose_sharp(plain, todo, b, s.Jinv, s.G, s.gamma, s.ss, Ez, Ed, s.rho,
+                             s.lg.q, s.lg.w, s.lg.Ra, R, s.pm, pad)
+    assert (sharp.proved >= plain.proved).all()
+    only = np.flatnonzero(sharp.proved & ~plain.proved)
+    assert only.size >= 2, "the sharp test proves nothing the entrywise one does not"
+    only = only[:4]
+    rng = np.random.default_rng(39)
+    Z = np.vstack([s.corners(12, rng), rng.uniform(-1, 1, (4, s.pm.m)) * s.pm.t])
+    for z in Z:
+        zz = np.repeat(z[None], only.size, axis=0)
+        y, good, _ = nl.continuation(d, p[only], R[only], s.lg.B[only], s.lg.q[only], s.pm, zz)
+        assert good.all()
+        off = np.abs(y - np.einsum("nim,nm->ni", s.G[only], zz))
+        assert (off <= sharp.delta[only]).all()
+    ts = source_widths(d, tol)
+    pc = hc.certify_poses(d, p[only], R[only], tol, model="nonlinear")
+    assert np.isfinite(pc.upper).all()
+    for k, i in enumerate(only):
+        found = adversarial_max(d, p[i], R[i], ts, "position", pc.witness[k], rng,
+                                corners=12, climbs=1)
+        assert found <= pc.upper[k]
+        assert pc.lower[k] <= found * (1 + 1e-9)
