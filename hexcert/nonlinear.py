@@ -70,6 +70,7 @@ if TYPE_CHECKING:
     from .designs.base import Design
 
 FloatArray = NDArray[np.float64]
+Index = NDArray[np.int_] | slice
 
 EPS = float(np.finfo(float).eps)
 
@@ -275,12 +276,18 @@ def linear_sup(C: FloatArray, t: FloatArray, v: FloatArray) -> FloatArray:
     So the weighted row sums of ``|J⁻¹ M|`` are bounded for all ``z`` at once by the largest
     of 32 patterns (ε and -ε give the same value), never above ``E_z v`` (the triangle
     inequality over ``m`` and ``l``)."""
-    a = np.einsum("el,nl,njlm->njem", CORNERS, v, C)
-    return (np.abs(a) @ t).max(axis=2)
+    a = np.matmul(CORNERS, C * v[:, None, :, None])              # (N, 6, 32, m)
+    return (np.abs(a, out=a) @ t).max(axis=2)
 
 
 def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArray,
             q: FloatArray, a: FloatArray, split: bool = False):
+    """:func:`_higher_at` with ``U = ss.U``."""
+    return _higher_at(delta, omega1, ss.U, rho, q, a, split)
+
+
+def _higher_at(delta: FloatArray, omega1: FloatArray, U: FloatArray, rho: FloatArray,
+               q: FloatArray, a: FloatArray, split: bool = False):
     """``(A, D_r, D_ω, θ̄)`` on ``{G z + Δ : z ∈ Z, |Δ| ≤ δ}``: ``|Φ_i - Φ₂,i| ≤ A_i`` and
     ``‖∂(Φ_i - Φ₂,i)/∂δr‖ ≤ D_r``, ``‖∂(Φ_i - Φ₂,i)/∂ω‖ ≤ D_ω`` (see :func:`enclose`).
 
@@ -290,7 +297,7 @@ def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArr
     dr = np.linalg.norm(delta[:, :3], axis=1)[:, None]
     dw = np.linalg.norm(delta[:, 3:], axis=1)[:, None]
     th = omega1[:, None] + dw
-    u = ss.U + dr + rho * dw
+    u = U + dr + rho * dw
     e = _c2(th) * rho + th * a
     e1 = _c2(th) * rho + _expm1(th) * a
     A = _c2(th) * a + e * (2 * u + e) / (2 * q)
@@ -303,7 +310,8 @@ def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArr
 
 
 def rotation_tail(delta: FloatArray, th: FloatArray, gamma: FloatArray, Jinv: FloatArray,
-                  S: FloatArray) -> tuple[FloatArray, FloatArray]:
+                  S: FloatArray, sigma: FloatArray | None = None
+                  ) -> tuple[FloatArray, FloatArray]:
     """``(v, M)``: ``|J⁻¹ T1| ≤ v`` ``(N, 6)`` and ``|J⁻¹ ∂T1/∂y| ≤ M`` ``(N, 6, 6)`` entrywise on
     ``{G z + Δ : z ∈ Z, |Δ| ≤ δ}`` for the rotation's third-order tail
     ``T1_i = w_i·(E - I - W - W²/2) ρ_i``, kept through ``J⁻¹`` instead of strut by strut.
@@ -327,17 +335,23 @@ def rotation_tail(delta: FloatArray, th: FloatArray, gamma: FloatArray, Jinv: Fl
     (the four terms ``(a-1) δ_kl``, ``(0, ω)_k a' ω̂_l``, ``2 (b - ½) J⁻¹[S_i ω]``,
     ``J⁻¹[ωᵀ S_i ω] b' ω̂_l``). Entry by entry this is never above ``|J⁻¹|`` times the strut
     terms it replaces (``c₃(θ̄)‖ρ_i‖``, ``c₂(θ̄)‖ρ_i‖``): ``Σ_i |J⁻¹_ki| ‖ρ_i‖ ≥ 1`` for
-    ``k ∈ ω`` (``J⁻¹ J = I``) and ``‖S_i‖ ≤ ‖ρ_i‖``."""
+    ``k ∈ ω`` (``J⁻¹ J = I``) and ``‖S_i‖ ≤ ‖ρ_i‖``. ``sigma``: :func:`tail_weights`, if
+    already computed."""
     t = th[:, 0]
     wbar = np.minimum(gamma[:, 3:] + delta[:, 3:], t[:, None])
-    sigma = np.einsum("nki,ni->nk", np.abs(Jinv),
-                      np.abs(np.linalg.eigvalsh(S)).max(axis=2))       # (N, 6)
+    if sigma is None:
+        sigma = tail_weights(Jinv, S)
     v = (t**4 / 24)[:, None] * sigma
     v[:, 3:] += (t**2 / 6)[:, None] * wbar
     M = np.zeros(Jinv.shape)
     M[:, :, 3:] = ((t**3 / 6)[:, None] * sigma)[:, :, None]
     M[:, 3:, 3:] += (t**2 / 6)[:, None, None] * np.eye(3) + (t[:, None] * wbar / 3)[:, :, None]
     return v, M
+
+
+def tail_weights(Jinv: FloatArray, S: FloatArray) -> FloatArray:
+    """``σ_k = Σ_i |J⁻¹_ki| ‖S_i‖`` ``(N, 6)`` (spectral norms of the symmetric ``S_i``)."""
+    return np.einsum("nki,ni->nk", np.abs(Jinv), np.abs(np.linalg.eigvalsh(S)).max(axis=2))
 
 
 def rotation_radius(Jinv: FloatArray, gamma: FloatArray, tau: FloatArray) -> FloatArray:
@@ -373,9 +387,9 @@ def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArra
 def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
             Ez: FloatArray, Ed: FloatArray, rho: FloatArray, q: FloatArray,
             radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 30,
-            linear: Callable[[FloatArray], FloatArray] | None = None,
-            tail: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray]] | None = None
-            ) -> Enclosure:
+            linear: Callable[[FloatArray, Index], FloatArray] | None = None,
+            tail: Callable[[FloatArray, FloatArray, Index], tuple[FloatArray, FloatArray]]
+            | None = None) -> Enclosure:
     """The existence-and-uniqueness test for ``Δ = y - G z`` at N poses.
 
     ``Δ`` is a fixed point of ``T_z(Δ) = -J⁻¹ Φ(G z + Δ, z)``. Exactly,
@@ -401,11 +415,12 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     1 %.
 
     ``linear``, where given, replaces ``E_z v`` by a sharper bound on
-    ``max_z Σ_l |(J⁻¹ M(G z, z))_jl| v_l`` (:func:`enclose_sharp`): the image bound takes
-    ``linear(δ)`` and the contraction ``max_j (linear(v) + F v)_j / v_j`` with
+    ``max_z Σ_l |(J⁻¹ M(G z, z))_jl| v_l`` (:func:`enclose_sharp`; ``linear(v, k)`` at the
+    poses ``k``): the image bound takes ``linear(δ)`` and the contraction
+    ``max_j (linear(v) + F v)_j / v_j`` with
     ``F = E_Δ(δ) + |J⁻¹| D`` (:func:`_contraction_sharp`); ``tail``, where given, takes the
     rotation's third-order tail out of ``A`` and ``D`` and bounds it through ``J⁻¹``
-    (:func:`rotation_tail`: ``tail(δ, θ̄)`` gives its image and derivative bounds).
+    (:func:`rotation_tail`: ``tail(δ, θ̄, k)`` gives its image and derivative bounds).
     """
     a, _, _ = radii
     absJi = np.abs(Jinv)
@@ -414,42 +429,64 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     floor = floor + np.finfo(float).tiny
     delta = np.maximum(b, floor)
     slack = 1 + 64 * EPS
+    sharp = linear is not None
+    everything = slice(None)
 
-    def image(delta):
-        A, D_r, D_w, th = _higher(delta, omega1, ss, rho, q, a, split=tail is not None)
-        Edd = np.einsum("njla,na->njl", Ed, delta)
-        lin = (np.einsum("njl,nl->nj", Ez + 0.5 * Edd, delta) if linear is None
-               else linear(delta) + 0.5 * np.einsum("njl,nl->nj", Edd, delta))
-        rest = lin + np.einsum("nij,ni->nj", absJi.swapaxes(1, 2), A)
+    def image(delta, k=everything):
+        A, D_r, D_w, th = _higher_at(delta, omega1[k], ss.U[k], rho[k], q[k], a,
+                                     split=tail is not None)
+        Edd = np.einsum("njla,na->njl", Ed[k], delta)
+        lin = (np.einsum("njl,nl->nj", Ez[k] + 0.5 * Edd, delta) if linear is None
+               else linear(delta, k) + 0.5 * np.einsum("njl,nl->nj", Edd, delta))
+        rest = lin + np.einsum("nij,ni->nj", absJi[k].swapaxes(1, 2), A)
         if tail is not None:
-            tv, tm = tail(delta, th)
+            tv, tm = tail(delta, th, k)
             rest, Edd = rest + tv, Edd + tm      # the tail's derivative joins F below
         return rest, Edd, D_r, D_w, th
 
     with np.errstate(over="ignore", invalid="ignore"):
+        # the iterates grow (δ₀ = b ≤ image(b), image increasing in δ): a pose whose δ stops
+        # being finite or whose θ̄ passes MAX_ROTATION cannot be proved later, and with a
+        # ``linear`` bound (costly) it leaves the iteration
+        live = np.arange(b.shape[0])
+        hopeless = np.zeros(b.shape[0], dtype=bool)
         for _ in range(iterations):
-            rest, *_ = image(delta)
-            new = np.maximum(b + rest, floor)
-            change = np.abs(new / delta - 1)
+            k = live if sharp else everything
+            rest, _, _, _, th = image(delta[k], k)
+            new = np.maximum(b[k] + rest, floor[k])
+            change = np.abs(new / delta[k] - 1)
+            delta[k] = new
+            if sharp:
+                bad = ~np.isfinite(change).all(axis=1) | (th[:, 0] > MAX_ROTATION)
+                hopeless[live[bad]] = True
+                live = live[~bad & (change.max(axis=1, initial=0.0) >= 1e-4)]
+                if not live.size:
+                    break
+                continue
             change = change[np.isfinite(change)]
-            delta = new
             if not change.size or change.max() < 1e-4:   # settled, or nothing left finite
                 break
+        k = np.flatnonzero(~hopeless) if sharp else everything
         delta = delta * 1.01
-        rest, Edd, D_r, D_w, th = image(delta)
-        inside = ((b + rest) * slack <= delta).all(axis=1)
+        delta[hopeless] = np.inf
+        rest = np.full(delta.shape, np.inf)
+        th = np.full((delta.shape[0], 1), np.inf)
+        lip = np.full(delta.shape[0], np.inf)
+        rest[k], Edd, D_r, D_w, th[k] = image(delta[k], k)
         D = np.concatenate([np.repeat(D_r[..., None], 3, axis=2),
                             np.repeat(D_w[..., None], 3, axis=2)], axis=2)   # (N, 6, 6)
-        F = Edd + absJi @ D
-        lip = (_contraction(Ez + F, delta) if linear is None
-               else _contraction_sharp(linear, F, Ez + F, delta)) * slack
+        F = Edd + absJi[k] @ D
+        lip[k] = (_contraction(Ez + F, delta) if linear is None
+                  else _contraction_sharp(lambda v: linear(v, k), F, Ez[k] + F, delta[k])
+                  ) * slack
+        inside = ((b + rest) * slack <= delta).all(axis=1)
         proved = (inside & (lip < 1) & (th[:, 0] <= MAX_ROTATION)
                   & np.isfinite(delta).all(axis=1) & np.isfinite(rest).all(axis=1))
     return Enclosure(proved, delta, rest, np.where(np.isfinite(lip), lip, np.inf))
 
 
 def _contraction_sharp(linear: Callable[[FloatArray], FloatArray], F: FloatArray, E: FloatArray,
-                       delta: FloatArray, steps: int = 12) -> FloatArray:
+                       delta: FloatArray, steps: int = 6) -> FloatArray:
     """``L`` ``(N,)`` for a derivative ``∂T = A(z) + B`` with ``max_z Σ_l |A_jl(z)| v_l ≤
     linear(v)_j`` and ``|B| ≤ F`` entrywise: for every ``z`` and any ``v > 0``,
     ``‖∂T‖_v = max_j Σ_l |∂T_jl| v_l / v_j ≤ max_j (linear(v) + F v)_j / v_j``. Tried at
@@ -493,16 +530,17 @@ def enclose_sharp(enc: Enclosure, todo: NDArray[np.int_], b: FloatArray, Jinv: F
                             ss.S[todo])
     p, Ezt = pad[todo], Ez[todo]
 
-    def linear(v):
-        return (linear_sup(C, pm.t, v) * (1 + p)
-                + p * np.einsum("njl,nl->nj", Ezt, v))
+    def linear(v, k):
+        return (linear_sup(C[k], pm.t, v) * (1 + p[k])
+                + p[k] * np.einsum("njl,nl->nj", Ezt[k], v))
 
     sub = StrutSpace(ss.tau[todo], ss.NJ[todo], ss.PNJ[todo], ss.U[todo], ss.Z, ss.S[todo])
     Jt, gt, St = Jinv[todo], gamma[todo], ss.S[todo]
+    sigma = tail_weights(Jt, St)
 
-    def tail(delta, th):
-        v, M = rotation_tail(delta, th, gt, Jt, St)
-        return v * (1 + p), M * (1 + p[..., None])
+    def tail(delta, th, k):
+        v, M = rotation_tail(delta, th, gt[k], Jt[k], St[k], sigma[k])
+        return v * (1 + p[k]), M * (1 + p[k][..., None])
 
     new = enclose(b[todo], Jt, gt, sub, Ezt, Ed[todo], rho[todo], q[todo], pm.part_radii,
                   linear=linear, tail=tail)
