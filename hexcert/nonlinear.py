@@ -275,9 +275,15 @@ def linear_sup(C: FloatArray, t: FloatArray, v: FloatArray) -> FloatArray:
     ``Σ_m (Σ_l ε_l v_l C_jlm) z_m`` is ``Σ_m |Σ_l ε_l v_l C_jlm| t_m``; the two maxima commute.
     So the weighted row sums of ``|J⁻¹ M|`` are bounded for all ``z`` at once by the largest
     of 32 patterns (ε and -ε give the same value), never above ``E_z v`` (the triangle
-    inequality over ``m`` and ``l``)."""
+    inequality over ``m`` and ``l``).
+
+    ``t`` may also be ``(N, m)``, widths pose by pose (:func:`enclose_sharp` appends the six
+    columns of ``J⁻¹ H^y Δ`` with the widths of ``Δ``)."""
     a = np.matmul(CORNERS, C * v[:, None, :, None])              # (N, 6, 32, m)
-    return (np.abs(a, out=a) @ t).max(axis=2)
+    np.abs(a, out=a)
+    if t.ndim == 1:
+        return (a @ t).max(axis=2)
+    return np.matmul(a, t[:, None, :, None])[..., 0].max(axis=2)
 
 
 def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArray,
@@ -387,7 +393,7 @@ def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArra
 def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
             Ez: FloatArray, Ed: FloatArray, rho: FloatArray, q: FloatArray,
             radii: tuple[FloatArray, FloatArray, FloatArray], iterations: int = 30,
-            linear: Callable[[FloatArray, Index], FloatArray] | None = None,
+            linear: Callable[[FloatArray, Index, FloatArray, float], FloatArray] | None = None,
             tail: Callable[[FloatArray, FloatArray, Index], tuple[FloatArray, FloatArray]]
             | None = None) -> Enclosure:
     """The existence-and-uniqueness test for ``Δ = y - G z`` at N poses.
@@ -414,11 +420,11 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     bound (until it moves by less than 10⁻⁴, at most ``iterations`` times), then is widened by
     1 %.
 
-    ``linear``, where given, replaces ``E_z v`` by a sharper bound on
-    ``max_z Σ_l |(J⁻¹ M(G z, z))_jl| v_l`` (:func:`enclose_sharp`; ``linear(v, k)`` at the
-    poses ``k``): the image bound takes ``linear(δ)`` and the contraction
-    ``max_j (linear(v) + F v)_j / v_j`` with
-    ``F = E_Δ(δ) + |J⁻¹| D`` (:func:`_contraction_sharp`); ``tail``, where given, takes the
+    ``linear``, where given, replaces ``(E_z + c E_Δ(δ)) v`` by a sharper bound on
+    ``max Σ_l |(J⁻¹ M(G z, z) + c J⁻¹ H^y Δ)_jl| v_l`` over ``z ∈ Z`` and ``|Δ| ≤ δ`` jointly
+    (:func:`enclose_sharp`; ``linear(v, k, δ, c)`` at the poses ``k``): the image bound takes
+    ``linear(δ, k, δ, ½)`` and the contraction ``max_j (linear(v, k, δ, 1) + F v)_j / v_j``
+    with ``F = |J⁻¹| D`` (:func:`_contraction_sharp`); ``tail``, where given, takes the
     rotation's third-order tail out of ``A`` and ``D`` and bounds it through ``J⁻¹``
     (:func:`rotation_tail`: ``tail(δ, θ̄, k)`` gives its image and derivative bounds).
     """
@@ -435,9 +441,12 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     def image(delta, k=everything):
         A, D_r, D_w, th = _higher_at(delta, omega1[k], ss.U[k], rho[k], q[k], a,
                                      split=tail is not None)
-        Edd = np.einsum("njla,na->njl", Ed[k], delta)
-        lin = (np.einsum("njl,nl->nj", Ez[k] + 0.5 * Edd, delta) if linear is None
-               else linear(delta, k) + 0.5 * np.einsum("njl,nl->nj", Edd, delta))
+        if linear is None:
+            Edd = np.einsum("njla,na->njl", Ed[k], delta)
+            lin = np.einsum("njl,nl->nj", Ez[k] + 0.5 * Edd, delta)
+        else:   # the Δ part inside ``linear``, jointly with the z part
+            Edd = np.zeros(delta.shape + (6,))
+            lin = linear(delta, k, delta, 0.5)
         rest = lin + np.einsum("nij,ni->nj", absJi[k].swapaxes(1, 2), A)
         if tail is not None:
             tv, tm = tail(delta, th, k)
@@ -476,9 +485,12 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         D = np.concatenate([np.repeat(D_r[..., None], 3, axis=2),
                             np.repeat(D_w[..., None], 3, axis=2)], axis=2)   # (N, 6, 6)
         F = Edd + absJi[k] @ D
-        lip[k] = (_contraction(Ez + F, delta) if linear is None
-                  else _contraction_sharp(lambda v: linear(v, k), F, Ez[k] + F, delta[k])
-                  ) * slack
+        if linear is None:
+            lip[k] = _contraction(Ez + F, delta) * slack
+        else:
+            dk = delta[k]
+            Ek = Ez[k] + np.einsum("njla,na->njl", Ed[k], dk) + F
+            lip[k] = _contraction_sharp(lambda v: linear(v, k, dk, 1.0), F, Ek, dk) * slack
         inside = ((b + rest) * slack <= delta).all(axis=1)
         proved = (inside & (lip < 1) & (th[:, 0] <= MAX_ROTATION)
                   & np.isfinite(delta).all(axis=1) & np.isfinite(rest).all(axis=1))
@@ -528,11 +540,16 @@ def enclose_sharp(enc: Enclosure, todo: NDArray[np.int_], b: FloatArray, Jinv: F
         return enc
     C = linear_coefficients(pm, Jinv[todo], G[todo], w[todo], Ra[todo], q[todo], R[todo],
                             ss.S[todo])
-    p, Ezt = pad[todo], Ez[todo]
+    T = np.einsum("nji,nila->njla", Jinv[todo], strut_hessians(Ra[todo], q[todo], ss.S[todo]))
+    C = np.concatenate([C, T], axis=3)               # z's columns, then Δ's: (N, 6, 6, m + 6)
+    p, Ezt, Edt = pad[todo], Ez[todo], Ed[todo]
 
-    def linear(v, k):
-        return (linear_sup(C[k], pm.t, v) * (1 + p[k])
-                + p[k] * np.einsum("njl,nl->nj", Ezt[k], v))
+    def linear(v, k, delta, factor):
+        widths = np.concatenate([np.broadcast_to(pm.t, (delta.shape[0], pm.m)),
+                                 factor * delta], axis=1)
+        entrywise = Ezt[k] + factor * np.einsum("njla,na->njl", Edt[k], delta)
+        return (linear_sup(C[k], widths, v) * (1 + p[k])
+                + p[k] * np.einsum("njl,nl->nj", entrywise, v))
 
     sub = StrutSpace(ss.tau[todo], ss.NJ[todo], ss.PNJ[todo], ss.U[todo], ss.Z, ss.S[todo])
     Jt, gt, St = Jinv[todo], gamma[todo], ss.S[todo]

@@ -308,16 +308,16 @@ def test_brute_force_on_a_small_box(designs):
 
 def test_near_singular_pose_is_unbounded(designs):
     """At p = (3.6, 3.0, 0.6) of the 6-3 design errors of t/size = 2e-4 can carry the robot
-    through a singularity: no finite bound there; and tolerances far too large for any proof
-    come out unbounded too."""
+    through a singularity: no finite bound there (nor at 1e-2, where the sharper test for large
+    tolerances runs); and tolerances far too large for any proof come out unbounded too."""
     d = designs["wang-xu-6-3"]
-    tol = hc.Tolerances.uniform(0.0004)
     R = tilt_azimuth(0.0, 0.0)
-    pc = hc.certify_poses(d, [3.6, 3.0, 0.6], R, tol, model="nonlinear")
-    if pc.status[0] not in ("singular", "unreachable"):
-        assert pc.status[0] == "nonlinear-unbounded"
-        assert pc.upper[0] == np.inf
-        assert np.isfinite(pc.upper_first_order[0])
+    for tol in (hc.Tolerances.uniform(0.0004), hc.Tolerances.uniform(1e-2 * d.size)):
+        pc = hc.certify_poses(d, [3.6, 3.0, 0.6], R, tol, model="nonlinear")
+        if pc.status[0] not in ("singular", "unreachable"):
+            assert pc.status[0] == "nonlinear-unbounded"
+            assert pc.upper[0] == np.inf
+            assert np.isfinite(pc.upper_first_order[0])
     p, R = map_poses(d, 8, seed=14)
     big = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.2 * d.size), model="nonlinear")
     assert (big.status == "nonlinear-unbounded").all()
@@ -777,3 +777,30 @@ def test_sharp_test_is_sound_beyond_the_entrywise_one(designs, name, frac):
                                 corners=12, climbs=1)
         assert found <= pc.upper[k]
         assert pc.lower[k] <= found * (1 + 1e-9)
+
+
+def test_joint_sup_with_the_enclosure_term(designs):
+    """With the six columns of ``J⁻¹ H^y Δ`` appended (widths ``c δ`` pose by pose),
+    ``linear_sup`` bounds ``Σ_l |(J⁻¹ M(G z, z) + c J⁻¹ H^y Δ)_jl| v_l`` at sampled ``z`` and
+    ``|Δ| ≤ δ`` (corners of both boxes and interior points), and stays below the separate
+    entrywise bound ``(E_z + c E_Δ(δ)) v``."""
+    d = designs["jelenkovic2004-table1"]
+    p, R = map_poses(d, 4, seed=40)
+    s = Setup(d, p, R, hc.Tolerances.uniform(3e-3 * d.size))
+    C = nl.linear_coefficients(s.pm, s.Jinv, s.G, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss.S)
+    T = np.einsum("nji,nila->njla", s.Jinv, nl.strut_hessians(s.lg.Ra, s.lg.q, s.ss.S))
+    Ez, Ed = nl.linear_parts(s.own, s.Jinv, s.lg.w, s.lg.Ra, s.lg.q, R, s.ss)
+    rng = np.random.default_rng(41)
+    delta = 0.2 * s.gamma
+    v = rng.uniform(0.1, 1, (len(p), 6))
+    for c in (0.5, 1.0):
+        widths = np.concatenate([np.broadcast_to(s.pm.t, (len(p), s.pm.m)), c * delta], axis=1)
+        sup = nl.linear_sup(np.concatenate([C, T], axis=3), widths, v)
+        entrywise = Ez + c * np.einsum("njla,na->njl", Ed, delta)
+        assert (sup <= np.einsum("njl,nl->nj", entrywise, v) * (1 + 1e-12)).all()
+        for i in range(len(p)):
+            Z = np.vstack([s.corners(300, rng), rng.uniform(-1, 1, (100, s.pm.m)) * s.pm.t])
+            D = np.where(rng.random((Z.shape[0], 6)) < 0.5, -1.0, 1.0) * delta[i]
+            D[300:] *= rng.uniform(0, 1, (100, 6))
+            A = np.einsum("jlm,km->kjl", C[i], Z) + c * np.einsum("jla,ka->kjl", T[i], D)
+            assert (np.abs(A) @ v[i] <= sup[i] * (1 + 1e-12)).all()
