@@ -3,8 +3,8 @@ adversarial search on the real robot: the sections of ``run.py`` that concern it
 
 For each design, map poses (the design's own workspace, spacing ~ size/19, 20° cone) and
 tolerances t/size from 1e-4 to 3e-2: the fraction of poses proved, ``upper / upper_first_order``
-and the relative gap over the proved poses; at t/size ∈ {2e-4, 2e-3, 1e-2}, the largest true
-error an adversarial search finds (the witness, random corners, random interior points, and
+and the relative gap over the proved poses; at t/size ∈ {2e-4, 2e-3, 3.5e-3, 1e-2}, the largest
+true error an adversarial search finds (the witness, random corners, random interior points, and
 1-flip ascent from the best corners, every one solved by continuation on the exact closure)
 against ``upper``. The truth is batched: :func:`hexcert.nonlinear.true_errors` with the
 perturbation followed from 0 in four steps.
@@ -20,7 +20,7 @@ from hexcert.errors import source_widths
 from hexcert.workspace import workspace
 
 DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
-SOUNDNESS_FRACTIONS = (2e-4, 2e-3, 1e-2)
+SOUNDNESS_FRACTIONS = (2e-4, 2e-3, 3.5e-3, 1e-2)
 
 
 def map_poses(design, k, rng):

@@ -244,7 +244,7 @@ def certificate_section(s: Setup) -> list[str]:
               "difference between `lower` and the continued true error at its witness.", ""]
     lines.append(md_table(["design", "target", "t/size", "poses", "proved", "found/upper max",
                            "violations", "lower vs truth"],
-                          [[r["design"], r["target"], f"{r['t/size']:.0e}", r["poses"],
+                          [[r["design"], r["target"], f"{r['t/size']:.1e}", r["poses"],
                             r["proved"], f(r["found/upper max"], ".4f"), r["violations"],
                             f(r["lower vs truth"], ".1e")] for r in sound]))
     lines.append("")
