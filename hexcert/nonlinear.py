@@ -32,9 +32,11 @@ and, exactly, ``F(y, z) = J y - K z + Φ(y, z)`` with
 the rotation constants below). If the image stays in the box and the derivative is a
 contraction, then for every ``z`` the perturbed robot has exactly one assembly with
 ``|y - G z| ≤ δ``; it is continuous in ``z`` and ``y = 0`` at ``z = 0``, so it is the assembly
-continued from the nominal pose, and its Jacobian is regular. Where the test fails
-(tolerances too large for the pose, a singularity within reach) the status is
-``"nonlinear-unbounded"`` and ``upper = inf``.
+continued from the nominal pose, and its Jacobian is regular. Where the test fails, it runs
+again with sharper bounds (:func:`enclose_sharp`: the linear part of the derivative as the
+linear function of ``z`` it is, maximised exactly over the box, and the rotation's third-order
+tail through ``J⁻¹``); where that fails too (tolerances too large for the pose, a singularity
+within reach) the status is ``"nonlinear-unbounded"`` and ``upper = inf``.
 
 **The bound.** ``e(z) = (G z)[rows] + h(z) + ε(z)`` with ``h(z) = -J⁻¹[rows] Φ₂(G z, z)``
 (``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so
