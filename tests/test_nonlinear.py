@@ -450,7 +450,7 @@ def _continued_batch(design, p, R, X, target):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", DESIGNS)
-@pytest.mark.parametrize("frac", [2e-4, 2e-3, 1e-2])
+@pytest.mark.parametrize("frac", [2e-4, 2e-3, 3.5e-3, 1e-2])
 def test_sound_on_hundreds_of_poses(designs, name, frac):
     """The issue's check: hundreds of map poses, both targets; 40 random corners, 10 interior
     points and 1-flip ascent on the exact closure never exceed ``upper``."""
