@@ -367,27 +367,37 @@ CORNERS = np.array([[1.0] + [1.0 if (c >> k) & 1 else -1.0 for k in range(5)]
                     for c in range(32)])
 """The 32 corners of ``[-1, 1]⁶`` up to sign (the bounds below are even in ``s``)."""
 
-
 @dataclass(frozen=True)
 class OwnColumns:
     """The merged variables that move strut *i*'s own joints, padded to one width ``k``:
     ``Pa`` ``(6, 3, k)``, ``PB`` ``(6, 3, k)`` their columns of ``α_i``, ``β_i``, ``t``
-    ``(6, k)`` their half-widths (0 in the padding)."""
+    ``(6, k)`` their half-widths (0 in the padding), ``Pq`` ``(6, k)`` their columns of
+    ``δq_i``."""
 
     Pa: FloatArray
     PB: FloatArray
     t: FloatArray
+    Pq: FloatArray
 
     @classmethod
     def of(cls, pm: PartsMap) -> OwnColumns:
         cols = [np.flatnonzero((pm.Pa[i] != 0).any(axis=0) | (pm.PB[i] != 0).any(axis=0))
                 for i in range(6)]
         k = max(1, max(c.size for c in cols))
-        Pa, PB, t = np.zeros((6, 3, k)), np.zeros((6, 3, k)), np.zeros((6, k))
+        Pa, PB, t, Pq = np.zeros((6, 3, k)), np.zeros((6, 3, k)), np.zeros((6, k)), \
+            np.zeros((6, k))
         for i, c in enumerate(cols):
             Pa[i, :, :c.size], PB[i, :, :c.size], t[i, :c.size] = pm.Pa[i][:, c], \
                 pm.PB[i][:, c], pm.t[c]
-        return cls(Pa, PB, t)
+            Pq[i, :c.size] = pm.Pq[i, c]
+        return cls(Pa, PB, t, Pq)
+
+    def loop(self, w: FloatArray, R: FloatArray) -> FloatArray:
+        """``k_i`` ``(N, 6, k)``: the columns of the loop matrix ``K`` (:func:`loop_matrix`)
+        of strut *i*'s own variables, ``s_i = K_i z`` (0 in the padding)."""
+        wh = np.einsum("nji,nkj->nki", R, w)
+        return (self.Pq[None] + np.einsum("nix,ixk->nik", w, self.PB)
+                - np.einsum("nix,ixk->nik", wh, self.Pa))
 
 
 @dataclass(frozen=True)
@@ -423,10 +433,45 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
 
 
+@dataclass(frozen=True)
+class QuadraticParts:
+    """The pieces of :func:`second_order_bound` for rows ``h_k = μ_k Φ₂(G z, z)`` at N poses,
+    in the unit box ``σ = s / τ`` of the strut variables (arrays ``(N, k, ...)``; the corners
+    are those of :data:`CORNERS`): ``σᵀQ̂_kσ = Σ_a λ_a (v_aᵀσ)²``."""
+
+    lam: FloatArray
+    """``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k = T Q_k T`` (ascending)."""
+    V: FloatArray
+    """``(N, k, 6, 6)`` their eigenvectors ``v_a`` (columns)."""
+    P: FloatArray
+    """``(N, k, 6, 32)`` ``v_aᵀσ_c`` at the corners."""
+    plus: FloatArray
+    """``(N, k, 32)`` ``σ_cᵀQ̂⁺σ_c`` (``Q̂⁺``: the positive eigenvalues)."""
+    minus: FloatArray
+    """``(N, k, 32)`` ``σ_cᵀQ̂⁻σ_c``."""
+    cross: FloatArray
+    """``(N, k, 32)`` ``Σ_i max X_ki`` over the own box at ``s = τ σ_c`` (even in σ)."""
+    const: tuple[FloatArray, FloatArray]
+    """``(N, k)`` twice: ``Σ_i [c_ki]₊ (ā_i + b̄_i)²`` and ``Σ_i [-c_ki]₊ (ā_i + b̄_i)²``, the
+    bounds on ``±Σ_i c_ki ‖P⊥_i ζ_i‖²``."""
+    b: FloatArray
+    """``(N, k)`` ``|h_k| ≤ b_k`` over the box (:func:`second_order_bound`)."""
+    own_coef: FloatArray
+    """``(N, k, 6, own, 6)`` ``X'_kij``: the coefficient of strut *i*'s own variable ``z_ij``
+    in ``X_ki`` (the own box of :class:`OwnColumns`), linear in ``s`` (the last axis)."""
+
+    def rows(self, sl: slice) -> QuadraticParts:
+        """The parts of the rows ``sl``."""
+        return QuadraticParts(self.lam[:, sl], self.V[:, sl], self.P[:, sl], self.plus[:, sl],
+                              self.minus[:, sl], self.cross[:, sl],
+                              (self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
+                              self.own_coef[:, sl])
+
+
 def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
                        Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray) -> FloatArray:
     """``b`` ``(N, k)``: ``|h_k(z)| ≤ b_k`` over the box for ``h = μ Φ₂(G z, z)``
-    (``μ = -J⁻¹[rows]`` ``(N, k, 6)``).
+    (``μ = -J⁻¹[rows]`` ``(N, k, 6)``, or any rows of linear combinations of it).
 
     At ``y = G z`` the first-order closure gives ``w_i·u_i¹ = δq_i``, so
     ``‖u_i¹‖² - δq_i² = ‖P⊥_i u_i¹‖²`` with ``u_i¹ = N_i J⁻¹ s + ζ_i``, and
@@ -441,8 +486,15 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     the support ``Σ_j |coefficient_j(s)| t_j`` of the own box — convex in ``s``, so
     ``max_s sᵀQ⁺s + Σ_i max X_ki`` is attained at one of the 32 corners of the ``s`` box (the
     function is even). The same with ``Q⁻`` bounds ``-h_k``; the last term is within
-    ``± [c_ki]_± (ā_i + b̄_i)²``.
+    ``± [c_ki]_± (ā_i + b̄_i)²``. The pieces are :func:`quadratic_parts`.
     """
+    return quadratic_parts(mu, ss, own, w, Ra, q, R, Jinv).b
+
+
+def quadratic_parts(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
+                    Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray
+                    ) -> QuadraticParts:
+    """:class:`QuadraticParts` of the rows ``μ`` ``(N, k, 6)`` (see :func:`second_order_bound`)."""
     Jw = Jinv[:, 3:]
     N, k = mu.shape[:2]
     c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
@@ -456,18 +508,13 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     # in the unit box σ = s / τ: Q̂ = T Q T
     tau = ss.tau
     Qh = Q * tau[:, None, :, None] * tau[:, None, None, :]
+    own_coef = _own_coefficients(mu, c, ss, own, w, R, Jw)            # (N, k, 6, own, 6)
     lam, V = np.linalg.eigh(Qh)                                      # (N, k, 6), (N, k, 6, 6)
-    proj = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None]) ** 2   # (N, k, 6, 32)
+    P = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None])           # (N, k, 6, 32): v_aᵀσ_c
+    proj = P * P
     plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
     minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
     corners = (CORNERS[None] * tau[:, None, :]).swapaxes(1, 2)       # (N, 6, 32)
-    # cross terms: the coefficients of α_i (platform frame) and β_i, linear in s
-    PN4 = ss.PNJ[:, None]                                            # (N, 1, 6, 3, 6)
-    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
-    c2 = 2 * c[..., None, None]
-    ca = np.matmul(R.swapaxes(1, 2)[:, None, None], c2 * PN4 + mu[..., None, None] * wx[:, None])
-    own_coef = (np.matmul(own.Pa.swapaxes(1, 2), ca)
-                - np.matmul(own.PB.swapaxes(1, 2), c2 * PN4))        # (N, k, 6, own, 6)
     flat = own_coef.reshape(N, k, -1, 6)
     at = np.matmul(flat, corners[:, None])
     cross = np.matmul(own.t.reshape(1, 1, 1, -1), np.abs(at, out=at))[:, :, 0]  # (N, k, 32)
@@ -486,7 +533,125 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
                     (quad + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
     lo = np.minimum((minus + cross).max(axis=2),
                     (cross - quad).max(axis=2) + shift_lo) + np.maximum(-c, 0) @ z2
-    return np.maximum(up, lo)
+    return QuadraticParts(lam, V, P, plus, minus, cross,
+                          (np.maximum(c, 0) @ z2, np.maximum(-c, 0) @ z2), np.maximum(up, lo),
+                          own_coef)
+
+
+def _own_coefficients(mu, c, ss, own, w, R, Jw):
+    """``X'_kij`` ``(N, k, 6, own, 6)``: the coefficient of strut *i*'s own variable ``z_ij``
+    in ``X_ki``, linear in ``s`` (its last axis): the coefficients of ``α_i`` (platform frame)
+    and ``β_i``."""
+    PN4 = ss.PNJ[:, None]                                            # (N, 1, 6, 3, 6)
+    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
+    c2 = 2 * c[..., None, None]
+    ca = np.matmul(R.swapaxes(1, 2)[:, None, None], c2 * PN4 + mu[..., None, None] * wx[:, None])
+    return (np.matmul(own.Pa.swapaxes(1, 2), ca)
+            - np.matmul(own.PB.swapaxes(1, 2), c2 * PN4))
+
+
+DUAL_SHARE = 0.02
+"""The multipliers of :func:`along_direction` are taken among the breakpoints of the own
+variables that carry at least this share of their strut's ``τ_i`` (``|k_ij| t_j ≥ 0.02 τ_i``):
+fixing ``s_i`` nearly fixes them; a multiplier from a weakly tied variable is large and
+costs more at the other corners than it saves at ``σ*``."""
+
+
+def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
+                    k_own: FloatArray, t_own: FloatArray, pad: FloatArray) -> FloatArray:
+    """A bound ``(N,)`` on ``max ‖G z + h(z)‖`` over the box (the target's rows), taken along a
+    direction: ``Fr`` ``(N, 3, 3)`` an orthonormal frame ``(u, e₁, e₂)`` of the target's space
+    (rows), ``Jr = J⁻¹[rows]`` ``(N, 3, 6)``, ``parts`` the :class:`QuadraticParts` of the three
+    rows ``Fr μ`` (so ``h_u = ⟨u, h⟩`` and ``|⟨e_j, h⟩| ≤ β_j``), ``k_own`` ``(N, 6, own)`` the
+    loop coefficients of the own variables (:meth:`OwnColumns.loop`), ``t_own`` ``(6, own)``
+    their half-widths, ``pad`` ``(N,)`` the relative rounding pad (:func:`rounding_pad`).
+
+    With ``v = G z + h = J⁻¹ s + h`` (``s = K z``, ``σ = s / τ``), ``‖v‖² = ⟨u, v⟩² + ‖P⊥ v‖²``
+    and ``‖P⊥ v‖ ≤ ‖P⊥ J⁻¹ s‖ + β⊥``, ``β⊥ = (β₁² + β₂²)^½``. ``⟨u, v⟩ = ℓᵀσ + h_u`` with
+    ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂⁺σ - σᵀQ̂⁻σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
+    (:func:`second_order_bound`). Two sharper steps than there:
+
+    - the concave ``-σᵀQ̂⁻σ`` is below its tangent plane at any ``σ*``:
+      ``-σᵀQ̂⁻σ ≤ σ*ᵀQ̂⁻σ* - 2 σ*ᵀQ̂⁻σ`` (and ``-σᵀQ̂⁺σ`` at ``-σ*`` for ``-h_u``);
+    - ``X_i = Σ_j z_ij X'_ij(s)`` is linear in strut *i*'s own variables, which are tied to
+      ``s_i = Σ_j k_ij z_ij`` (over all of strut *i*'s variables; the others, ``δq_i``, add
+      ``τ_i^rest = τ_i - Σ_j |k_ij| t_j``): for any multiplier ``λ_i`` (weak duality),
+      ``X_i = λ_i s_i + Σ_j z_ij (X'_ij - λ_i k_ij) - λ_i (s_i - Σ_j k_ij z_ij)
+      ≤ λ_i s_i + Σ_j t_j |X'_ij(s) - λ_i k_ij| + |λ_i| τ_i^rest``, convex in ``s``; ``λ_i``
+      minimises it at ``σ*`` (a breakpoint ``X'_ij(s*) / k_ij`` or 0). ``λ = 0`` is the box
+      support of :func:`second_order_bound`.
+
+    So ``ℓᵀσ + h_u ≤ g⁺(σ)`` and ``-(ℓᵀσ + h_u) ≤ g⁻(σ)``, both convex;
+    ``max(g⁺, g⁻) ≥ |⟨u, v⟩| ≥ 0`` is convex, so is its square, and
+
+        ‖v‖² ≤ F(σ) = max(g⁺, g⁻)² + (‖P⊥ J⁻¹ s‖ + β⊥)²,
+
+    convex: its maximum over the ``σ`` box is at one of the 64 corners ``±σ_c``. With ``u`` the
+    direction of the first-order worst case and ``σ* = sign ℓ`` (its corner) the tangents are
+    exact at ``σ*`` and ``P⊥ J⁻¹ s* = 0``: there ``h`` is counted near the first-order worst
+    corner, not at its own. Rounding: every term of ``g^±`` is a sum of products of entries
+    of ``J⁻¹``, ``K`` (``|ℓᵀσ| ≤ Σ|ℓ|``, ``|v_aᵀσ|² ≤ 6``), so ``g^±`` is raised by ``pad``
+    times ``M = Σ|ℓ| + 12 Σ_a |λ_a| + max |X| + C⁺ + C⁻``, ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
+    """
+    pts = np.vstack([CORNERS, -CORNERS])                             # (64, 6)
+    A = Fr @ Jr                                                      # (N, 3, 6)
+    ell = A * tau[:, None, :]                                        # ℓ and ℓ⊥ in σ
+    at = np.matmul(ell, pts.T[None])                                 # (N, 3, 64): frame at σ_c
+    lin, perp = at[:, 0], np.hypot(at[:, 1], at[:, 2])
+    sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                        # σ* (N, 6)
+    lam, V = parts.lam[:, 0], parts.V[:, 0]
+    P = np.concatenate([parts.P[:, 0], -parts.P[:, 0]], axis=2)      # (N, 6, 64)
+    plus, minus = (np.concatenate([x[:, 0], x[:, 0]], axis=1) for x in (parts.plus, parts.minus))
+    ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
+    lp, lm = np.maximum(lam, 0), np.maximum(-lam, 0)
+    t_minus = np.einsum("na,nac->nc", lm * ps, P)                    # σ*ᵀQ̂⁻σ_c
+    t_plus = np.einsum("na,nac->nc", lp * ps, P)
+    # the own variables by duality, one multiplier a strut for X (at σ*) and for -X (at -σ*)
+    coef = parts.own_coef[:, 0] * tau[:, None, None, :]              # (N, 6, own, 6) in σ
+    at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
+    at_pts = np.einsum("nijl,pl->nijp", coef, pts)                   # (N, 6, own, 64)
+    tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
+        + pad[:, None] * tau
+    ts = tau * sig                                                   # s*_i
+
+    def dual(sign):
+        with np.errstate(divide="ignore", invalid="ignore"):        # breakpoints of the
+            cand = np.where(np.abs(k_own) * t_own >= DUAL_SHARE * tau[..., None],  # aligned
+                            at_star / k_own, 0.0)                    # variables only
+        cand = np.concatenate([cand, np.zeros(cand.shape[:2] + (1,))], axis=2)  # (N, 6, c)
+        val = (sign * cand * ts[..., None]
+               + np.einsum("ij,nijc->nic", t_own,
+                           np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
+               + np.abs(cand) * tau_rest[..., None])
+        lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
+        return ((lam_i * tau)[..., None] * pts.T[None]).sum(axis=1) + (
+            np.einsum("ij,nijp->np", t_own, np.abs(sign * at_pts
+                                                    - (lam_i[..., None] * k_own)[..., None]))
+            + (np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
+
+    cross_p, cross_m = dual(1.0), dual(-1.0)
+    g_plus = (lin - 2 * t_minus + plus + cross_p
+              + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None])
+    g_minus = (2 * t_plus - lin + minus + cross_m
+               + ((lp * ps * ps).sum(axis=1) + parts.const[1][:, 0])[:, None])
+    M = (np.abs(ell[:, 0]).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
+         + np.maximum(np.abs(cross_p), np.abs(cross_m)).max(axis=1)
+         + parts.const[0][:, 0] + parts.const[1][:, 0])
+    g = np.maximum(np.maximum(g_plus, g_minus), 0) + (pad * M)[:, None]
+    bperp = np.hypot(parts.b[:, 1], parts.b[:, 2]) * (1 + pad)
+    side = perp + (bperp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]
+    return np.sqrt((g**2 + side**2).max(axis=1)) * (1 + 8 * EPS)
+
+
+def frame_of(v: FloatArray) -> FloatArray:
+    """``(N, 3, 3)`` orthonormal frames ``(u, e₁, e₂)`` (rows) with ``u`` along ``v`` ``(N, 3)``
+    (the x axis where ``v = 0``)."""
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    u = np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([1.0, 0.0, 0.0]))
+    a = np.eye(3)[np.argmin(np.abs(u), axis=1)]
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return np.stack([u, e1, np.cross(u, e1)], axis=1)
 
 
 def _rotation_forms(w: FloatArray, Ra: FloatArray) -> FloatArray:
@@ -715,11 +880,19 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
     with np.errstate(all="ignore"):
         gamma = (np.abs(G) @ pm.t) * (1 + pad)
         ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii)
-        b = second_order_bound(-Jinv, ss, own, lg.w, lg.Ra, lg.q, R, Jinv) * (1 + pad)
+        # the six rows of h for the existence test, and the target's rows in the frame of the
+        # first-order worst case for the bound along it
+        Fr = frame_of(np.einsum("nkm,nm->nk", G[:, rows], _merged_corner(pm, witness_fo)))
+        parts = quadratic_parts(np.concatenate([-Jinv, -Fr @ Jinv[:, rows]], axis=1), ss, own,
+                                lg.w, lg.Ra, lg.q, R, Jinv)
+        b = parts.b[:, :6] * (1 + pad)
+        along = along_direction(Fr, Jinv[:, rows], ss.tau, parts.rows(slice(6, 9)),
+                                own.loop(lg.w, R), own.t, pad[:, 0])
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
                       rho, lg.q, pm.part_radii)
-        second = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0])
+        second = np.minimum(with_second_order(U1, b[:, rows], G[:, rows], pm.t), along) \
+            * (1 + pad[:, 0])
         excess = second - U1 + np.linalg.norm(enc.rest[:, rows], axis=1) * (1 + pad[:, 0])
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)

@@ -204,6 +204,49 @@ def test_second_order_bound_holds_over_the_box(designs, name):
 
 
 @pytest.mark.parametrize("name", DESIGNS)
+@pytest.mark.parametrize("target", ["position", "orientation"])
+def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, target):
+    """``max ‖G z + h(z)‖ ≤`` :func:`along_direction` at random corners, interior points and
+    after 1-flip hill climbing on the second-order model from ``±`` the first-order witness
+    and from random corners; and, with :func:`with_second_order`, tight: within 1 % of the
+    best found at every pose on Table 1 at t/size = 2e-4, 3 % on Table 3, 40 % on the 6-3
+    design (whose shared joints the strut variables treat as two)."""
+    d = designs[name]
+    p, R = map_poses(d, 8, seed=11)
+    tol = hc.Tolerances.uniform(2e-4 * d.size)
+    s = Setup(d, p, R, tol)
+    rows = TARGETS[target].rows
+    fo = hc.certify_poses(d, p, R, tol, target=target)
+    z = nl._merged_corner(s.pm, fo.witness)
+    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
+    mu = np.concatenate([-s.Jinv, -Fr @ s.Jinv[:, rows]], axis=1)
+    parts = nl.quadratic_parts(mu, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
+    along = nl.along_direction(Fr, s.Jinv[:, rows], s.ss.tau, parts.rows(slice(6, 9)),
+                               s.own.loop(s.lg.w, R), s.own.t, nl.rounding_pad(s.pm.m, s.cond))
+    old = nl.with_second_order(fo.upper, parts.b[:, rows], s.G[:, rows], s.pm.t)
+    rng = np.random.default_rng(12)
+    for i in range(len(p)):
+        def model(Z, i=i):
+            y1 = Z @ s.G[i].T
+            return np.linalg.norm((y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows], axis=1)
+        Z = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(300, rng),
+                       rng.uniform(-1, 1, (100, s.pm.m)) * s.pm.t])
+        assert (model(Z) <= along[i]).all()
+        Zc = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(6, rng)])
+        v = model(Zc)
+        for _ in range(3):
+            for j in range(s.pm.m):
+                Z2 = Zc.copy()
+                Z2[:, j] *= -1
+                v2 = model(Z2)
+                up = v2 > v
+                Zc[up], v[up] = Z2[up], v2[up]
+        assert v.max() <= along[i]
+        slack = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.03}.get(name, 0.4)
+        assert min(along[i], old[i]) <= v.max() * (1 + slack) + 1e-30, (along[i], old[i], v.max())
+
+
+@pytest.mark.parametrize("name", DESIGNS)
 def test_higher_order_and_derivative_bounds(designs, name):
     """On sampled points of ``{G z + Δ : |Δ| ≤ δ}``: ``|Φ - Φ₂| ≤ A`` and the derivative of
     ``Φ - Φ₂`` in ``y`` (finite differences) within ``D_r``, ``D_ω``; ``J⁻¹ ∂Φ₂/∂y`` within
