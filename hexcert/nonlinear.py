@@ -437,18 +437,16 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
 class QuadraticParts:
     """The pieces of :func:`second_order_bound` for rows ``h_k = μ_k Φ₂(G z, z)`` at N poses,
     in the unit box ``σ = s / τ`` of the strut variables (arrays ``(N, k, ...)``; the corners
-    are those of :data:`CORNERS`): ``σᵀQ̂_kσ = Σ_a λ_a (v_aᵀσ)²``."""
+    are those of :data:`CORNERS`)."""
 
-    lam: FloatArray
-    """``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k = T Q_k T`` (ascending)."""
-    V: FloatArray
-    """``(N, k, 6, 6)`` their eigenvectors ``v_a`` (columns)."""
-    P: FloatArray
-    """``(N, k, 6, 32)`` ``v_aᵀσ_c`` at the corners."""
-    plus: FloatArray
-    """``(N, k, 32)`` ``σ_cᵀQ̂⁺σ_c`` (``Q̂⁺``: the positive eigenvalues)."""
-    minus: FloatArray
-    """``(N, k, 32)`` ``σ_cᵀQ̂⁻σ_c``."""
+    quad: FloatArray
+    """``(N, k, 32)`` ``σ_cᵀQ̂_kσ_c`` at the corners (``Q̂_k = T Q_k T``)."""
+    shift: tuple[FloatArray, FloatArray]
+    """``(N, k, 6)`` twice: diagonals ``D⁺``, ``D⁻ ≥ 0`` with ``Q̂_k + diag D⁺ ⪰ 0`` and
+    ``-Q̂_k + diag D⁻ ⪰ 0`` (Gershgorin: ``D^±_i = [Σ_{j≠i} |Q̂_ij| ∓ Q̂_ii]₊`` makes the
+    matrix diagonally dominant with a non-negative diagonal)."""
+    scale: FloatArray
+    """``(N, k)`` ``Σ_ij |Q̂_ij|``: ``|σᵀQ̂σ| ≤`` it on the box (for the rounding pads)."""
     cross: FloatArray
     """``(N, k, 32)`` ``Σ_i max X_ki`` over the own box at ``s = τ σ_c`` (even in σ)."""
     const: tuple[FloatArray, FloatArray]
@@ -458,14 +456,22 @@ class QuadraticParts:
     """``(N, k)`` ``|h_k| ≤ b_k`` over the box (:func:`second_order_bound`)."""
     own_coef: FloatArray
     """``(N, k, 6, own, 6)`` ``X'_kij``: the coefficient of strut *i*'s own variable ``z_ij``
-    in ``X_ki`` (the own box of :class:`OwnColumns`), linear in ``s`` (the last axis)."""
+    in ``X_ki`` (the own box of :class:`OwnColumns`), linear in ``σ`` (the last axis)."""
+    lam: FloatArray | None = None
+    """With ``eigen``: ``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k`` (ascending)."""
+    V: FloatArray | None = None
+    """With ``eigen``: ``(N, k, 6, 6)`` their eigenvectors ``v_a`` (columns)."""
+    P: FloatArray | None = None
+    """With ``eigen``: ``(N, k, 6, 32)`` ``v_aᵀσ_c`` at the corners."""
 
     def rows(self, sl: slice) -> QuadraticParts:
         """The parts of the rows ``sl``."""
-        return QuadraticParts(self.lam[:, sl], self.V[:, sl], self.P[:, sl], self.plus[:, sl],
-                              self.minus[:, sl], self.cross[:, sl],
+        def cut(x):
+            return None if x is None else x[:, sl]
+        return QuadraticParts(self.quad[:, sl], (self.shift[0][:, sl], self.shift[1][:, sl]),
+                              self.scale[:, sl], self.cross[:, sl],
                               (self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
-                              self.own_coef[:, sl])
+                              self.own_coef[:, sl], cut(self.lam), cut(self.V), cut(self.P))
 
 
 def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
@@ -481,73 +487,90 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
         X_ki = 2 c_ki ζ_iᵀ P⊥_i N_i J⁻¹ s + μ_ki R α_i·(w_i × (J⁻¹ s)_ω),
 
     ``S̄_k = Σ_i μ_ki S_i`` (:func:`second_order_phi`). Over the larger set where ``s`` ranges
-    over its box and every strut's own joint variables over theirs independently:
-    ``Q_k = Q⁺ - Q⁻`` (eigenvalues), ``-sᵀQ⁻s ≤ 0``, and for each ``s`` the largest ``X_ki`` is
-    the support ``Σ_j |coefficient_j(s)| t_j`` of the own box — convex in ``s``, so
-    ``max_s sᵀQ⁺s + Σ_i max X_ki`` is attained at one of the 32 corners of the ``s`` box (the
-    function is even). The same with ``Q⁻`` bounds ``-h_k``; the last term is within
-    ``± [c_ki]_± (ā_i + b̄_i)²``. The pieces are :func:`quadratic_parts`.
+    over its box and every strut's own joint variables over theirs independently, in the unit
+    box ``σ = s / τ`` (``Q̂ = T Q T``): for a diagonal ``D ≥ 0`` with ``Q̂ + D ⪰ 0``,
+    ``σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ``, convex; for each ``s`` the largest ``X_ki`` is the support
+    ``Σ_j |coefficient_j(s)| t_j`` of the own box, convex in ``s``; so their sum is at most its
+    largest value at the 32 corners of the ``σ`` box (it is even), ``σ_cᵀQ̂σ_c + X_c + tr D``
+    (``σ_cᵀDσ_c = tr D`` there). ``D`` is Gershgorin's (:class:`QuadraticParts`). The same
+    with ``-Q̂`` bounds ``-h_k``; the last term is within ``± [c_ki]_± (ā_i + b̄_i)²``. The
+    pieces are :func:`quadratic_parts`.
     """
     return quadratic_parts(mu, ss, own, w, Ra, q, R, Jinv).b
 
 
-def quadratic_parts(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
-                    Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray
-                    ) -> QuadraticParts:
-    """:class:`QuadraticParts` of the rows ``μ`` ``(N, k, 6)`` (see :func:`second_order_bound`)."""
+@dataclass(frozen=True)
+class StrutForms:
+    """The second-order term strut by strut at N poses, in the unit box ``σ = s / τ``: every
+    row is a combination ``h_k = Σ_i μ_ki Φ₂,i`` (:func:`second_order_bound`), so
+    ``σᵀQ̂_kσ = Σ_i μ_ki σᵀB̂_iσ`` and ``X_ki = μ_ki Y_i(s, own_i)``."""
+
+    B: FloatArray
+    """``(N, 6, 6, 6)`` ``B̂_i = T [P⊥N_iJ⁻¹ᵀ P⊥N_iJ⁻¹ / (2 q_i) + ½ J⁻¹_ωᵀ S_i J⁻¹_ω] T``."""
+    Bc: FloatArray
+    """``(N, 6, 32)`` ``σ_cᵀB̂_iσ_c`` at the corners."""
+    Y: FloatArray
+    """``(N, 6, own, 6)`` the coefficient of strut *i*'s own variable ``z_io`` in ``Y_i``,
+    linear in ``σ`` (the last axis): ``Y_i = ζ_iᵀ P⊥N_iJ⁻¹ s / q_i + Rα_i·(w_i × J⁻¹_ω s)``."""
+    Yc: FloatArray
+    """``(N, 6, 32)`` ``max |Y_i|`` over the own box at ``σ_c``: ``Σ_o t_io |Y_io(σ_c)|``."""
+
+
+def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
+                R: FloatArray, Jinv: FloatArray) -> StrutForms:
+    """:class:`StrutForms` at N poses."""
     Jw = Jinv[:, 3:]
+    N = Jinv.shape[0]
+    tau = ss.tau
+    PNJ = ss.PNJ                                                     # (N, 6, 3, 6)
+    B = (np.matmul(PNJ.swapaxes(2, 3), PNJ) / (2 * q[..., None, None])
+         + 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(ss.S, Jw[:, None])))
+    B = B * tau[:, None, :, None] * tau[:, None, None, :]
+    C = CORNERS.T
+    Bc = (np.matmul(B, C) * C).sum(axis=2)                           # (N, 6, 32)
+    RPa = np.matmul(R[:, None], own.Pa[None])                        # (N, 6, 3, own)
+    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
+    Y = (np.matmul((RPa - own.PB[None]).swapaxes(2, 3), PNJ) / q[..., None, None]
+         + np.matmul(RPa.swapaxes(2, 3), wx)) * tau[:, None, None, :]   # (N, 6, own, 6)
+    n_own = Y.shape[2]
+    at = np.abs(np.matmul(Y.reshape(N, 6 * n_own, 6), C)).reshape(N, 6, n_own, 32)
+    Yc = np.einsum("io,nioc->nic", own.t, at)
+    return StrutForms(B, Bc, Y, Yc)
+
+
+def quadratic_parts(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
+                    Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray,
+                    eigen: bool = False, forms: StrutForms | None = None) -> QuadraticParts:
+    """:class:`QuadraticParts` of the rows ``μ`` ``(N, k, 6)`` (see :func:`second_order_bound`);
+    with ``eigen`` also the eigen-decompositions of ``Q̂_k`` (for :func:`along_direction`);
+    ``forms`` the chunk's :func:`strut_forms` (computed when ``None``)."""
+    if forms is None:
+        forms = strut_forms(ss, own, w, q, R, Jinv)
     N, k = mu.shape[:2]
     c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
-    S = ss.S
-    PN = ss.PNJ.reshape(N, 18, 6)                                    # (P⊥ N_i J⁻¹) stacked
-    # the y-y part in s: Σ_i c_ki (P⊥ N_i J⁻¹)ᵀ (P⊥ N_i J⁻¹) + ½ (J⁻¹_ω)ᵀ S̄_k J⁻¹_ω
-    cw = np.repeat(c, 3, axis=2)                                     # (N, k, 18)
-    Q = np.matmul(PN.swapaxes(1, 2)[:, None] * cw[:, :, None, :], PN[:, None])
-    Sbar = np.einsum("nki,nixy->nkxy", mu, S)
-    Q += 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(Sbar, Jw[:, None]))
-    # in the unit box σ = s / τ: Q̂ = T Q T
-    tau = ss.tau
-    Qh = Q * tau[:, None, :, None] * tau[:, None, None, :]
-    own_coef = _own_coefficients(mu, c, ss, own, w, R, Jw)            # (N, k, 6, own, 6)
-    lam, V = np.linalg.eigh(Qh)                                      # (N, k, 6), (N, k, 6, 6)
-    P = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None])           # (N, k, 6, 32): v_aᵀσ_c
-    proj = P * P
-    plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
-    minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
-    corners = (CORNERS[None] * tau[:, None, :]).swapaxes(1, 2)       # (N, 6, 32)
-    flat = own_coef.reshape(N, k, -1, 6)
-    at = np.matmul(flat, corners[:, None])
-    cross = np.matmul(own.t.reshape(1, 1, 1, -1), np.abs(at, out=at))[:, :, 0]  # (N, k, 32)
+    Qh = np.matmul(mu, forms.B.reshape(N, 6, 36)).reshape(N, k, 6, 6)
+    quad = np.matmul(mu, forms.Bc)                                   # (N, k, 32)
+    absQ = np.abs(Qh)
+    dg = np.diagonal(Qh, axis1=2, axis2=3)
+    off = absQ.sum(axis=3) - np.abs(dg)
+    d_up, d_lo = np.maximum(off - dg, 0), np.maximum(off + dg, 0)   # Gershgorin
+    cross = np.matmul(np.abs(mu), forms.Yc)                          # (N, k, 32)
+    own_coef = mu[..., None, None] * forms.Y[:, None]                # (N, k, 6, own, 6)
     z2 = ss.Z**2
-    n6 = CORNERS.shape[1]
-    # Q̂ + D ⪰ 0 for a diagonal D ≥ 0 gives σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ, convex, at most its largest
-    # corner value, which is σ_cᵀQ̂σ_c + tr D. D = |λ_min| I (tr 6|λ_min|), or, term by term,
-    # |λ_a| v_a v_aᵀ ⪯ diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz) with trace |λ_a| ‖v_a‖₁²
-    l1 = np.abs(V).sum(axis=2) ** 2                                  # ‖v_a‖₁², (N, k, 6)
-    shift_up = np.minimum(n6 * np.maximum(-lam[..., 0], 0),
-                          (np.maximum(-lam, 0) * l1).sum(axis=2))
-    shift_lo = np.minimum(n6 * np.maximum(lam[..., -1], 0),
-                          (np.maximum(lam, 0) * l1).sum(axis=2))
-    quad = plus - minus
-    up = np.minimum((plus + cross).max(axis=2),
-                    (quad + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
-    lo = np.minimum((minus + cross).max(axis=2),
-                    (cross - quad).max(axis=2) + shift_lo) + np.maximum(-c, 0) @ z2
-    return QuadraticParts(lam, V, P, plus, minus, cross,
-                          (np.maximum(c, 0) @ z2, np.maximum(-c, 0) @ z2), np.maximum(up, lo),
-                          own_coef)
-
-
-def _own_coefficients(mu, c, ss, own, w, R, Jw):
-    """``X'_kij`` ``(N, k, 6, own, 6)``: the coefficient of strut *i*'s own variable ``z_ij``
-    in ``X_ki``, linear in ``s`` (its last axis): the coefficients of ``α_i`` (platform frame)
-    and ``β_i``."""
-    PN4 = ss.PNJ[:, None]                                            # (N, 1, 6, 3, 6)
-    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
-    c2 = 2 * c[..., None, None]
-    ca = np.matmul(R.swapaxes(1, 2)[:, None, None], c2 * PN4 + mu[..., None, None] * wx[:, None])
-    return (np.matmul(own.Pa.swapaxes(1, 2), ca)
-            - np.matmul(own.PB.swapaxes(1, 2), c2 * PN4))
+    const = (np.maximum(c, 0) @ z2, np.maximum(-c, 0) @ z2)
+    up = (quad + cross).max(axis=2) + d_up.sum(axis=2) + const[0]
+    lo = (cross - quad).max(axis=2) + d_lo.sum(axis=2) + const[1]
+    lam = V = P = None
+    if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
+        lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
+        P = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None])       # (N, k, 6, 32): v_aᵀσ_c
+        proj = P * P
+        plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
+        minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
+        up = np.minimum(up, (plus + cross).max(axis=2) + const[0])
+        lo = np.minimum(lo, (minus + cross).max(axis=2) + const[1])
+    return QuadraticParts(quad, (d_up, d_lo), absQ.sum(axis=(2, 3)), cross, const,
+                          np.maximum(up, lo), own_coef, lam, V, P)
 
 
 DUAL_SHARE = 0.02
@@ -558,28 +581,35 @@ costs more at the other corners than it saves at ``σ*``."""
 
 
 def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
-                    k_own: FloatArray, t_own: FloatArray, pad: FloatArray) -> FloatArray:
+                    b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray
+                    ) -> FloatArray:
     """A bound ``(N,)`` on ``max ‖G z + h(z)‖`` over the box (the target's rows), taken along a
     direction: ``Fr`` ``(N, 3, 3)`` an orthonormal frame ``(u, e₁, e₂)`` of the target's space
-    (rows), ``Jr = J⁻¹[rows]`` ``(N, 3, 6)``, ``parts`` the :class:`QuadraticParts` of the three
-    rows ``Fr μ`` (so ``h_u = ⟨u, h⟩`` and ``|⟨e_j, h⟩| ≤ β_j``), ``k_own`` ``(N, 6, own)`` the
-    loop coefficients of the own variables (:meth:`OwnColumns.loop`), ``t_own`` ``(6, own)``
-    their half-widths, ``pad`` ``(N,)`` the relative rounding pad (:func:`rounding_pad`).
+    (rows), ``Jr = J⁻¹[rows]`` ``(N, 3, 6)``, ``parts`` the :class:`QuadraticParts` of the row
+    ``uᵀμ`` (so ``h_u = ⟨u, h⟩``), ``b_perp`` ``(N,)`` a bound on ``‖P⊥ h‖`` (``‖b[rows]‖``
+    will do), ``k_own`` ``(N, 6, own)`` the loop coefficients of the own variables
+    (:meth:`OwnColumns.loop`), ``t_own`` ``(6, own)`` their half-widths, ``pad`` ``(N,)`` the
+    relative rounding pad (:func:`rounding_pad`).
 
     With ``v = G z + h = J⁻¹ s + h`` (``s = K z``, ``σ = s / τ``), ``‖v‖² = ⟨u, v⟩² + ‖P⊥ v‖²``
-    and ``‖P⊥ v‖ ≤ ‖P⊥ J⁻¹ s‖ + β⊥``, ``β⊥ = (β₁² + β₂²)^½``. ``⟨u, v⟩ = ℓᵀσ + h_u`` with
-    ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂⁺σ - σᵀQ̂⁻σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
+    and ``‖P⊥ v‖ ≤ ‖P⊥ J⁻¹ s‖ + β⊥`` (``β⊥ = b_perp``). ``⟨u, v⟩ = ℓᵀσ + h_u`` with
+    ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
     (:func:`second_order_bound`). Two sharper steps than there:
 
-    - the concave ``-σᵀQ̂⁻σ`` is below its tangent plane at any ``σ*``:
-      ``-σᵀQ̂⁻σ ≤ σ*ᵀQ̂⁻σ* - 2 σ*ᵀQ̂⁻σ`` (and ``-σᵀQ̂⁺σ`` at ``-σ*`` for ``-h_u``);
+    - with ``Q̂ + D⁺ ⪰ 0`` (:class:`QuadraticParts`), ``σᵀQ̂σ = σᵀ(Q̂ + D⁺)σ - σᵀD⁺σ`` and the
+      concave ``-σᵀD⁺σ`` is below its tangent plane at any ``σ*``:
+      ``σᵀQ̂σ ≤ σᵀ(Q̂ + D⁺)σ + σ*ᵀD⁺σ* - 2 σ*ᵀD⁺σ``, convex, equal to ``σᵀQ̂σ`` at ``σ*``;
+      at a corner (``σ_cᵀDσ_c = tr D``) it is ``σ_cᵀQ̂σ_c + 2 Σ_i D⁺_i (1 - σ*_i σ_ci)``: the
+      shift is paid only on the coordinates where ``σ_c`` leaves ``σ*`` (for ``-h_u``:
+      ``-Q̂``, ``D⁻`` and the tangent at ``-σ*``, ``2 Σ_i D⁻_i (1 + σ*_i σ_ci)``);
     - ``X_i = Σ_j z_ij X'_ij(s)`` is linear in strut *i*'s own variables, which are tied to
       ``s_i = Σ_j k_ij z_ij`` (over all of strut *i*'s variables; the others, ``δq_i``, add
       ``τ_i^rest = τ_i - Σ_j |k_ij| t_j``): for any multiplier ``λ_i`` (weak duality),
       ``X_i = λ_i s_i + Σ_j z_ij (X'_ij - λ_i k_ij) - λ_i (s_i - Σ_j k_ij z_ij)
       ≤ λ_i s_i + Σ_j t_j |X'_ij(s) - λ_i k_ij| + |λ_i| τ_i^rest``, convex in ``s``; ``λ_i``
-      minimises it at ``σ*`` (a breakpoint ``X'_ij(s*) / k_ij`` or 0). ``λ = 0`` is the box
-      support of :func:`second_order_bound`.
+      minimises it at ``σ*`` among the breakpoints ``X'_ij(s*) / k_ij`` of the variables
+      with ``|k_ij| t_j ≥`` :data:`DUAL_SHARE` ``τ_i``, and 0 (``λ = 0`` is the box support
+      of :func:`second_order_bound`); ``-X_i`` likewise at ``-σ*``.
 
     So ``ℓᵀσ + h_u ≤ g⁺(σ)`` and ``-(ℓᵀσ + h_u) ≤ g⁻(σ)``, both convex;
     ``max(g⁺, g⁻) ≥ |⟨u, v⟩| ≥ 0`` is convex, so is its square, and
@@ -588,28 +618,46 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
 
     convex: its maximum over the ``σ`` box is at one of the 64 corners ``±σ_c``. With ``u`` the
     direction of the first-order worst case and ``σ* = sign ℓ`` (its corner) the tangents are
-    exact at ``σ*`` and ``P⊥ J⁻¹ s* = 0``: there ``h`` is counted near the first-order worst
+    exact at ``σ*`` and ``P⊥ J⁻¹ s* = 0``: there ``h`` is counted at the first-order worst
     corner, not at its own. Rounding: every term of ``g^±`` is a sum of products of entries
-    of ``J⁻¹``, ``K`` (``|ℓᵀσ| ≤ Σ|ℓ|``, ``|v_aᵀσ|² ≤ 6``), so ``g^±`` is raised by ``pad``
-    times ``M = Σ|ℓ| + 12 Σ_a |λ_a| + max |X| + C⁺ + C⁻``, ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
+    of ``J⁻¹``, ``K`` (``|ℓᵀσ| ≤ Σ|ℓ|``, ``|σᵀQ̂σ| ≤ Σ|Q̂_ij|``), so ``g^±`` is raised by
+    ``pad`` times ``M = Σ|ℓ| + Σ|Q̂_ij| + 4 Σ_i (D⁺_i + D⁻_i) + max |X| + C⁺ + C⁻``, and
+    ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
     """
     pts = np.vstack([CORNERS, -CORNERS])                             # (64, 6)
-    A = Fr @ Jr                                                      # (N, 3, 6)
-    ell = A * tau[:, None, :]                                        # ℓ and ℓ⊥ in σ
-    at = np.matmul(ell, pts.T[None])                                 # (N, 3, 64): frame at σ_c
-    lin, perp = at[:, 0], np.hypot(at[:, 1], at[:, 2])
+    ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
     sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                        # σ* (N, 6)
+    F = np.zeros((Fr.shape[0], pts.shape[0]))
+    for r in range(parts.quad.shape[1]):
+        g = _row_along(ell[:, r], sig, parts.rows(slice(r, r + 1)), k_own, t_own, tau, pad, pts)
+        F += g * g
+    if parts.quad.shape[1] < 3:   # the perpendicular part by its norm
+        perp = np.linalg.norm(np.matmul(ell[:, 1:], pts.T), axis=1)
+        F += (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
+    return np.sqrt(F.max(axis=1)) * (1 + 8 * EPS)
+
+
+def _row_along(ell, sig, parts, k_own, t_own, tau, pad, pts):
+    """``max(g⁺, g⁻, 0)`` ``(N, n_p)`` at the points ``pts`` for one row of the frame
+    (:func:`along_direction`), its rounding pad included."""
+    lin = np.matmul(ell, pts.T)                                      # ℓᵀσ_c
+    assert parts.lam is not None and parts.V is not None and parts.P is not None
     lam, V = parts.lam[:, 0], parts.V[:, 0]
-    P = np.concatenate([parts.P[:, 0], -parts.P[:, 0]], axis=2)      # (N, 6, 64)
-    plus, minus = (np.concatenate([x[:, 0], x[:, 0]], axis=1) for x in (parts.plus, parts.minus))
-    ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
+    P = np.concatenate([parts.P[:, 0], -parts.P[:, 0]], axis=2)      # (N, 6, 64): v_aᵀσ_c
     lp, lm = np.maximum(lam, 0), np.maximum(-lam, 0)
+    ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
+    proj = P * P
+    plus = np.einsum("na,nac->nc", lp, proj)                         # σ_cᵀQ̂⁺σ_c
+    minus = np.einsum("na,nac->nc", lm, proj)
     t_minus = np.einsum("na,nac->nc", lm * ps, P)                    # σ*ᵀQ̂⁻σ_c
     t_plus = np.einsum("na,nac->nc", lp * ps, P)
     # the own variables by duality, one multiplier a strut for X (at σ*) and for -X (at -σ*)
-    coef = parts.own_coef[:, 0] * tau[:, None, None, :]              # (N, 6, own, 6) in σ
+    coef = parts.own_coef[:, 0]                                      # (N, 6, own, 6) in σ
     at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
-    at_pts = np.einsum("nijl,pl->nijp", coef, pts)                   # (N, 6, own, 64)
+    n_own = coef.shape[2]
+    at_pts = np.matmul(coef.reshape(coef.shape[0], -1, 6), pts.T).reshape(
+        coef.shape[:3] + (pts.shape[0],))                            # (N, 6, own, 64)
+    t_flat = t_own.reshape(-1)
     tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
         + pad[:, None] * tau
     ts = tau * sig                                                   # s*_i
@@ -624,23 +672,20 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
                            np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
                + np.abs(cand) * tau_rest[..., None])
         lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
-        return ((lam_i * tau)[..., None] * pts.T[None]).sum(axis=1) + (
-            np.einsum("ij,nijp->np", t_own, np.abs(sign * at_pts
-                                                    - (lam_i[..., None] * k_own)[..., None]))
-            + (np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
+        dev = np.abs(sign * at_pts - (lam_i[..., None] * k_own)[..., None])
+        return (np.matmul(lam_i * tau, pts.T)
+                + np.matmul(t_flat, dev.reshape(dev.shape[0], 6 * n_own, -1))
+                + (np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
 
     cross_p, cross_m = dual(1.0), dual(-1.0)
     g_plus = (lin - 2 * t_minus + plus + cross_p
               + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None])
     g_minus = (2 * t_plus - lin + minus + cross_m
                + ((lp * ps * ps).sum(axis=1) + parts.const[1][:, 0])[:, None])
-    M = (np.abs(ell[:, 0]).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
+    M = (np.abs(ell).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
          + np.maximum(np.abs(cross_p), np.abs(cross_m)).max(axis=1)
          + parts.const[0][:, 0] + parts.const[1][:, 0])
-    g = np.maximum(np.maximum(g_plus, g_minus), 0) + (pad * M)[:, None]
-    bperp = np.hypot(parts.b[:, 1], parts.b[:, 2]) * (1 + pad)
-    side = perp + (bperp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]
-    return np.sqrt((g**2 + side**2).max(axis=1)) * (1 + 8 * EPS)
+    return np.maximum(np.maximum(g_plus, g_minus), 0) + (pad * M)[:, None]
 
 
 def frame_of(v: FloatArray) -> FloatArray:
@@ -883,10 +928,13 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
         # the six rows of h for the existence test, and the target's rows in the frame of the
         # first-order worst case for the bound along it
         Fr = frame_of(np.einsum("nkm,nm->nk", G[:, rows], _merged_corner(pm, witness_fo)))
-        parts = quadratic_parts(np.concatenate([-Jinv, -Fr @ Jinv[:, rows]], axis=1), ss, own,
-                                lg.w, lg.Ra, lg.q, R, Jinv)
-        b = parts.b[:, :6] * (1 + pad)
-        along = along_direction(Fr, Jinv[:, rows], ss.tau, parts.rows(slice(6, 9)),
+        forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
+        b = quadratic_parts(-Jinv, ss, own, lg.w, lg.Ra, lg.q, R, Jinv, forms=forms).b \
+            * (1 + pad)
+        frame = quadratic_parts(-Fr @ Jinv[:, rows], ss, own, lg.w, lg.Ra, lg.q, R, Jinv,
+                                eigen=True, forms=forms)
+        along = along_direction(Fr, Jinv[:, rows], ss.tau, frame.rows(slice(0, 1)),
+                                np.hypot(frame.b[:, 1], frame.b[:, 2]) * (1 + pad[:, 0]),
                                 own.loop(lg.w, R), own.t, pad[:, 0])
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),

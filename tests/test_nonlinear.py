@@ -209,7 +209,7 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
     """``max ‖G z + h(z)‖ ≤`` :func:`along_direction` at random corners, interior points and
     after 1-flip hill climbing on the second-order model from ``±`` the first-order witness
     and from random corners; and, with :func:`with_second_order`, tight: within 1 % of the
-    best found at every pose on Table 1 at t/size = 2e-4, 3 % on Table 3, 40 % on the 6-3
+    best found at every pose on Table 1 at t/size = 2e-4, 5 % on Table 3, 70 % on the 6-3
     design (whose shared joints the strut variables treat as two)."""
     d = designs[name]
     p, R = map_poses(d, 8, seed=11)
@@ -219,11 +219,13 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
     fo = hc.certify_poses(d, p, R, tol, target=target)
     z = nl._merged_corner(s.pm, fo.witness)
     Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
-    mu = np.concatenate([-s.Jinv, -Fr @ s.Jinv[:, rows]], axis=1)
-    parts = nl.quadratic_parts(mu, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
-    along = nl.along_direction(Fr, s.Jinv[:, rows], s.ss.tau, parts.rows(slice(6, 9)),
+    frame = nl.quadratic_parts(-Fr @ s.Jinv[:, rows], s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q,
+                               R, s.Jinv, eigen=True)
+    along = nl.along_direction(Fr, s.Jinv[:, rows], s.ss.tau, frame.rows(slice(0, 1)),
+                               np.hypot(frame.b[:, 1], frame.b[:, 2]),
                                s.own.loop(s.lg.w, R), s.own.t, nl.rounding_pad(s.pm.m, s.cond))
-    old = nl.with_second_order(fo.upper, parts.b[:, rows], s.G[:, rows], s.pm.t)
+    b = nl.second_order_bound(-s.Jinv, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
+    old = nl.with_second_order(fo.upper, b[:, rows], s.G[:, rows], s.pm.t)
     rng = np.random.default_rng(12)
     for i in range(len(p)):
         def model(Z, i=i):
@@ -242,8 +244,44 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
                 up = v2 > v
                 Zc[up], v[up] = Z2[up], v2[up]
         assert v.max() <= along[i]
-        slack = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.03}.get(name, 0.4)
+        slack = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.05}.get(name, 0.7)
         assert min(along[i], old[i]) <= v.max() * (1 + slack) + 1e-30, (along[i], old[i], v.max())
+
+
+@pytest.mark.parametrize("name", ["jelenkovic2004-table1", "wang-xu-6-3"])
+def test_bound_along_the_worst_direction_against_every_corner(designs, name):
+    """Strut lengths, the base joints of struts 1 and 2 and the platform joint of strut 3
+    (15 variables on Table 1, 14 on the 6-3 design, whose platform joints are shared): the
+    second-order model at every corner and at interior points stays below
+    :func:`along_direction` (t/size = 1e-3), for both targets."""
+    d = designs[name]
+    p, R = map_poses(d, 3, seed=21)
+    t = 1e-3 * d.size
+    joints = np.zeros((6, 3))
+    joints[:2] = t
+    platform = np.zeros((6, 3))
+    platform[2] = t
+    tol = hc.Tolerances(strut_length=t, base_joint=joints, platform_joint=platform)
+    s = Setup(d, p, R, tol)
+    m = s.pm.m
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * m)).reshape(m, -1).T
+    rng = np.random.default_rng(22)
+    for target in ("position", "orientation"):
+        rows = TARGETS[target].rows
+        fo = hc.certify_poses(d, p, R, tol, target=target)
+        z = nl._merged_corner(s.pm, fo.witness)
+        Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
+        frame = nl.quadratic_parts(-Fr @ s.Jinv[:, rows], s.ss, s.own, s.lg.w, s.lg.Ra,
+                                   s.lg.q, R, s.Jinv, eigen=True)
+        along = nl.along_direction(Fr, s.Jinv[:, rows], s.ss.tau, frame.rows(slice(0, 1)),
+                                   np.hypot(frame.b[:, 1], frame.b[:, 2]),
+                                   s.own.loop(s.lg.w, R), s.own.t,
+                                   nl.rounding_pad(m, s.cond))
+        for i in range(len(p)):
+            Z = np.vstack([signs * s.pm.t, rng.uniform(-1, 1, (2000, m)) * s.pm.t])
+            y1 = Z @ s.G[i].T
+            v = np.linalg.norm((y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows], axis=1)
+            assert v.max() <= along[i], (target, i, v.max(), along[i])
 
 
 @pytest.mark.parametrize("name", DESIGNS)
