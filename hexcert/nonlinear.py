@@ -624,68 +624,61 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     ``pad`` times ``M = Σ|ℓ| + Σ|Q̂_ij| + 4 Σ_i (D⁺_i + D⁻_i) + max |X| + C⁺ + C⁻``, and
     ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
     """
-    pts = np.vstack([CORNERS, -CORNERS])                             # (64, 6)
+    C = CORNERS.T                                                    # (6, 32); and -C
     ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
+    lin = np.matmul(ell[:, 0], C)                                    # ℓᵀσ_c (odd)
     sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                        # σ* (N, 6)
-    F = np.zeros((Fr.shape[0], pts.shape[0]))
-    for r in range(parts.quad.shape[1]):
-        g = _row_along(ell[:, r], sig, parts.rows(slice(r, r + 1)), k_own, t_own, tau, pad, pts)
-        F += g * g
-    if parts.quad.shape[1] < 3:   # the perpendicular part by its norm
-        perp = np.linalg.norm(np.matmul(ell[:, 1:], pts.T), axis=1)
-        F += (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
-    return np.sqrt(F.max(axis=1)) * (1 + 8 * EPS)
-
-
-def _row_along(ell, sig, parts, k_own, t_own, tau, pad, pts):
-    """``max(g⁺, g⁻, 0)`` ``(N, n_p)`` at the points ``pts`` for one row of the frame
-    (:func:`along_direction`), its rounding pad included."""
-    lin = np.matmul(ell, pts.T)                                      # ℓᵀσ_c
     assert parts.lam is not None and parts.V is not None and parts.P is not None
-    lam, V = parts.lam[:, 0], parts.V[:, 0]
-    P = np.concatenate([parts.P[:, 0], -parts.P[:, 0]], axis=2)      # (N, 6, 64): v_aᵀσ_c
+    lam, V, P = parts.lam[:, 0], parts.V[:, 0], parts.P[:, 0]       # P: v_aᵀσ_c (N, 6, 32)
     lp, lm = np.maximum(lam, 0), np.maximum(-lam, 0)
     ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
     proj = P * P
-    plus = np.einsum("na,nac->nc", lp, proj)                         # σ_cᵀQ̂⁺σ_c
-    minus = np.einsum("na,nac->nc", lm, proj)
-    t_minus = np.einsum("na,nac->nc", lm * ps, P)                    # σ*ᵀQ̂⁻σ_c
-    t_plus = np.einsum("na,nac->nc", lp * ps, P)
-    # the own variables by duality, one multiplier a strut for X (at σ*) and for -X (at -σ*)
+    plus = np.matmul(lp[:, None], proj)[:, 0]                        # σ_cᵀQ̂⁺σ_c (even)
+    minus = np.matmul(lm[:, None], proj)[:, 0]
+    t_minus = np.matmul((lm * ps)[:, None], P)[:, 0]                 # σ*ᵀQ̂⁻σ_c (odd)
+    t_plus = np.matmul((lp * ps)[:, None], P)[:, 0]
+    # the own variables by duality: one multiplier a strut for X (the best at σ*) and one
+    # for -X (at -σ*); Σ_o t_o |±X'_o(σ_c) - λ k_o| at the corners and their opposites
     coef = parts.own_coef[:, 0]                                      # (N, 6, own, 6) in σ
+    N, n_own = coef.shape[0], coef.shape[2]
     at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
-    n_own = coef.shape[2]
-    at_pts = np.matmul(coef.reshape(coef.shape[0], -1, 6), pts.T).reshape(
-        coef.shape[:3] + (pts.shape[0],))                            # (N, 6, own, 64)
-    t_flat = t_own.reshape(-1)
+    at_c = np.matmul(coef.reshape(N, -1, 6), C).reshape(N, 6, n_own, 32)
     tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
         + pad[:, None] * tau
     ts = tau * sig                                                   # s*_i
-
-    def dual(sign):
-        with np.errstate(divide="ignore", invalid="ignore"):        # breakpoints of the
-            cand = np.where(np.abs(k_own) * t_own >= DUAL_SHARE * tau[..., None],  # aligned
-                            at_star / k_own, 0.0)                    # variables only
-        cand = np.concatenate([cand, np.zeros(cand.shape[:2] + (1,))], axis=2)  # (N, 6, c)
-        val = (sign * cand * ts[..., None]
-               + np.einsum("ij,nijc->nic", t_own,
-                           np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
-               + np.abs(cand) * tau_rest[..., None])
+    with np.errstate(divide="ignore", invalid="ignore"):            # breakpoints of the
+        cand = np.where(np.abs(k_own) * t_own >= DUAL_SHARE * tau[..., None],  # aligned
+                        at_star / k_own, 0.0)                        # variables only
+    cand = np.concatenate([cand, np.zeros(cand.shape[:2] + (1,))], axis=2)   # (N, 6, c)
+    common = np.abs(cand) * tau_rest[..., None] + np.einsum(
+        "ij,nijc->nic", t_own, np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
+    t_flat = t_own.reshape(-1)
+    lam_lin, lam_abs, dev_at, dev_op = [], [], [], []
+    for sign in (1.0, -1.0):      # X at σ* (s_i = τ_i σ*_i), -X at -σ* (s_i = -τ_i σ*_i)
+        val = sign * cand * ts[..., None] + common
         lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
-        dev = np.abs(sign * at_pts - (lam_i[..., None] * k_own)[..., None])
-        return (np.matmul(lam_i * tau, pts.T)
-                + np.matmul(t_flat, dev.reshape(dev.shape[0], 6 * n_own, -1))
-                + (np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
-
-    cross_p, cross_m = dual(1.0), dual(-1.0)
-    g_plus = (lin - 2 * t_minus + plus + cross_p
-              + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None])
-    g_minus = (2 * t_plus - lin + minus + cross_m
-               + ((lp * ps * ps).sum(axis=1) + parts.const[1][:, 0])[:, None])
-    M = (np.abs(ell).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
-         + np.maximum(np.abs(cross_p), np.abs(cross_m)).max(axis=1)
+        lk = (lam_i[..., None] * k_own)[..., None]                   # (N, 6, own, 1)
+        # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c)
+        dev_at.append(np.matmul(t_flat, np.abs(sign * at_c - lk).reshape(N, 6 * n_own, 32)))
+        dev_op.append(np.matmul(t_flat, np.abs(sign * at_c + lk).reshape(N, 6 * n_own, 32)))
+        lam_lin.append(np.matmul(lam_i * tau, C))                    # Σ_i λ_i s_i at σ_c
+        lam_abs.append((np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
+    # g⁺ (bounds ℓᵀσ + h_u) and g⁻ (bounds -(ℓᵀσ + h_u)) at σ_c and at -σ_c
+    e_plus = plus + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None] + lam_abs[0]
+    e_minus = minus + ((lp * ps * ps).sum(axis=1) + parts.const[1][:, 0])[:, None] + lam_abs[1]
+    o_plus = lin - 2 * t_minus + lam_lin[0]
+    o_minus = 2 * t_plus - lin + lam_lin[1]
+    g_at = np.maximum(e_plus + o_plus + dev_at[0], e_minus + o_minus + dev_at[1])
+    g_op = np.maximum(e_plus - o_plus + dev_op[0], e_minus - o_minus + dev_op[1])
+    M = (np.abs(ell[:, 0]).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
+         + np.abs(np.stack(lam_lin)).max(axis=(0, 2)) + np.maximum(*lam_abs)[:, 0]
+         + np.stack(dev_at + dev_op).max(axis=(0, 2))
          + parts.const[0][:, 0] + parts.const[1][:, 0])
-    return np.maximum(np.maximum(g_plus, g_minus), 0) + (pad * M)[:, None]
+    slack = (pad * M)[:, None]
+    perp = np.hypot(*np.matmul(ell[:, 1:], C).swapaxes(0, 1))       # ‖P⊥ J⁻¹ s_c‖ (even)
+    side = (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
+    F = np.maximum(np.maximum(g_at, g_op), 0) + slack
+    return np.sqrt((F * F + side).max(axis=1)) * (1 + 8 * EPS)
 
 
 def frame_of(v: FloatArray) -> FloatArray:
