@@ -61,8 +61,8 @@ from numpy.typing import NDArray
 
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
-from .kinematics import legs
-from .rotations import exp_so3, log_so3
+from .kinematics import SINGULAR_COND, legs
+from .rotations import exp_so3, log_so3, skew
 from .sources import RobotParts
 
 if TYPE_CHECKING:
@@ -165,8 +165,8 @@ def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
     """``K`` ``(N, 6, m)`` in the merged variables: ``K_i z = δq_i + w_i·β_i - ŵ_i·α_i``
     (``ŵ_i = Rᵀ w_i``), the first-order closure ``J δΠ = K z``."""
     wh = np.einsum("nji,nkj->nki", R, w)
-    return (pm.Pq[None] + np.einsum("nik,ikm->nim", w, pm.PB)
-            - np.einsum("nik,ikm->nim", wh, pm.Pa))
+    return (pm.Pq[None] + np.matmul(w[:, :, None, :], pm.PB[None])[:, :, 0]
+            - np.matmul(wh[:, :, None, :], pm.Pa[None])[:, :, 0])
 
 
 # -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
@@ -217,8 +217,6 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     and ``|(J⁻¹ H^y Δ)_jl| ≤ Σ_a E_Δ[j, l, a] δ_a`` with ``E_Δ = |Σ_i J⁻¹_ji H_i^y[l, a]|``
     ``(N, 6, 6, 6)``.
     """
-    from .rotations import skew
-
     S = ss.S
     sk = skew(Ra)                                                 # (N, 6, 3, 3)
     Hy = np.empty(Ra.shape[:2] + (6, 6))
@@ -367,6 +365,9 @@ CORNERS = np.array([[1.0] + [1.0 if (c >> k) & 1 else -1.0 for k in range(5)]
                     for c in range(32)])
 """The 32 corners of ``[-1, 1]⁶`` up to sign (the bounds below are even in ``s``)."""
 
+CORNER_PAIRS = (CORNERS.T[:, None, :] * CORNERS.T[None, :, :]).reshape(36, 32)
+"""``σ_ci σ_cj`` ``(36, 32)``: ``σ_cᵀ B σ_c = vec(B) · CORNER_PAIRS[:, c]``."""
+
 @dataclass(frozen=True)
 class OwnColumns:
     """The merged variables that move strut *i*'s own joints, padded to one width ``k``:
@@ -424,11 +425,12 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     a, b, _ = radii
     tau = np.abs(K) @ t
     Jr, Jw = Jinv[:, :3], Jinv[:, 3:]
-    NJ = Jr[:, None] + np.cross(Jw.swapaxes(1, 2)[:, None], Ra[:, :, None]).swapaxes(2, 3)
-    PNJ = NJ - w[..., None] * np.einsum("nix,nixj->nij", w, NJ)[:, :, None, :]
+    NJ = Jr[:, None] - np.matmul(skew(Ra), Jw[:, None])             # J⁻¹_r - [ρ_i]× J⁻¹_ω
+    PNJ = NJ - w[..., None] * np.matmul(w[:, :, None, :], NJ)
     box = np.linalg.norm(np.abs(NJ) @ tau[:, None, :, None], axis=(2, 3))
     corners = CORNERS.T[None, None] * tau[:, None, :, None]            # (N, 1, 6, 32)
-    at = np.linalg.norm(np.matmul(NJ, corners), axis=2).max(axis=2) * (1 + 16 * EPS)
+    at = np.matmul(NJ, corners)
+    at = np.sqrt((at * at).sum(axis=2).max(axis=2)) * (1 + 16 * EPS)
     U = np.minimum(box, at) + a + b
     return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
 
@@ -527,9 +529,9 @@ def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
          + 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(ss.S, Jw[:, None])))
     B = B * tau[:, None, :, None] * tau[:, None, None, :]
     C = CORNERS.T
-    Bc = (np.matmul(B, C) * C).sum(axis=2)                           # (N, 6, 32)
+    Bc = np.matmul(B.reshape(N, 6, 36), CORNER_PAIRS)                # (N, 6, 32)
     RPa = np.matmul(R[:, None], own.Pa[None])                        # (N, 6, 3, own)
-    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
+    wx = np.matmul(skew(w), Jw[:, None])                             # w_i × J⁻¹_ω
     Y = (np.matmul((RPa - own.PB[None]).swapaxes(2, 3), PNJ) / q[..., None, None]
          + np.matmul(RPa.swapaxes(2, 3), wx)) * tau[:, None, None, :]   # (N, 6, own, 6)
     n_own = Y.shape[2]
@@ -642,7 +644,7 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     coef = parts.own_coef[:, 0]                                      # (N, 6, own, 6) in σ
     N, n_own = coef.shape[0], coef.shape[2]
     at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
-    at_c = np.matmul(coef.reshape(N, -1, 6), C).reshape(N, 6, n_own, 32)
+    at_c = np.matmul(CORNERS, coef.reshape(N, -1, 6).swapaxes(1, 2))  # (N, 32, 6·own)
     tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
         + pad[:, None] * tau
     ts = tau * sig                                                   # s*_i
@@ -653,14 +655,19 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     common = np.abs(cand) * tau_rest[..., None] + np.einsum(
         "ij,nijc->nic", t_own, np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
     t_flat = t_own.reshape(-1)
-    lam_lin, lam_abs, dev_at, dev_op = [], [], [], []
+    lam_lin: list[FloatArray] = []
+    lam_abs: list[FloatArray] = []
+    dev_at: list[FloatArray] = []
+    dev_op: list[FloatArray] = []
+    buf = np.empty_like(at_c)
     for sign in (1.0, -1.0):      # X at σ* (s_i = τ_i σ*_i), -X at -σ* (s_i = -τ_i σ*_i)
         val = sign * cand * ts[..., None] + common
         lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
-        lk = (lam_i[..., None] * k_own)[..., None]                   # (N, 6, own, 1)
+        lk = (lam_i[..., None] * k_own).reshape(N, 1, 6 * n_own)
         # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c)
-        dev_at.append(np.matmul(t_flat, np.abs(sign * at_c - lk).reshape(N, 6 * n_own, 32)))
-        dev_op.append(np.matmul(t_flat, np.abs(sign * at_c + lk).reshape(N, 6 * n_own, 32)))
+        for dev, shift in ((dev_at, -lk), (dev_op, lk)):
+            np.add(sign * at_c, shift, out=buf)
+            dev.append((np.abs(buf, out=buf).reshape(-1, 6 * n_own) @ t_flat).reshape(N, 32))
         lam_lin.append(np.matmul(lam_i * tau, C))                    # Σ_i λ_i s_i at σ_c
         lam_abs.append((np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
     # g⁺ (bounds ℓᵀσ + h_u) and g⁻ (bounds -(ℓᵀσ + h_u)) at σ_c and at -σ_c
@@ -866,10 +873,13 @@ def rounding_pad(m: int, cond: FloatArray) -> FloatArray:
 def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: FloatArray,
                       rows: slice, upper_first_order: FloatArray, witness: FloatArray,
                       regular: NDArray[np.bool_],
-                      lower_first_order: FloatArray | None = None) -> NonlinearBounds:
+                      lower_first_order: FloatArray | None = None,
+                      cond: FloatArray | None = None) -> NonlinearBounds:
     """The nonlinear interval at N poses from their first-order certificates
     (``upper_first_order``, ``lower_first_order``, the first-order ``witness`` in the original
-    sources); poses not ``regular`` (singular, unreachable) are left unbounded.
+    sources, and ``cond`` = cond(J) as :func:`hexcert.errors.inverse_jacobian` computed it
+    there, recomputed when ``None``); poses not ``regular`` (singular, unreachable) are left
+    unbounded.
 
     Raises ``InputError`` for tolerances below :data:`SMALLEST_TOLERANCE` of the design's size
     (all of them): the certificate is computed at the design's scale, and squares of such
@@ -896,18 +906,22 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     for a in range(0, idx_all.size, CHUNK):
         idx = idx_all[a:a + CHUNK]
         _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
-               out, idx, lower_first_order[idx])
+               out, idx, lower_first_order[idx], None if cond is None else cond[idx])
     return out
 
 
-def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
+def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None):
     """The nonlinear interval at one chunk of regular poses, written into ``out[idx]``.
 
     Where the true FK cannot resolve the error (tolerances so small that the closure's
     rounding exceeds it), ``lower`` falls back on the proof itself: at the first-order witness
     ``‖e‖ ≥ ‖G z‖ - ‖h‖ - ‖ε‖ ≥ L₁ - ‖b‖ - ‖rest‖``, ``L₁`` the first-order lower bound."""
     lg = legs(design, p, R)
-    Jinv, cond, singular = inverse_jacobian(lg.J)
+    if cond is None:
+        Jinv, cond, singular = inverse_jacobian(lg.J)
+    else:   # the first-order pass's cond(J): only the inverse is left to compute
+        singular = ~(cond < SINGULAR_COND)
+        Jinv = np.linalg.inv(np.where(singular[:, None, None], np.eye(6), lg.J))
     ok = ~singular
     if not ok.all():   # first-order regular poses have a regular J; keep the guard
         Jinv = np.where(ok[:, None, None], Jinv, np.eye(6))

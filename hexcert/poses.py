@@ -236,7 +236,7 @@ def _nonlinear(design: Design, p, R, t_sources, rows: slice, fo: PoseCertificate
     """The real robot's interval from the first-order certificates ``fo``."""
     regular = np.isin(fo.status, ("exact", "certified", "fallback"))
     nl = certify_nonlinear(design, p, R, t_sources, rows, fo.upper, fo.witness, regular,
-                           fo.lower)
+                           fo.lower, fo.cond)
     status = fo.status.copy()
     proved = regular & nl.proved
     if proved.any():
