@@ -498,7 +498,7 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     with ``-Q̂`` bounds ``-h_k``; the last term is within ``± [c_ki]_± (ā_i + b̄_i)²``. The
     pieces are :func:`quadratic_parts`.
     """
-    return quadratic_parts(mu, ss, own, w, Ra, q, R, Jinv).b
+    return quadratic_parts(mu, strut_forms(ss, own, w, q, R, Jinv), q, ss.Z).b
 
 
 @dataclass(frozen=True)
@@ -540,14 +540,12 @@ def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
     return StrutForms(B, Bc, Y, Yc)
 
 
-def quadratic_parts(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
-                    Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray,
-                    eigen: bool = False, forms: StrutForms | None = None) -> QuadraticParts:
-    """:class:`QuadraticParts` of the rows ``μ`` ``(N, k, 6)`` (see :func:`second_order_bound`);
-    with ``eigen`` also the eigen-decompositions of ``Q̂_k`` (for :func:`along_direction`);
-    ``forms`` the chunk's :func:`strut_forms` (computed when ``None``)."""
-    if forms is None:
-        forms = strut_forms(ss, own, w, q, R, Jinv)
+def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatArray,
+                    eigen: bool = False) -> QuadraticParts:
+    """:class:`QuadraticParts` of the rows ``μ`` ``(N, k, 6)`` (see :func:`second_order_bound`)
+    from the chunk's :func:`strut_forms`, the strut lengths ``q`` ``(N, 6)`` and the joint
+    radii ``Z`` ``(6,)`` (:class:`StrutSpace`); with ``eigen`` also the eigen-decompositions
+    of ``Q̂_k`` (for :func:`along_direction`)."""
     N, k = mu.shape[:2]
     c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
     Qh = np.matmul(mu, forms.B.reshape(N, 6, 36)).reshape(N, k, 6, 6)
@@ -558,7 +556,7 @@ def quadratic_parts(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArr
     d_up, d_lo = np.maximum(off - dg, 0), np.maximum(off + dg, 0)   # Gershgorin
     cross = np.matmul(np.abs(mu), forms.Yc)                          # (N, k, 32)
     own_coef = mu[..., None, None] * forms.Y[:, None]                # (N, k, 6, own, 6)
-    z2 = ss.Z**2
+    z2 = Z**2
     const = (np.maximum(c, 0) @ z2, np.maximum(-c, 0) @ z2)
     up = (quad + cross).max(axis=2) + d_up.sum(axis=2) + const[0]
     lo = (cross - quad).max(axis=2) + d_lo.sum(axis=2) + const[1]
@@ -626,12 +624,27 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     ``pad`` times ``M = Σ|ℓ| + Σ|Q̂_ij| + 4 Σ_i (D⁺_i + D⁻_i) + max |X| + C⁺ + C⁻``, and
     ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
     """
-    C = CORNERS.T                                                    # (6, 32); and -C
+    F = along_values(Fr, Jr, tau, parts, b_perp, k_own, t_own, pad)
+    return np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
+
+
+def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
+                 b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
+                 pts: FloatArray | None = None) -> FloatArray:
+    """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
+    square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
+    (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`."""
+    N = Fr.shape[0]
+    if pts is None:
+        pts = np.broadcast_to(CORNERS, (N,) + CORNERS.shape)
+    n = pts.shape[1]
+    C = pts.swapaxes(1, 2)                                           # (N, 6, n); and -C
     ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
-    lin = np.matmul(ell[:, 0], C)                                    # ℓᵀσ_c (odd)
+    lin = np.matmul(ell[:, :1], C)[:, 0]                             # ℓᵀσ_c (odd)
     sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                        # σ* (N, 6)
-    assert parts.lam is not None and parts.V is not None and parts.P is not None
-    lam, V, P = parts.lam[:, 0], parts.V[:, 0], parts.P[:, 0]       # P: v_aᵀσ_c (N, 6, 32)
+    assert parts.lam is not None and parts.V is not None
+    lam, V = parts.lam[:, 0], parts.V[:, 0]
+    P = np.matmul(V.swapaxes(1, 2), C)                               # v_aᵀσ_c (N, 6, n)
     lp, lm = np.maximum(lam, 0), np.maximum(-lam, 0)
     ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
     proj = P * P
@@ -640,11 +653,11 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     t_minus = np.matmul((lm * ps)[:, None], P)[:, 0]                 # σ*ᵀQ̂⁻σ_c (odd)
     t_plus = np.matmul((lp * ps)[:, None], P)[:, 0]
     # the own variables by duality: one multiplier a strut for X (the best at σ*) and one
-    # for -X (at -σ*); Σ_o t_o |±X'_o(σ_c) - λ k_o| at the corners and their opposites
+    # for -X (at -σ*); Σ_o t_o |±X'_o(σ_c) - λ k_o| at the points and their opposites
     coef = parts.own_coef[:, 0]                                      # (N, 6, own, 6) in σ
-    N, n_own = coef.shape[0], coef.shape[2]
+    n_own = coef.shape[2]
     at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
-    at_c = np.matmul(CORNERS, coef.reshape(N, -1, 6).swapaxes(1, 2))  # (N, 32, 6·own)
+    at_c = np.matmul(pts, coef.reshape(N, -1, 6).swapaxes(1, 2))     # (N, n, 6·own)
     tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
         + pad[:, None] * tau
     ts = tau * sig                                                   # s*_i
@@ -667,8 +680,8 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
         # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c)
         for dev, shift in ((dev_at, -lk), (dev_op, lk)):
             np.add(sign * at_c, shift, out=buf)
-            dev.append((np.abs(buf, out=buf).reshape(-1, 6 * n_own) @ t_flat).reshape(N, 32))
-        lam_lin.append(np.matmul(lam_i * tau, C))                    # Σ_i λ_i s_i at σ_c
+            dev.append((np.abs(buf, out=buf).reshape(-1, 6 * n_own) @ t_flat).reshape(N, n))
+        lam_lin.append(np.matmul((lam_i * tau)[:, None], C)[:, 0])   # Σ_i λ_i s_i at σ_c
         lam_abs.append((np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
     # g⁺ (bounds ℓᵀσ + h_u) and g⁻ (bounds -(ℓᵀσ + h_u)) at σ_c and at -σ_c
     e_plus = plus + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None] + lam_abs[0]
@@ -684,8 +697,95 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     slack = (pad * M)[:, None]
     perp = np.hypot(*np.matmul(ell[:, 1:], C).swapaxes(0, 1))       # ‖P⊥ J⁻¹ s_c‖ (even)
     side = (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
-    F = np.maximum(np.maximum(g_at, g_op), 0) + slack
-    return np.sqrt((F * F + side).max(axis=1)) * (1 + 8 * EPS)
+    g = np.stack([g_at, g_op], axis=1)                               # (N, 2, n)
+    g = np.maximum(g, 0) + slack[:, None]
+    return g * g + side[:, None]
+
+
+_G = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 2, *[[-1.0, 1.0]] * 3, indexing="ij")
+              ).reshape(5, -1).T
+SPLIT_POINTS = np.column_stack([_G[:, :2], np.ones(len(_G)), _G[:, 2:]])
+"""``(72, 6)`` one of each pair ``±σ`` of the vertices of the four sub-boxes
+``{sign σ_0 = a, sign σ_1 = b}`` of ``[-1, 1]⁶`` (``σ_0, σ_1 ∈ {-1, 0, 1}``, the others
+``±1``; coordinate 2 fixed at +1): :func:`along_split`, in its coordinates ``(l, m, ...)``."""
+
+
+def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
+                tau: FloatArray, Jr: FloatArray, b_perp: tuple[FloatArray, FloatArray],
+                k_own: FloatArray, t_own: FloatArray, pad: FloatArray) -> FloatArray:
+    """The bound of :func:`along_direction` with the box split between two directions, where
+    the largest value of one frame is at a corner ``σ₂ ≠ ±σ*`` (a near tie of the first-order
+    problem along another direction): ``(N,)``.
+
+    With ``l`` a coordinate where ``σ₂`` and ``σ*`` differ and ``m`` one where they agree, the
+    four closed sub-boxes ``{σ_l a ≥ 0, σ_m b ≥ 0}`` (``a, b = ±1``) cover the box and each
+    holds one of ``±σ*``, ``±σ₂``. On each, the ``F`` of the frame of its point (``frames`` =
+    ``((Fr₁, parts₁), (Fr₂, parts₂))``, :func:`along_values`) is convex and ``≥ ‖v‖²``, so its
+    maximum there is at the sub-box's vertices: ``σ_l ∈ {0, a}``, ``σ_m ∈ {0, b}``, the others
+    ``±1`` (:data:`SPLIT_POINTS` and their opposites). The bound is the largest of the four."""
+    N = sig1.shape[0]
+    differ = sig1 != sig2
+    l = differ.argmax(axis=1)
+    m = (~differ).argmax(axis=1)
+    rest = np.argsort(np.where((np.arange(6) == l[:, None]) | (np.arange(6) == m[:, None]),
+                               -1, np.arange(6)), axis=1, kind="stable")[:, 2:]
+    order = np.concatenate([l[:, None], m[:, None], rest], axis=1)  # canonical → actual
+    pts = np.empty((N, SPLIT_POINTS.shape[0], 6))
+    np.put_along_axis(pts, np.broadcast_to(order[:, None, :], pts.shape),
+                      np.broadcast_to(SPLIT_POINTS, pts.shape), axis=2)
+    rows = np.arange(N)
+    s_l = (sig1[rows, l][:, None] * pts[rows, :, l])[:, None] * np.array([1.0, -1.0])[:, None]
+    s_m = (sig1[rows, m][:, None] * pts[rows, :, m])[:, None] * np.array([1.0, -1.0])[:, None]
+    first = ((s_l >= 0) & (s_m >= 0)) | ((s_l <= 0) & (s_m <= 0))   # the quadrants of ±σ*
+    second = ((s_l <= 0) & (s_m >= 0)) | ((s_l >= 0) & (s_m <= 0))  # those of ±σ₂
+    best = np.zeros(N)
+    for (Fr, parts), mask, bp in zip(frames, (first, second), b_perp):
+        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts)
+        best = np.maximum(best, np.where(mask, F, 0.0).max(axis=(1, 2)))
+    return np.sqrt(best) * (1 + 8 * EPS)
+
+
+def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
+                forms: StrutForms, q: FloatArray, pad: FloatArray,
+                k_own: FloatArray) -> FloatArray:
+    """``(N,)`` ``≥ max ‖G z + h(z)‖`` over the box (the target's rows ``Jr = J⁻¹[rows]``): the
+    bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`) and,
+    where its largest value is at another corner ``σ₂``, the smaller of it and the split
+    between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`). ``pad`` ``(N,)``."""
+    N = Fr.shape[0]
+    qp = quadratic_parts(-Fr @ Jr, forms, q, ss.Z, eigen=True)
+    parts, b_perp = qp.rows(slice(0, 1)), np.hypot(qp.b[:, 1], qp.b[:, 2]) * (1 + pad)
+    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad)
+    bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
+    top = F.reshape(N, -1).argmax(axis=1)
+    sig2 = np.vstack([CORNERS, -CORNERS])[top]
+    sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
+    tied = np.flatnonzero(~((sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1)))
+    if tied.size:
+        sub = _take(forms, tied)
+        Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], ss.tau[tied] * sig2[tied]))
+        qp2 = quadratic_parts(-Fr2 @ Jr[tied], sub, q[tied], ss.Z, eigen=True)
+        split = along_split(sig1[tied], sig2[tied],
+                            ((Fr[tied], _take(parts, tied)),
+                             (Fr2, qp2.rows(slice(0, 1)))),
+                            ss.tau[tied], Jr[tied],
+                            (b_perp[tied], np.hypot(qp2.b[:, 1], qp2.b[:, 2]) * (1 + pad[tied])),
+                            k_own[tied], own.t, pad[tied])
+        bound[tied] = np.minimum(bound[tied], split)
+    return bound
+
+
+def _take(obj, idx):
+    """A dataclass of per-pose arrays (and tuples of them) at the poses ``idx``."""
+    from dataclasses import fields, replace
+    out = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, tuple):
+            out[f.name] = tuple(x[idx] for x in v)
+        elif v is not None:
+            out[f.name] = v[idx]
+    return replace(obj, **out)
 
 
 def frame_of(v: FloatArray) -> FloatArray:
@@ -936,13 +1036,9 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
         # first-order worst case for the bound along it
         Fr = frame_of(np.einsum("nkm,nm->nk", G[:, rows], _merged_corner(pm, witness_fo)))
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
-        b = quadratic_parts(-Jinv, ss, own, lg.w, lg.Ra, lg.q, R, Jinv, forms=forms).b \
-            * (1 + pad)
-        frame = quadratic_parts(-Fr @ Jinv[:, rows], ss, own, lg.w, lg.Ra, lg.q, R, Jinv,
-                                eigen=True, forms=forms)
-        along = along_direction(Fr, Jinv[:, rows], ss.tau, frame.rows(slice(0, 1)),
-                                np.hypot(frame.b[:, 1], frame.b[:, 2]) * (1 + pad[:, 0]),
-                                own.loop(lg.w, R), own.t, pad[:, 0])
+        b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
+        along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0],
+                            own.loop(lg.w, R))
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
                       rho, lg.q, pm.part_radii)

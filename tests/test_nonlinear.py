@@ -203,12 +203,44 @@ def test_second_order_bound_holds_over_the_box(designs, name):
         assert (b[i] <= factor * best + 1e-30).all(), (b[i], best)
 
 
+def _along_bounds(s, Fr, rows, R, rng):
+    """The bound along the frame ``Fr`` alone (:func:`along_direction`), split with a second
+    frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), and as the
+    certificate takes it (:func:`along_bound`)."""
+    Jr = s.Jinv[:, rows]
+    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
+    pad = nl.rounding_pad(s.pm.m, s.cond)
+    k_own = s.own.loop(s.lg.w, R)
+
+    def frame(F):
+        qp = nl.quadratic_parts(-F @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
+        return qp.rows(slice(0, 1)), np.hypot(qp.b[:, 1], qp.b[:, 2])
+
+    parts, b_perp = frame(Fr)
+    single = nl.along_direction(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad)
+    sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * s.ss.tau >= 0, 1.0, -1.0)
+    sig2 = sig1.copy()
+    n = len(sig1)
+    flip = rng.random((n, 6)) < 0.5
+    flip[np.arange(n), rng.integers(0, 6, n)] = True          # at least one flipped ...
+    keep = rng.integers(0, 6, n)
+    flip[np.arange(n), keep] = False                          # ... and one kept: σ₂ ≠ ±σ*
+    sig2[flip] *= -1
+    Fr2 = nl.frame_of(np.einsum("nkj,nj->nk", Jr, s.ss.tau * sig2))
+    parts2, b_perp2 = frame(Fr2)
+    split = nl.along_split(sig1, sig2, ((Fr, parts), (Fr2, parts2)), s.ss.tau, Jr,
+                           (b_perp, b_perp2), k_own, s.own.t, pad)
+    along = nl.along_bound(Fr, Jr, s.ss, s.own, forms, s.lg.q, pad, k_own)
+    return single, split, along
+
+
 @pytest.mark.parametrize("name", DESIGNS)
 @pytest.mark.parametrize("target", ["position", "orientation"])
 def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, target):
-    """``max ‖G z + h(z)‖ ≤`` :func:`along_direction` at random corners, interior points and
-    after 1-flip hill climbing on the second-order model from ``±`` the first-order witness
-    and from random corners; and, with :func:`with_second_order`, tight: within 1 % of the
+    """``max ‖G z + h(z)‖ ≤`` :func:`along_direction`, :func:`along_split` (with a random
+    second corner) and :func:`along_bound` at random corners, interior points and after 1-flip
+    hill climbing on the second-order model from ``±`` the first-order witness and from random
+    corners; and :func:`along_bound` with :func:`with_second_order` is tight: within 1 % of the
     best found at every pose on Table 1 at t/size = 2e-4, 5 % on Table 3, 70 % on the 6-3
     design (whose shared joints the strut variables treat as two)."""
     d = designs[name]
@@ -219,11 +251,7 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
     fo = hc.certify_poses(d, p, R, tol, target=target)
     z = nl._merged_corner(s.pm, fo.witness)
     Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
-    frame = nl.quadratic_parts(-Fr @ s.Jinv[:, rows], s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q,
-                               R, s.Jinv, eigen=True)
-    along = nl.along_direction(Fr, s.Jinv[:, rows], s.ss.tau, frame.rows(slice(0, 1)),
-                               np.hypot(frame.b[:, 1], frame.b[:, 2]),
-                               s.own.loop(s.lg.w, R), s.own.t, nl.rounding_pad(s.pm.m, s.cond))
+    single, split, along = _along_bounds(s, Fr, rows, R, np.random.default_rng(13))
     b = nl.second_order_bound(-s.Jinv, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
     old = nl.with_second_order(fo.upper, b[:, rows], s.G[:, rows], s.pm.t)
     rng = np.random.default_rng(12)
@@ -233,7 +261,8 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
             return np.linalg.norm((y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows], axis=1)
         Z = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(300, rng),
                        rng.uniform(-1, 1, (100, s.pm.m)) * s.pm.t])
-        assert (model(Z) <= along[i]).all()
+        v = model(Z)
+        assert (v <= single[i]).all() and (v <= split[i]).all() and (v <= along[i]).all()
         Zc = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(6, rng)])
         v = model(Zc)
         for _ in range(3):
@@ -243,7 +272,7 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
                 v2 = model(Z2)
                 up = v2 > v
                 Zc[up], v[up] = Z2[up], v2[up]
-        assert v.max() <= along[i]
+        assert v.max() <= min(single[i], split[i], along[i])
         slack = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.05}.get(name, 0.7)
         assert min(along[i], old[i]) <= v.max() * (1 + slack) + 1e-30, (along[i], old[i], v.max())
 
@@ -253,7 +282,8 @@ def test_bound_along_the_worst_direction_against_every_corner(designs, name):
     """Strut lengths, the base joints of struts 1 and 2 and the platform joint of strut 3
     (15 variables on Table 1, 14 on the 6-3 design, whose platform joints are shared): the
     second-order model at every corner and at interior points stays below
-    :func:`along_direction` (t/size = 1e-3), for both targets."""
+    :func:`along_direction`, :func:`along_split` (a random second corner) and
+    :func:`along_bound` (t/size = 1e-3), for both targets."""
     d = designs[name]
     p, R = map_poses(d, 3, seed=21)
     t = 1e-3 * d.size
@@ -271,17 +301,12 @@ def test_bound_along_the_worst_direction_against_every_corner(designs, name):
         fo = hc.certify_poses(d, p, R, tol, target=target)
         z = nl._merged_corner(s.pm, fo.witness)
         Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
-        frame = nl.quadratic_parts(-Fr @ s.Jinv[:, rows], s.ss, s.own, s.lg.w, s.lg.Ra,
-                                   s.lg.q, R, s.Jinv, eigen=True)
-        along = nl.along_direction(Fr, s.Jinv[:, rows], s.ss.tau, frame.rows(slice(0, 1)),
-                                   np.hypot(frame.b[:, 1], frame.b[:, 2]),
-                                   s.own.loop(s.lg.w, R), s.own.t,
-                                   nl.rounding_pad(m, s.cond))
+        single, split, along = _along_bounds(s, Fr, rows, R, rng)
         for i in range(len(p)):
             Z = np.vstack([signs * s.pm.t, rng.uniform(-1, 1, (2000, m)) * s.pm.t])
             y1 = Z @ s.G[i].T
             v = np.linalg.norm((y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows], axis=1)
-            assert v.max() <= along[i], (target, i, v.max(), along[i])
+            assert v.max() <= min(single[i], split[i], along[i]), (target, i, v.max())
 
 
 @pytest.mark.parametrize("name", DESIGNS)
