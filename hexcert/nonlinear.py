@@ -677,9 +677,10 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         val = sign * cand * ts[..., None] + common
         lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
         lk = (lam_i[..., None] * k_own).reshape(N, 1, 6 * n_own)
-        # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c)
-        for dev, shift in ((dev_at, -lk), (dev_op, lk)):
-            np.add(sign * at_c, shift, out=buf)
+        # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c):
+        # |sign X' - λk| = |X' - sign λk| there, |X' + sign λk| at -σ_c
+        for dev, shift in ((dev_at, -sign * lk), (dev_op, sign * lk)):
+            np.add(at_c, shift, out=buf)
             dev.append((np.abs(buf, out=buf).reshape(-1, 6 * n_own) @ t_flat).reshape(N, n))
         lam_lin.append(np.matmul((lam_i * tau)[:, None], C)[:, 0])   # Σ_i λ_i s_i at σ_c
         lam_abs.append((np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
@@ -753,8 +754,9 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     where its largest value is at another corner ``σ₂``, the smaller of it and the split
     between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`). ``pad`` ``(N,)``."""
     N = Fr.shape[0]
-    qp = quadratic_parts(-Fr @ Jr, forms, q, ss.Z, eigen=True)
-    parts, b_perp = qp.rows(slice(0, 1)), np.hypot(qp.b[:, 1], qp.b[:, 2]) * (1 + pad)
+    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, ss.Z, eigen=True)
+    qp = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, ss.Z)
+    b_perp = np.hypot(qp.b[:, 0], qp.b[:, 1]) * (1 + pad)
     F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad)
     bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
     top = F.reshape(N, -1).argmax(axis=1)
@@ -764,12 +766,13 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if tied.size:
         sub = _take(forms, tied)
         Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], ss.tau[tied] * sig2[tied]))
-        qp2 = quadratic_parts(-Fr2 @ Jr[tied], sub, q[tied], ss.Z, eigen=True)
+        qp2 = quadratic_parts(-Fr2[:, :1] @ Jr[tied], sub, q[tied], ss.Z, eigen=True)
+        qe2 = quadratic_parts(-Fr2[:, 1:] @ Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
-                             (Fr2, qp2.rows(slice(0, 1)))),
+                             (Fr2, qp2)),
                             ss.tau[tied], Jr[tied],
-                            (b_perp[tied], np.hypot(qp2.b[:, 1], qp2.b[:, 2]) * (1 + pad[tied])),
+                            (b_perp[tied], np.hypot(qe2.b[:, 0], qe2.b[:, 1]) * (1 + pad[tied])),
                             k_own[tied], own.t, pad[tied])
         bound[tied] = np.minimum(bound[tied], split)
     return bound

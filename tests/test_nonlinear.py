@@ -450,16 +450,18 @@ def test_first_order_model_is_unchanged(designs):
 
 
 def test_tight_at_the_papers_tolerance(designs):
-    """Table 1 at ±0.01: the real robot's bound stays close to the first-order one (median
-    within 2 %; the largest excess, about 3 %, is above the 2 % aimed at) and the interval is
-    narrow: relative gap at most 3 % at every pose of the sample."""
+    """Table 1 at ±0.01, both targets: the real robot's bound stays within 2 % of the
+    first-order one at every pose of the sample (median within 0.5 %), and the interval is
+    narrow: relative gap at most 3 % at every pose."""
     d = designs["jelenkovic2004-table1"]
     p, R = map_poses(d, 300, seed=15)
-    pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), model="nonlinear")
-    assert (pc.status == "certified").all()
-    ratio = pc.upper / pc.upper_first_order
-    assert np.median(ratio) <= 1.02 and ratio.max() <= 1.04
-    assert np.median(pc.relative_gap) <= 0.02 and pc.relative_gap.max() <= 0.03
+    for target in ("position", "orientation"):
+        pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), target=target,
+                              model="nonlinear")
+        assert (pc.status == "certified").all()
+        ratio = pc.upper / pc.upper_first_order
+        assert np.median(ratio) <= 1.005 and ratio.max() <= 1.02, (target, ratio.max())
+        assert pc.relative_gap.max() <= 0.03, (target, pc.relative_gap.max())
 
 
 @pytest.mark.parametrize("bad, exc", [("second-order", ValueError), (2, TypeError),
