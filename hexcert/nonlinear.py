@@ -567,8 +567,17 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
         proj = P * P
         plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
         minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
-        up = np.minimum(up, (plus + cross).max(axis=2) + const[0])
-        lo = np.minimum(lo, (minus + cross).max(axis=2) + const[1])
+        # the shift D = |λ_min| I (tr 6|λ_min|), or, term by term, |λ_a| v_a v_aᵀ ⪯
+        # diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz; trace |λ_a| ‖v_a‖₁²)
+        l1 = np.abs(V).sum(axis=2) ** 2                              # ‖v_a‖₁², (N, k, 6)
+        shift_up = np.minimum(6 * np.maximum(-lam[..., 0], 0),
+                              (np.maximum(-lam, 0) * l1).sum(axis=2))
+        shift_lo = np.minimum(6 * np.maximum(lam[..., -1], 0),
+                              (np.maximum(lam, 0) * l1).sum(axis=2))
+        up = np.minimum(up, np.minimum((plus + cross).max(axis=2),
+                                       (quad + cross).max(axis=2) + shift_up) + const[0])
+        lo = np.minimum(lo, np.minimum((minus + cross).max(axis=2),
+                                       (cross - quad).max(axis=2) + shift_lo) + const[1])
     return QuadraticParts(quad, (d_up, d_lo), absQ.sum(axis=(2, 3)), cross, const,
                           np.maximum(up, lo), own_coef, lam, V, P)
 
@@ -778,6 +787,13 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     return bound
 
 
+def _put(a: NDArray, idx: NDArray[np.int_], v: NDArray) -> NDArray:
+    """``a`` with ``a[idx] = v`` (a copy)."""
+    a = a.copy()
+    a[idx] = v
+    return a
+
+
 def _take(obj, idx):
     """A dataclass of per-pose arrays (and tuples of them) at the poses ``idx``."""
     from dataclasses import fields, replace
@@ -942,6 +958,14 @@ CHUNK = 256
 """Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
 cache; 2048 is 1.7× slower per pose)."""
 
+REST_SHARE = 1e-3
+"""Where the existence test fails, its rest beyond second order exceeds this share of the
+first-order bound, or the box combination (:func:`with_second_order`) is below the bound
+along the worst direction, the six rows of ``h`` are bounded again with the eigenvalue splits
+as well as Gershgorin's shifts (:func:`quadratic_parts`) and the test rerun: a smaller ``b``, a
+smaller box. At the paper's tolerance on Table 1 the rest is a few 10⁻⁴ of the bound and the
+shifts suffice at most poses."""
+
 UNBOUNDED = "nonlinear-unbounded"
 """The status of a pose where the existence test fails: ``upper = inf``."""
 
@@ -1045,6 +1069,24 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
         enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
                       rho, lg.q, pm.part_radii)
+        # where the existence test fails, its rest is not negligible or the box combination
+        # is the smaller bound, again with the eigenvalue splits of the six rows as well (a
+        # smaller b, a smaller box δ)
+        box = with_second_order(U1, b[:, rows], G[:, rows], pm.t)
+        redo = np.flatnonzero(~enc.proved | (box < along)
+                              | (np.linalg.norm(enc.rest[:, rows], axis=1) > REST_SHARE * U1))
+        if redo.size:
+            b_e = quadratic_parts(-Jinv[redo], _take(forms, redo), lg.q[redo], ss.Z,
+                                  eigen=True).b * (1 + pad[redo])
+            b[redo] = np.minimum(b[redo], b_e)
+            sub = StrutSpace(ss.tau[redo], ss.NJ[redo], ss.PNJ[redo], ss.U[redo], ss.Z,
+                             ss.S[redo])
+            again = enclose(b[redo], Jinv[redo], gamma[redo], sub,
+                            Ez[redo] * (1 + pad[redo, :, None]),
+                            Ed[redo] * (1 + pad[redo, :, None, None]), rho[redo], lg.q[redo],
+                            pm.part_radii)
+            enc = Enclosure(*(_put(getattr(enc, f), redo, getattr(again, f))
+                              for f in ("proved", "delta", "rest", "contraction")))
         second = np.minimum(with_second_order(U1, b[:, rows], G[:, rows], pm.t), along) \
             * (1 + pad[:, 0])
         excess = second - U1 + np.linalg.norm(enc.rest[:, rows], axis=1) * (1 + pad[:, 0])
