@@ -639,10 +639,15 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
 
 def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
                  b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
-                 pts: FloatArray | None = None) -> FloatArray:
+                 pts: FloatArray | None = None, sig: FloatArray | None = None,
+                 rest: FloatArray | None = None) -> FloatArray:
     """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
     square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
-    (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`."""
+    (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
+    ``(N, 6)``, the corner ``σ*`` of the tangents and multipliers, to ``sign ℓ``. With
+    ``rest`` ``(N, 3)``, a bound ``|ε_k| ≤ rest_k`` on the error beyond second order (§4 of
+    docs/nonlinear.md), ``F ≥ ‖v + ε‖²``: ``|⟨u, ε⟩| ≤ Σ_k |u_k| rest_k`` joins ``g^±`` and
+    ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part."""
     N = Fr.shape[0]
     if pts is None:
         pts = np.broadcast_to(CORNERS, (N,) + CORNERS.shape)
@@ -650,7 +655,8 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     C = pts.swapaxes(1, 2)                                           # (N, 6, n); and -C
     ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
     lin = np.matmul(ell[:, :1], C)[:, 0]                             # ℓᵀσ_c (odd)
-    sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                        # σ* (N, 6)
+    if sig is None:
+        sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                    # σ* (N, 6)
     assert parts.lam is not None and parts.V is not None
     lam, V = parts.lam[:, 0], parts.V[:, 0]
     P = np.matmul(V.swapaxes(1, 2), C)                               # v_aᵀσ_c (N, 6, n)
@@ -707,6 +713,9 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     slack = (pad * M)[:, None]
     perp = np.hypot(*np.matmul(ell[:, 1:], C).swapaxes(0, 1))       # ‖P⊥ J⁻¹ s_c‖ (even)
     side = (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
+    if rest is not None:
+        slack = slack + (np.abs(Fr[:, 0]) * rest).sum(axis=1)[:, None]
+        side = (np.sqrt(side) + np.linalg.norm(rest, axis=1)[:, None]) ** 2
     g = np.stack([g_at, g_op], axis=1)                               # (N, 2, n)
     g = np.maximum(g, 0) + slack[:, None]
     return g * g + side[:, None]
@@ -722,7 +731,8 @@ SPLIT_POINTS = np.column_stack([_G[:, :2], np.ones(len(_G)), _G[:, 2:]])
 
 def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
                 tau: FloatArray, Jr: FloatArray, b_perp: tuple[FloatArray, FloatArray],
-                k_own: FloatArray, t_own: FloatArray, pad: FloatArray) -> FloatArray:
+                k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
+                rest: FloatArray | None = None) -> FloatArray:
     """The bound of :func:`along_direction` with the box split between two directions, where
     the largest value of one frame is at a corner ``σ₂ ≠ ±σ*`` (a near tie of the first-order
     problem along another direction): ``(N,)``.
@@ -737,9 +747,9 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     differ = sig1 != sig2
     l = differ.argmax(axis=1)
     m = (~differ).argmax(axis=1)
-    rest = np.argsort(np.where((np.arange(6) == l[:, None]) | (np.arange(6) == m[:, None]),
-                               -1, np.arange(6)), axis=1, kind="stable")[:, 2:]
-    order = np.concatenate([l[:, None], m[:, None], rest], axis=1)  # canonical → actual
+    others = np.argsort(np.where((np.arange(6) == l[:, None]) | (np.arange(6) == m[:, None]),
+                                 -1, np.arange(6)), axis=1, kind="stable")[:, 2:]
+    order = np.concatenate([l[:, None], m[:, None], others], axis=1)   # canonical → actual
     pts = np.empty((N, SPLIT_POINTS.shape[0], 6))
     np.put_along_axis(pts, np.broadcast_to(order[:, None, :], pts.shape),
                       np.broadcast_to(SPLIT_POINTS, pts.shape), axis=2)
@@ -750,23 +760,28 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     second = ((s_l <= 0) & (s_m >= 0)) | ((s_l >= 0) & (s_m <= 0))  # those of ±σ₂
     best = np.zeros(N)
     for (Fr, parts), mask, bp in zip(frames, (first, second), b_perp):
-        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts)
+        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest)
         best = np.maximum(best, np.where(mask, F, 0.0).max(axis=(1, 2)))
     return np.sqrt(best) * (1 + 8 * EPS)
 
 
 def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
-                forms: StrutForms, q: FloatArray, pad: FloatArray,
-                k_own: FloatArray) -> FloatArray:
+                forms: StrutForms, q: FloatArray, pad: FloatArray, k_own: FloatArray,
+                rest: FloatArray | None = None) -> FloatArray:
     """``(N,)`` ``≥ max ‖G z + h(z)‖`` over the box (the target's rows ``Jr = J⁻¹[rows]``): the
     bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`) and,
     where its largest value is at another corner ``σ₂``, the smaller of it and the split
-    between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`). ``pad`` ``(N,)``."""
+    between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`), and where that is still
+    above the first-order value by :data:`ORTHANT_ABOVE`, the split into orthants
+    (:func:`along_orthants`). ``pad`` ``(N,)``; with ``rest`` ``(N, 3)`` (``|ε_k| ≤ rest_k``)
+    the bound is on ``max ‖G z + h(z) + ε‖`` (:func:`along_values`)."""
+    if rest is None:
+        rest = np.zeros((Fr.shape[0], 3))
     N = Fr.shape[0]
     parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, ss.Z, eigen=True)
     qp = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, ss.Z)
     b_perp = np.hypot(qp.b[:, 0], qp.b[:, 1]) * (1 + pad)
-    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad)
+    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
     bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
     top = F.reshape(N, -1).argmax(axis=1)
     sig2 = np.vstack([CORNERS, -CORNERS])[top]
@@ -782,9 +797,48 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
                              (Fr2, qp2)),
                             ss.tau[tied], Jr[tied],
                             (b_perp[tied], np.hypot(qe2.b[:, 0], qe2.b[:, 1]) * (1 + pad[tied])),
-                            k_own[tied], own.t, pad[tied])
+                            k_own[tied], own.t, pad[tied], rest[tied])
         bound[tied] = np.minimum(bound[tied], split)
+    # still above the first-order value at σ* by ORTHANT_ABOVE: every corner its own frame
+    first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
+    hard = np.flatnonzero(bound > (1 + ORTHANT_ABOVE) * first)
+    if hard.size:
+        bound[hard] = np.minimum(bound[hard], along_orthants(
+            Jr[hard], ss.tau[hard], _take(forms, hard), q[hard], ss.Z, k_own[hard], own.t,
+            pad[hard], rest[hard]))
     return bound
+
+
+ORTHANT_ABOVE = 0.01
+"""Where the bound of :func:`along_bound` is still more than this fraction above the
+first-order value at ``σ*``, the box is split into its 64 orthants (:func:`along_orthants`)."""
+
+ORTHANTS = np.array(np.meshgrid(*[[0.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T
+"""``(64, 6)`` the vertices of the orthant ``[0, 1]⁶``: those of the orthant of a corner
+``σ_c`` are ``σ_c ⊙`` these."""
+
+
+def along_orthants(Jr: FloatArray, tau: FloatArray, forms: StrutForms, q: FloatArray,
+                   Z: FloatArray, k_own: FloatArray, t_own: FloatArray,
+                   pad: FloatArray, rest: FloatArray | None = None) -> FloatArray:
+    """:func:`along_direction` with every orthant of the ``σ`` box in the frame of its own
+    corner: ``(N,)``. The 64 closed orthants ``{σ : σ_i σ_ci ≥ 0}`` cover the box; on the
+    orthants of ``±σ_c`` the ``F`` of the frame of ``G s_c`` (``σ* = σ_c``) is convex and
+    ``≥ ‖v‖²``, so its maximum there is at the orthant's vertices ``±σ_c ⊙ {0, 1}⁶``
+    (:data:`ORTHANTS`; :func:`along_values` evaluates at ``pts`` and ``-pts``). Robust against
+    any number of near ties, at 32 frames a pose."""
+    N = Jr.shape[0]
+    best = np.zeros(N)
+    for c in range(CORNERS.shape[0]):
+        sig = np.broadcast_to(CORNERS[c], (N, 6))
+        Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
+        parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, Z, eigen=True)
+        qe = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, Z)
+        pts = np.broadcast_to(ORTHANTS * CORNERS[c], (N,) + ORTHANTS.shape)
+        F = along_values(Fr, Jr, tau, parts, np.hypot(qe.b[:, 0], qe.b[:, 1]) * (1 + pad),
+                         k_own, t_own, pad, pts, sig=sig, rest=rest)
+        best = np.maximum(best, F.max(axis=(1, 2)))
+    return np.sqrt(best) * (1 + 8 * EPS)
 
 
 def _put(a: NDArray, idx: NDArray[np.int_], v: NDArray) -> NDArray:
@@ -1063,33 +1117,37 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
         # first-order worst case for the bound along it
         Fr = frame_of(np.einsum("nkm,nm->nk", G[:, rows], _merged_corner(pm, witness_fo)))
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
+        k_own = own.loop(lg.w, R)
         b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
-        along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0],
-                            own.loop(lg.w, R))
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
-        enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
-                      rho, lg.q, pm.part_radii)
+        Ez, Ed = Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None])
+        enc = enclose(b, Jinv, gamma, ss, Ez, Ed, rho, lg.q, pm.part_radii)
+        rest = enc.rest[:, rows] * (1 + pad)
+        along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0], k_own, rest)
+        box = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0]) \
+            + np.linalg.norm(rest, axis=1)
         # where the existence test fails, its rest is not negligible or the box combination
         # is the smaller bound, again with the eigenvalue splits of the six rows as well (a
         # smaller b, a smaller box δ)
-        box = with_second_order(U1, b[:, rows], G[:, rows], pm.t)
         redo = np.flatnonzero(~enc.proved | (box < along)
-                              | (np.linalg.norm(enc.rest[:, rows], axis=1) > REST_SHARE * U1))
+                              | (np.linalg.norm(rest, axis=1) > REST_SHARE * U1))
         if redo.size:
             b_e = quadratic_parts(-Jinv[redo], _take(forms, redo), lg.q[redo], ss.Z,
                                   eigen=True).b * (1 + pad[redo])
             b[redo] = np.minimum(b[redo], b_e)
             sub = StrutSpace(ss.tau[redo], ss.NJ[redo], ss.PNJ[redo], ss.U[redo], ss.Z,
                              ss.S[redo])
-            again = enclose(b[redo], Jinv[redo], gamma[redo], sub,
-                            Ez[redo] * (1 + pad[redo, :, None]),
-                            Ed[redo] * (1 + pad[redo, :, None, None]), rho[redo], lg.q[redo],
-                            pm.part_radii)
+            again = enclose(b[redo], Jinv[redo], gamma[redo], sub, Ez[redo], Ed[redo],
+                            rho[redo], lg.q[redo], pm.part_radii)
             enc = Enclosure(*(_put(getattr(enc, f), redo, getattr(again, f))
                               for f in ("proved", "delta", "rest", "contraction")))
-        second = np.minimum(with_second_order(U1, b[:, rows], G[:, rows], pm.t), along) \
-            * (1 + pad[:, 0])
-        excess = second - U1 + np.linalg.norm(enc.rest[:, rows], axis=1) * (1 + pad[:, 0])
+            rest[redo] = again.rest[:, rows] * (1 + pad[redo])
+            along[redo] = along_bound(Fr[redo], Jinv[redo][:, rows], sub, own,
+                                      _take(forms, redo), lg.q[redo], pad[redo, 0],
+                                      k_own[redo], rest[redo])
+            box[redo] = with_second_order(U1[redo], b[redo][:, rows], G[redo][:, rows], pm.t) \
+                * (1 + pad[redo, 0]) + np.linalg.norm(rest[redo], axis=1)
+        excess = np.minimum(box, along) - U1
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
     lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)

@@ -205,8 +205,9 @@ def test_second_order_bound_holds_over_the_box(designs, name):
 
 def _along_bounds(s, Fr, rows, R, rng):
     """The bound along the frame ``Fr`` alone (:func:`along_direction`), split with a second
-    frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), and as the
-    certificate takes it (:func:`along_bound`)."""
+    frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), as the
+    certificate takes it (:func:`along_bound`), and split into orthants
+    (:func:`along_orthants`)."""
     Jr = s.Jinv[:, rows]
     forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
     pad = nl.rounding_pad(s.pm.m, s.cond)
@@ -231,7 +232,8 @@ def _along_bounds(s, Fr, rows, R, rng):
     split = nl.along_split(sig1, sig2, ((Fr, parts), (Fr2, parts2)), s.ss.tau, Jr,
                            (b_perp, b_perp2), k_own, s.own.t, pad)
     along = nl.along_bound(Fr, Jr, s.ss, s.own, forms, s.lg.q, pad, k_own)
-    return single, split, along
+    orthants = nl.along_orthants(Jr, s.ss.tau, forms, s.lg.q, s.ss.Z, k_own, s.own.t, pad)
+    return single, split, along, orthants
 
 
 @pytest.mark.parametrize("name", DESIGNS)
@@ -251,7 +253,7 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
     fo = hc.certify_poses(d, p, R, tol, target=target)
     z = nl._merged_corner(s.pm, fo.witness)
     Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
-    single, split, along = _along_bounds(s, Fr, rows, R, np.random.default_rng(13))
+    single, split, along, orthants = _along_bounds(s, Fr, rows, R, np.random.default_rng(13))
     b = nl.second_order_bound(-s.Jinv, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
     old = nl.with_second_order(fo.upper, b[:, rows], s.G[:, rows], s.pm.t)
     rng = np.random.default_rng(12)
@@ -263,6 +265,7 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
                        rng.uniform(-1, 1, (100, s.pm.m)) * s.pm.t])
         v = model(Z)
         assert (v <= single[i]).all() and (v <= split[i]).all() and (v <= along[i]).all()
+        assert (v <= orthants[i]).all()
         Zc = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(6, rng)])
         v = model(Zc)
         for _ in range(3):
@@ -272,7 +275,7 @@ def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, targe
                 v2 = model(Z2)
                 up = v2 > v
                 Zc[up], v[up] = Z2[up], v2[up]
-        assert v.max() <= min(single[i], split[i], along[i])
+        assert v.max() <= min(single[i], split[i], along[i], orthants[i])
         slack = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.05}.get(name, 0.7)
         assert min(along[i], old[i]) <= v.max() * (1 + slack) + 1e-30, (along[i], old[i], v.max())
 
@@ -282,8 +285,9 @@ def test_bound_along_the_worst_direction_against_every_corner(designs, name):
     """Strut lengths, the base joints of struts 1 and 2 and the platform joint of strut 3
     (15 variables on Table 1, 14 on the 6-3 design, whose platform joints are shared): the
     second-order model at every corner and at interior points stays below
-    :func:`along_direction`, :func:`along_split` (a random second corner) and
-    :func:`along_bound` (t/size = 1e-3), for both targets."""
+    :func:`along_direction`, :func:`along_split` (a random second corner),
+    :func:`along_orthants` and :func:`along_bound` (t/size = 1e-3), for both targets; with a
+    random ``rest`` the model moved by every ``ε = ±rest`` stays below the bound with it."""
     d = designs[name]
     p, R = map_poses(d, 3, seed=21)
     t = 1e-3 * d.size
@@ -301,12 +305,22 @@ def test_bound_along_the_worst_direction_against_every_corner(designs, name):
         fo = hc.certify_poses(d, p, R, tol, target=target)
         z = nl._merged_corner(s.pm, fo.witness)
         Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
-        single, split, along = _along_bounds(s, Fr, rows, R, rng)
+        single, split, along, orthants = _along_bounds(s, Fr, rows, R, rng)
+        # with a rest: F ≥ ‖v + ε‖² for every |ε_k| ≤ rest_k
+        rest = rng.uniform(0, 0.05, (len(p), 3)) * fo.upper[:, None]
+        with_rest = nl.along_bound(Fr, s.Jinv[:, rows], s.ss, s.own,
+                                   nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv),
+                                   s.lg.q, nl.rounding_pad(m, s.cond), s.own.loop(s.lg.w, R),
+                                   rest)
+        eps_signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T
         for i in range(len(p)):
             Z = np.vstack([signs * s.pm.t, rng.uniform(-1, 1, (2000, m)) * s.pm.t])
             y1 = Z @ s.G[i].T
-            v = np.linalg.norm((y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows], axis=1)
-            assert v.max() <= min(single[i], split[i], along[i]), (target, i, v.max())
+            hv = (y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows]
+            v = np.linalg.norm(hv, axis=1)
+            assert v.max() <= min(single[i], split[i], along[i], orthants[i]), (target, i)
+            worst = max(np.linalg.norm(hv + e * rest[i], axis=1).max() for e in eps_signs)
+            assert worst <= with_rest[i]
 
 
 @pytest.mark.parametrize("name", DESIGNS)
