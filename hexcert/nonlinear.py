@@ -37,12 +37,18 @@ continued from the nominal pose, and its Jacobian is regular. Where the test fai
 ``"nonlinear-unbounded"`` and ``upper = inf``.
 
 **The bound.** ``e(z) = (G z)[rows] + h(z) + ε(z)`` with ``h(z) = -J⁻¹[rows] Φ₂(G z, z)``
-(``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so
+(``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so ``upper_nl`` is the smaller of
 
-    upper_nl = (U₁² + 2 C + ‖b[rows]‖²)^½ + ‖rest[rows]‖      (≤ U₁ + ‖b‖ + ‖rest‖),
+    (U₁² + 2 C + ‖b[rows]‖²)^½ + ‖rest[rows]‖      (≤ U₁ + ‖b‖ + ‖rest‖),
 
-``U₁`` the first-order certificate and ``C ≥ max ⟨|G z|, b⟩`` (:func:`with_second_order`);
-every computed term carries a rounding pad (:func:`rounding_pad`).
+``U₁`` the first-order certificate and ``C ≥ max ⟨|G z|, b⟩`` (:func:`with_second_order`), and
+the bound along the direction ``u`` of the first-order worst case (:func:`along_bound`):
+``‖e‖² = ⟨u, e⟩² + ‖P⊥ e‖²`` with ``⟨u, G z + h⟩`` bounded by a convex function of the strut
+variables that is exact at the worst corner (tangent planes of the concave part of ``h``, the
+joints' terms tied to their strut by multipliers), so that the second-order term counts at
+the first-order worst corner instead of its own; near ties get the frames of their own
+corners (:func:`along_split`, :func:`along_orthants`). Every computed term carries a rounding
+pad (:func:`rounding_pad`).
 
 **The lower bound** is a true error: the perturbed robot's exact pose (batched Newton on the
 closure, :func:`true_errors`) at the better of the first-order witness and its opposite, then a
@@ -809,7 +815,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     return bound
 
 
-ORTHANT_ABOVE = 0.01
+ORTHANT_ABOVE = 0.015
 """Where the bound of :func:`along_bound` is still more than this fraction above the
 first-order value at ``σ*``, the box is split into its 64 orthants (:func:`along_orthants`)."""
 
@@ -827,18 +833,18 @@ def along_orthants(Jr: FloatArray, tau: FloatArray, forms: StrutForms, q: FloatA
     ``≥ ‖v‖²``, so its maximum there is at the orthant's vertices ``±σ_c ⊙ {0, 1}⁶``
     (:data:`ORTHANTS`; :func:`along_values` evaluates at ``pts`` and ``-pts``). Robust against
     any number of near ties, at 32 frames a pose."""
-    N = Jr.shape[0]
-    best = np.zeros(N)
-    for c in range(CORNERS.shape[0]):
-        sig = np.broadcast_to(CORNERS[c], (N, 6))
-        Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
-        parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, Z, eigen=True)
-        qe = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, Z)
-        pts = np.broadcast_to(ORTHANTS * CORNERS[c], (N,) + ORTHANTS.shape)
-        F = along_values(Fr, Jr, tau, parts, np.hypot(qe.b[:, 0], qe.b[:, 1]) * (1 + pad),
-                         k_own, t_own, pad, pts, sig=sig, rest=rest)
-        best = np.maximum(best, F.max(axis=(1, 2)))
-    return np.sqrt(best) * (1 + 8 * EPS)
+    N, n_c = Jr.shape[0], CORNERS.shape[0]
+    rep = np.repeat(np.arange(N), n_c)                               # pose of each (pose, c)
+    sig = np.tile(CORNERS, (N, 1))                                   # (N·32, 6)
+    Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
+    forms = _take(forms, rep)
+    Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
+    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, Z, eigen=True)
+    qe = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, Z)
+    pts = ORTHANTS[None] * sig[:, None, :]                           # (N·32, 64, 6)
+    F = along_values(Fr, Jr, tau, parts, np.hypot(qe.b[:, 0], qe.b[:, 1]) * (1 + pad),
+                     k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep])
+    return np.sqrt(F.max(axis=(1, 2)).reshape(N, n_c).max(axis=1)) * (1 + 8 * EPS)
 
 
 def _put(a: NDArray, idx: NDArray[np.int_], v: NDArray) -> NDArray:
@@ -1012,7 +1018,7 @@ CHUNK = 256
 """Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
 cache; 2048 is 1.7× slower per pose)."""
 
-REST_SHARE = 1e-3
+REST_SHARE = 2e-3
 """Where the existence test fails, its rest beyond second order exceeds this share of the
 first-order bound, or the box combination (:func:`with_second_order`) is below the bound
 along the worst direction, the six rows of ``h`` are bounded again with the eigenvalue splits
@@ -1139,12 +1145,20 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
                              ss.S[redo])
             again = enclose(b[redo], Jinv[redo], gamma[redo], sub, Ez[redo], Ed[redo],
                             rho[redo], lg.q[redo], pm.part_radii)
+            # the bound along the worst direction again where the first test failed (its rest
+            # held nothing there) or its rest was not negligible; elsewhere the first rest
+            # bounds ε and the bound stands
+            newly = redo[~enc.proved[redo]
+                         | (np.linalg.norm(rest[redo], axis=1) > REST_SHARE * U1[redo])]
             enc = Enclosure(*(_put(getattr(enc, f), redo, getattr(again, f))
                               for f in ("proved", "delta", "rest", "contraction")))
             rest[redo] = again.rest[:, rows] * (1 + pad[redo])
-            along[redo] = along_bound(Fr[redo], Jinv[redo][:, rows], sub, own,
-                                      _take(forms, redo), lg.q[redo], pad[redo, 0],
-                                      k_own[redo], rest[redo])
+            if newly.size:
+                sub = StrutSpace(ss.tau[newly], ss.NJ[newly], ss.PNJ[newly], ss.U[newly],
+                                 ss.Z, ss.S[newly])
+                along[newly] = along_bound(Fr[newly], Jinv[newly][:, rows], sub, own,
+                                           _take(forms, newly), lg.q[newly], pad[newly, 0],
+                                           k_own[newly], rest[newly])
             box[redo] = with_second_order(U1[redo], b[redo][:, rows], G[redo][:, rows], pm.t) \
                 * (1 + pad[redo, 0]) + np.linalg.norm(rest[redo], axis=1)
         excess = np.minimum(box, along) - U1
