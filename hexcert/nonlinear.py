@@ -792,7 +792,9 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     top = F.reshape(N, -1).argmax(axis=1)
     sig2 = np.vstack([CORNERS, -CORNERS])[top]
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
-    tied = np.flatnonzero(~((sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1)))
+    first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
+    tied = np.flatnonzero(~((sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1))
+                          & (bound > (1 + SPLIT_ABOVE) * first))
     if tied.size:
         sub = _take(forms, tied)
         Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], ss.tau[tied] * sig2[tied]))
@@ -806,7 +808,6 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
                             k_own[tied], own.t, pad[tied], rest[tied])
         bound[tied] = np.minimum(bound[tied], split)
     # still above the first-order value at σ* by ORTHANT_ABOVE: every corner its own frame
-    first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
     hard = np.flatnonzero(bound > (1 + ORTHANT_ABOVE) * first)
     if hard.size:
         bound[hard] = np.minimum(bound[hard], along_orthants(
@@ -814,6 +815,11 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
             pad[hard], rest[hard]))
     return bound
 
+
+SPLIT_ABOVE = 0.005
+"""The two-frame split of :func:`along_bound` is taken where the single frame's bound is more
+than this fraction above the first-order value ``‖J⁻¹ τ σ*‖`` (and its largest value is at
+another corner)."""
 
 ORTHANT_ABOVE = 0.015
 """Where the bound of :func:`along_bound` is still more than this fraction above the
