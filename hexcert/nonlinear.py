@@ -1167,7 +1167,9 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
                                            k_own[newly], rest[newly])
             box[redo] = with_second_order(U1[redo], b[redo][:, rows], G[redo][:, rows], pm.t) \
                 * (1 + pad[redo, 0]) + np.linalg.norm(rest[redo], axis=1)
-        excess = np.minimum(box, along) - U1
+        # never below U₁ (raising a bound keeps it one): max ‖G z + h‖ ≥ max ‖G z‖ (h is even,
+        # ‖G z + h‖² + ‖-G z + h‖² ≥ 2 ‖G z‖²), so this costs at most U₁'s own slack
+        excess = np.maximum(np.minimum(box, along) - U1, 0.0)
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
     lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)
