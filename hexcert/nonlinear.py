@@ -39,12 +39,18 @@ tail through ``J⁻¹``); where that fails too (tolerances too large for the pos
 within reach) the status is ``"nonlinear-unbounded"`` and ``upper = inf``.
 
 **The bound.** ``e(z) = (G z)[rows] + h(z) + ε(z)`` with ``h(z) = -J⁻¹[rows] Φ₂(G z, z)``
-(``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so
+(``|h_k| ≤ b_k``) and ``|ε| ≤ rest`` from the same pieces, so ``upper_nl`` is the smaller of
 
-    upper_nl = (U₁² + 2 C + ‖b[rows]‖²)^½ + ‖rest[rows]‖      (≤ U₁ + ‖b‖ + ‖rest‖),
+    (U₁² + 2 C + ‖b[rows]‖²)^½ + ‖rest[rows]‖      (≤ U₁ + ‖b‖ + ‖rest‖),
 
-``U₁`` the first-order certificate and ``C ≥ max ⟨|G z|, b⟩`` (:func:`with_second_order`);
-every computed term carries a rounding pad (:func:`rounding_pad`).
+``U₁`` the first-order certificate and ``C ≥ max ⟨|G z|, b⟩`` (:func:`with_second_order`), and
+the bound along the direction ``u`` of the first-order worst case (:func:`along_bound`):
+``‖e‖² = ⟨u, e⟩² + ‖P⊥ e‖²`` with ``⟨u, G z + h⟩`` bounded by a convex function of the strut
+variables that is exact at the worst corner (tangent planes of the concave part of ``h``, the
+joints' terms tied to their strut by multipliers), so that the second-order term counts at
+the first-order worst corner instead of its own; near ties get the frames of their own
+corners (:func:`along_split`, :func:`along_orthants`). Every computed term carries a rounding
+pad (:func:`rounding_pad`).
 
 **The lower bound** is a true error: the perturbed robot's exact pose (batched Newton on the
 closure, :func:`true_errors`) at the better of the first-order witness and its opposite, then a
@@ -64,8 +70,8 @@ from numpy.typing import NDArray
 
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
-from .kinematics import legs
-from .rotations import exp_so3, log_so3
+from .kinematics import SINGULAR_COND, legs
+from .rotations import exp_so3, log_so3, skew
 from .sources import RobotParts
 
 if TYPE_CHECKING:
@@ -169,8 +175,8 @@ def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
     """``K`` ``(N, 6, m)`` in the merged variables: ``K_i z = δq_i + w_i·β_i - ŵ_i·α_i``
     (``ŵ_i = Rᵀ w_i``), the first-order closure ``J δΠ = K z``."""
     wh = np.einsum("nji,nkj->nki", R, w)
-    return (pm.Pq[None] + np.einsum("nik,ikm->nim", w, pm.PB)
-            - np.einsum("nik,ikm->nim", wh, pm.Pa))
+    return (pm.Pq[None] + np.matmul(w[:, :, None, :], pm.PB[None])[:, :, 0]
+            - np.matmul(wh[:, :, None, :], pm.Pa[None])[:, :, 0])
 
 
 # -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
@@ -221,8 +227,6 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     and ``|(J⁻¹ H^y Δ)_jl| ≤ Σ_a E_Δ[j, l, a] δ_a`` with ``E_Δ = |Σ_i J⁻¹_ji H_i^y[l, a]|``
     ``(N, 6, 6, 6)``.
     """
-    from .rotations import skew
-
     sk = skew(Ra)                                                 # (N, 6, 3, 3)
     T = np.einsum("nji,nila->njla", Jinv, strut_hessians(Ra, q, ss.S))   # (N, 6, 6, 6)
     Ez = np.abs(T @ Jinv[:, None]) @ ss.tau[:, None, :, None]     # (N, 6, 6, 1)
@@ -590,27 +594,40 @@ CORNERS = np.array([[1.0] + [1.0 if (c >> k) & 1 else -1.0 for k in range(5)]
                     for c in range(32)])
 """The 32 corners of ``[-1, 1]⁶`` up to sign (the bounds below are even in ``s``)."""
 
+CORNER_PAIRS = (CORNERS.T[:, None, :] * CORNERS.T[None, :, :]).reshape(36, 32)
+"""``σ_ci σ_cj`` ``(36, 32)``: ``σ_cᵀ B σ_c = vec(B) · CORNER_PAIRS[:, c]``."""
 
 @dataclass(frozen=True)
 class OwnColumns:
     """The merged variables that move strut *i*'s own joints, padded to one width ``k``:
     ``Pa`` ``(6, 3, k)``, ``PB`` ``(6, 3, k)`` their columns of ``α_i``, ``β_i``, ``t``
-    ``(6, k)`` their half-widths (0 in the padding)."""
+    ``(6, k)`` their half-widths (0 in the padding), ``Pq`` ``(6, k)`` their columns of
+    ``δq_i``."""
 
     Pa: FloatArray
     PB: FloatArray
     t: FloatArray
+    Pq: FloatArray
 
     @classmethod
     def of(cls, pm: PartsMap) -> OwnColumns:
         cols = [np.flatnonzero((pm.Pa[i] != 0).any(axis=0) | (pm.PB[i] != 0).any(axis=0))
                 for i in range(6)]
         k = max(1, max(c.size for c in cols))
-        Pa, PB, t = np.zeros((6, 3, k)), np.zeros((6, 3, k)), np.zeros((6, k))
+        Pa, PB, t, Pq = np.zeros((6, 3, k)), np.zeros((6, 3, k)), np.zeros((6, k)), \
+            np.zeros((6, k))
         for i, c in enumerate(cols):
             Pa[i, :, :c.size], PB[i, :, :c.size], t[i, :c.size] = pm.Pa[i][:, c], \
                 pm.PB[i][:, c], pm.t[c]
-        return cls(Pa, PB, t)
+            Pq[i, :c.size] = pm.Pq[i, c]
+        return cls(Pa, PB, t, Pq)
+
+    def loop(self, w: FloatArray, R: FloatArray) -> FloatArray:
+        """``k_i`` ``(N, 6, k)``: the columns of the loop matrix ``K`` (:func:`loop_matrix`)
+        of strut *i*'s own variables, ``s_i = K_i z`` (0 in the padding)."""
+        wh = np.einsum("nji,nkj->nki", R, w)
+        return (self.Pq[None] + np.einsum("nix,ixk->nik", w, self.PB)
+                - np.einsum("nix,ixk->nik", wh, self.Pa))
 
 
 @dataclass(frozen=True)
@@ -637,19 +654,61 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     a, b, _ = radii
     tau = np.abs(K) @ t
     Jr, Jw = Jinv[:, :3], Jinv[:, 3:]
-    NJ = Jr[:, None] + np.cross(Jw.swapaxes(1, 2)[:, None], Ra[:, :, None]).swapaxes(2, 3)
-    PNJ = NJ - w[..., None] * np.einsum("nix,nixj->nij", w, NJ)[:, :, None, :]
+    NJ = Jr[:, None] - np.matmul(skew(Ra), Jw[:, None])             # J⁻¹_r - [ρ_i]× J⁻¹_ω
+    PNJ = NJ - w[..., None] * np.matmul(w[:, :, None, :], NJ)
     box = np.linalg.norm(np.abs(NJ) @ tau[:, None, :, None], axis=(2, 3))
     corners = CORNERS.T[None, None] * tau[:, None, :, None]            # (N, 1, 6, 32)
-    at = np.linalg.norm(np.matmul(NJ, corners), axis=2).max(axis=2) * (1 + 16 * EPS)
+    at = np.matmul(NJ, corners)
+    at = np.sqrt((at * at).sum(axis=2).max(axis=2)) * (1 + 16 * EPS)
     U = np.minimum(box, at) + a + b
     return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
+
+
+@dataclass(frozen=True)
+class QuadraticParts:
+    """The pieces of :func:`second_order_bound` for rows ``h_k = μ_k Φ₂(G z, z)`` at N poses,
+    in the unit box ``σ = s / τ`` of the strut variables (arrays ``(N, k, ...)``; the corners
+    are those of :data:`CORNERS`)."""
+
+    quad: FloatArray
+    """``(N, k, 32)`` ``σ_cᵀQ̂_kσ_c`` at the corners (``Q̂_k = T Q_k T``)."""
+    shift: tuple[FloatArray, FloatArray]
+    """``(N, k, 6)`` twice: diagonals ``D⁺``, ``D⁻ ≥ 0`` with ``Q̂_k + diag D⁺ ⪰ 0`` and
+    ``-Q̂_k + diag D⁻ ⪰ 0`` (Gershgorin: ``D^±_i = [Σ_{j≠i} |Q̂_ij| ∓ Q̂_ii]₊`` makes the
+    matrix diagonally dominant with a non-negative diagonal)."""
+    scale: FloatArray
+    """``(N, k)`` ``Σ_ij |Q̂_ij|``: ``|σᵀQ̂σ| ≤`` it on the box (for the rounding pads)."""
+    cross: FloatArray
+    """``(N, k, 32)`` ``Σ_i max X_ki`` over the own box at ``s = τ σ_c`` (even in σ)."""
+    const: tuple[FloatArray, FloatArray]
+    """``(N, k)`` twice: ``Σ_i [c_ki]₊ (ā_i + b̄_i)²`` and ``Σ_i [-c_ki]₊ (ā_i + b̄_i)²``, the
+    bounds on ``±Σ_i c_ki ‖P⊥_i ζ_i‖²``."""
+    b: FloatArray
+    """``(N, k)`` ``|h_k| ≤ b_k`` over the box (:func:`second_order_bound`)."""
+    own_coef: FloatArray
+    """``(N, k, 6, own, 6)`` ``X'_kij``: the coefficient of strut *i*'s own variable ``z_ij``
+    in ``X_ki`` (the own box of :class:`OwnColumns`), linear in ``σ`` (the last axis)."""
+    lam: FloatArray | None = None
+    """With ``eigen``: ``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k`` (ascending)."""
+    V: FloatArray | None = None
+    """With ``eigen``: ``(N, k, 6, 6)`` their eigenvectors ``v_a`` (columns)."""
+    P: FloatArray | None = None
+    """With ``eigen``: ``(N, k, 6, 32)`` ``v_aᵀσ_c`` at the corners."""
+
+    def rows(self, sl: slice) -> QuadraticParts:
+        """The parts of the rows ``sl``."""
+        def cut(x):
+            return None if x is None else x[:, sl]
+        return QuadraticParts(self.quad[:, sl], (self.shift[0][:, sl], self.shift[1][:, sl]),
+                              self.scale[:, sl], self.cross[:, sl],
+                              (self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
+                              self.own_coef[:, sl], cut(self.lam), cut(self.V), cut(self.P))
 
 
 def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
                        Ra: FloatArray, q: FloatArray, R: FloatArray, Jinv: FloatArray) -> FloatArray:
     """``b`` ``(N, k)``: ``|h_k(z)| ≤ b_k`` over the box for ``h = μ Φ₂(G z, z)``
-    (``μ = -J⁻¹[rows]`` ``(N, k, 6)``).
+    (``μ = -J⁻¹[rows]`` ``(N, k, 6)``, or any rows of linear combinations of it).
 
     At ``y = G z`` the first-order closure gives ``w_i·u_i¹ = δq_i``, so
     ``‖u_i¹‖² - δq_i² = ‖P⊥_i u_i¹‖²`` with ``u_i¹ = N_i J⁻¹ s + ζ_i``, and
@@ -659,57 +718,393 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
         X_ki = 2 c_ki ζ_iᵀ P⊥_i N_i J⁻¹ s + μ_ki R α_i·(w_i × (J⁻¹ s)_ω),
 
     ``S̄_k = Σ_i μ_ki S_i`` (:func:`second_order_phi`). Over the larger set where ``s`` ranges
-    over its box and every strut's own joint variables over theirs independently:
-    ``Q_k = Q⁺ - Q⁻`` (eigenvalues), ``-sᵀQ⁻s ≤ 0``, and for each ``s`` the largest ``X_ki`` is
-    the support ``Σ_j |coefficient_j(s)| t_j`` of the own box — convex in ``s``, so
-    ``max_s sᵀQ⁺s + Σ_i max X_ki`` is attained at one of the 32 corners of the ``s`` box (the
-    function is even). The same with ``Q⁻`` bounds ``-h_k``; the last term is within
-    ``± [c_ki]_± (ā_i + b̄_i)²``.
+    over its box and every strut's own joint variables over theirs independently, in the unit
+    box ``σ = s / τ`` (``Q̂ = T Q T``): for a diagonal ``D ≥ 0`` with ``Q̂ + D ⪰ 0``,
+    ``σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ``, convex; for each ``s`` the largest ``X_ki`` is the support
+    ``Σ_j |coefficient_j(s)| t_j`` of the own box, convex in ``s``; so their sum is at most its
+    largest value at the 32 corners of the ``σ`` box (it is even), ``σ_cᵀQ̂σ_c + X_c + tr D``
+    (``σ_cᵀDσ_c = tr D`` there). ``D`` is Gershgorin's (:class:`QuadraticParts`). The same
+    with ``-Q̂`` bounds ``-h_k``; the last term is within ``± [c_ki]_± (ā_i + b̄_i)²``. The
+    pieces are :func:`quadratic_parts`.
     """
+    return quadratic_parts(mu, strut_forms(ss, own, w, q, R, Jinv), q, ss.Z).b
+
+
+@dataclass(frozen=True)
+class StrutForms:
+    """The second-order term strut by strut at N poses, in the unit box ``σ = s / τ``: every
+    row is a combination ``h_k = Σ_i μ_ki Φ₂,i`` (:func:`second_order_bound`), so
+    ``σᵀQ̂_kσ = Σ_i μ_ki σᵀB̂_iσ`` and ``X_ki = μ_ki Y_i(s, own_i)``."""
+
+    B: FloatArray
+    """``(N, 6, 6, 6)`` ``B̂_i = T [P⊥N_iJ⁻¹ᵀ P⊥N_iJ⁻¹ / (2 q_i) + ½ J⁻¹_ωᵀ S_i J⁻¹_ω] T``."""
+    Bc: FloatArray
+    """``(N, 6, 32)`` ``σ_cᵀB̂_iσ_c`` at the corners."""
+    Y: FloatArray
+    """``(N, 6, own, 6)`` the coefficient of strut *i*'s own variable ``z_io`` in ``Y_i``,
+    linear in ``σ`` (the last axis): ``Y_i = ζ_iᵀ P⊥N_iJ⁻¹ s / q_i + Rα_i·(w_i × J⁻¹_ω s)``."""
+    Yc: FloatArray
+    """``(N, 6, 32)`` ``max |Y_i|`` over the own box at ``σ_c``: ``Σ_o t_io |Y_io(σ_c)|``."""
+
+
+def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
+                R: FloatArray, Jinv: FloatArray) -> StrutForms:
+    """:class:`StrutForms` at N poses."""
     Jw = Jinv[:, 3:]
+    N = Jinv.shape[0]
+    tau = ss.tau
+    PNJ = ss.PNJ                                                     # (N, 6, 3, 6)
+    B = (np.matmul(PNJ.swapaxes(2, 3), PNJ) / (2 * q[..., None, None])
+         + 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(ss.S, Jw[:, None])))
+    B = B * tau[:, None, :, None] * tau[:, None, None, :]
+    C = CORNERS.T
+    Bc = np.matmul(B.reshape(N, 6, 36), CORNER_PAIRS)                # (N, 6, 32)
+    RPa = np.matmul(R[:, None], own.Pa[None])                        # (N, 6, 3, own)
+    wx = np.matmul(skew(w), Jw[:, None])                             # w_i × J⁻¹_ω
+    Y = (np.matmul((RPa - own.PB[None]).swapaxes(2, 3), PNJ) / q[..., None, None]
+         + np.matmul(RPa.swapaxes(2, 3), wx)) * tau[:, None, None, :]   # (N, 6, own, 6)
+    n_own = Y.shape[2]
+    at = np.abs(np.matmul(Y.reshape(N, 6 * n_own, 6), C)).reshape(N, 6, n_own, 32)
+    Yc = np.einsum("io,nioc->nic", own.t, at)
+    return StrutForms(B, Bc, Y, Yc)
+
+
+def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatArray,
+                    eigen: bool = False) -> QuadraticParts:
+    """:class:`QuadraticParts` of the rows ``μ`` ``(N, k, 6)`` (see :func:`second_order_bound`)
+    from the chunk's :func:`strut_forms`, the strut lengths ``q`` ``(N, 6)`` and the joint
+    radii ``Z`` ``(6,)`` (:class:`StrutSpace`); with ``eigen`` also the eigen-decompositions
+    of ``Q̂_k`` (for :func:`along_direction`)."""
     N, k = mu.shape[:2]
     c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
-    S = ss.S
-    PN = ss.PNJ.reshape(N, 18, 6)                                    # (P⊥ N_i J⁻¹) stacked
-    # the y-y part in s: Σ_i c_ki (P⊥ N_i J⁻¹)ᵀ (P⊥ N_i J⁻¹) + ½ (J⁻¹_ω)ᵀ S̄_k J⁻¹_ω
-    cw = np.repeat(c, 3, axis=2)                                     # (N, k, 18)
-    Q = np.matmul(PN.swapaxes(1, 2)[:, None] * cw[:, :, None, :], PN[:, None])
-    Sbar = np.einsum("nki,nixy->nkxy", mu, S)
-    Q += 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(Sbar, Jw[:, None]))
-    # in the unit box σ = s / τ: Q̂ = T Q T
-    tau = ss.tau
-    Qh = Q * tau[:, None, :, None] * tau[:, None, None, :]
-    lam, V = np.linalg.eigh(Qh)                                      # (N, k, 6), (N, k, 6, 6)
-    proj = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None]) ** 2   # (N, k, 6, 32)
-    plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
-    minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
-    corners = (CORNERS[None] * tau[:, None, :]).swapaxes(1, 2)       # (N, 6, 32)
-    # cross terms: the coefficients of α_i (platform frame) and β_i, linear in s
-    PN4 = ss.PNJ[:, None]                                            # (N, 1, 6, 3, 6)
-    wx = np.cross(w[:, :, None, :], Jw.swapaxes(1, 2)[:, None]).swapaxes(2, 3)  # w_i × J⁻¹_ω
-    c2 = 2 * c[..., None, None]
-    ca = np.matmul(R.swapaxes(1, 2)[:, None, None], c2 * PN4 + mu[..., None, None] * wx[:, None])
-    own_coef = (np.matmul(own.Pa.swapaxes(1, 2), ca)
-                - np.matmul(own.PB.swapaxes(1, 2), c2 * PN4))        # (N, k, 6, own, 6)
-    flat = own_coef.reshape(N, k, -1, 6)
-    at = np.matmul(flat, corners[:, None])
-    cross = np.matmul(own.t.reshape(1, 1, 1, -1), np.abs(at, out=at))[:, :, 0]  # (N, k, 32)
-    z2 = ss.Z**2
-    n6 = CORNERS.shape[1]
-    # Q̂ + D ⪰ 0 for a diagonal D ≥ 0 gives σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ, convex, at most its largest
-    # corner value, which is σ_cᵀQ̂σ_c + tr D. D = |λ_min| I (tr 6|λ_min|), or, term by term,
-    # |λ_a| v_a v_aᵀ ⪯ diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz) with trace |λ_a| ‖v_a‖₁²
-    l1 = np.abs(V).sum(axis=2) ** 2                                  # ‖v_a‖₁², (N, k, 6)
-    shift_up = np.minimum(n6 * np.maximum(-lam[..., 0], 0),
-                          (np.maximum(-lam, 0) * l1).sum(axis=2))
-    shift_lo = np.minimum(n6 * np.maximum(lam[..., -1], 0),
-                          (np.maximum(lam, 0) * l1).sum(axis=2))
-    quad = plus - minus
-    up = np.minimum((plus + cross).max(axis=2),
-                    (quad + cross).max(axis=2) + shift_up) + np.maximum(c, 0) @ z2
-    lo = np.minimum((minus + cross).max(axis=2),
-                    (cross - quad).max(axis=2) + shift_lo) + np.maximum(-c, 0) @ z2
-    return np.maximum(up, lo)
+    Qh = np.matmul(mu, forms.B.reshape(N, 6, 36)).reshape(N, k, 6, 6)
+    quad = np.matmul(mu, forms.Bc)                                   # (N, k, 32)
+    absQ = np.abs(Qh)
+    dg = np.diagonal(Qh, axis1=2, axis2=3)
+    off = absQ.sum(axis=3) - np.abs(dg)
+    d_up, d_lo = np.maximum(off - dg, 0), np.maximum(off + dg, 0)   # Gershgorin
+    cross = np.matmul(np.abs(mu), forms.Yc)                          # (N, k, 32)
+    own_coef = mu[..., None, None] * forms.Y[:, None]                # (N, k, 6, own, 6)
+    z2 = Z**2
+    const = (np.maximum(c, 0) @ z2, np.maximum(-c, 0) @ z2)
+    up = (quad + cross).max(axis=2) + d_up.sum(axis=2) + const[0]
+    lo = (cross - quad).max(axis=2) + d_lo.sum(axis=2) + const[1]
+    lam = V = P = None
+    if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
+        lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
+        P = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None])       # (N, k, 6, 32): v_aᵀσ_c
+        proj = P * P
+        plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
+        minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
+        # the shift D = |λ_min| I (tr 6|λ_min|), or, term by term, |λ_a| v_a v_aᵀ ⪯
+        # diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz; trace |λ_a| ‖v_a‖₁²)
+        l1 = np.abs(V).sum(axis=2) ** 2                              # ‖v_a‖₁², (N, k, 6)
+        shift_up = np.minimum(6 * np.maximum(-lam[..., 0], 0),
+                              (np.maximum(-lam, 0) * l1).sum(axis=2))
+        shift_lo = np.minimum(6 * np.maximum(lam[..., -1], 0),
+                              (np.maximum(lam, 0) * l1).sum(axis=2))
+        up = np.minimum(up, np.minimum((plus + cross).max(axis=2),
+                                       (quad + cross).max(axis=2) + shift_up) + const[0])
+        lo = np.minimum(lo, np.minimum((minus + cross).max(axis=2),
+                                       (cross - quad).max(axis=2) + shift_lo) + const[1])
+    return QuadraticParts(quad, (d_up, d_lo), absQ.sum(axis=(2, 3)), cross, const,
+                          np.maximum(up, lo), own_coef, lam, V, P)
+
+
+DUAL_SHARE = 0.02
+"""The multipliers of :func:`along_direction` are taken among the breakpoints of the own
+variables that carry at least this share of their strut's ``τ_i`` (``|k_ij| t_j ≥ 0.02 τ_i``):
+fixing ``s_i`` nearly fixes them; a multiplier from a weakly tied variable is large and
+costs more at the other corners than it saves at ``σ*``."""
+
+
+def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
+                    b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray
+                    ) -> FloatArray:
+    """A bound ``(N,)`` on ``max ‖G z + h(z)‖`` over the box (the target's rows), taken along a
+    direction: ``Fr`` ``(N, 3, 3)`` an orthonormal frame ``(u, e₁, e₂)`` of the target's space
+    (rows), ``Jr = J⁻¹[rows]`` ``(N, 3, 6)``, ``parts`` the :class:`QuadraticParts` of the row
+    ``uᵀμ`` (so ``h_u = ⟨u, h⟩``), ``b_perp`` ``(N,)`` a bound on ``‖P⊥ h‖`` (``‖b[rows]‖``
+    will do), ``k_own`` ``(N, 6, own)`` the loop coefficients of the own variables
+    (:meth:`OwnColumns.loop`), ``t_own`` ``(6, own)`` their half-widths, ``pad`` ``(N,)`` the
+    relative rounding pad (:func:`rounding_pad`).
+
+    With ``v = G z + h = J⁻¹ s + h`` (``s = K z``, ``σ = s / τ``), ``‖v‖² = ⟨u, v⟩² + ‖P⊥ v‖²``
+    and ``‖P⊥ v‖ ≤ ‖P⊥ J⁻¹ s‖ + β⊥`` (``β⊥ = b_perp``). ``⟨u, v⟩ = ℓᵀσ + h_u`` with
+    ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
+    (:func:`second_order_bound`). Two sharper steps than there:
+
+    - with ``Q̂ + D⁺ ⪰ 0`` (:class:`QuadraticParts`), ``σᵀQ̂σ = σᵀ(Q̂ + D⁺)σ - σᵀD⁺σ`` and the
+      concave ``-σᵀD⁺σ`` is below its tangent plane at any ``σ*``:
+      ``σᵀQ̂σ ≤ σᵀ(Q̂ + D⁺)σ + σ*ᵀD⁺σ* - 2 σ*ᵀD⁺σ``, convex, equal to ``σᵀQ̂σ`` at ``σ*``;
+      at a corner (``σ_cᵀDσ_c = tr D``) it is ``σ_cᵀQ̂σ_c + 2 Σ_i D⁺_i (1 - σ*_i σ_ci)``: the
+      shift is paid only on the coordinates where ``σ_c`` leaves ``σ*`` (for ``-h_u``:
+      ``-Q̂``, ``D⁻`` and the tangent at ``-σ*``, ``2 Σ_i D⁻_i (1 + σ*_i σ_ci)``);
+    - ``X_i = Σ_j z_ij X'_ij(s)`` is linear in strut *i*'s own variables, which are tied to
+      ``s_i = Σ_j k_ij z_ij`` (over all of strut *i*'s variables; the others, ``δq_i``, add
+      ``τ_i^rest = τ_i - Σ_j |k_ij| t_j``): for any multiplier ``λ_i`` (weak duality),
+      ``X_i = λ_i s_i + Σ_j z_ij (X'_ij - λ_i k_ij) - λ_i (s_i - Σ_j k_ij z_ij)
+      ≤ λ_i s_i + Σ_j t_j |X'_ij(s) - λ_i k_ij| + |λ_i| τ_i^rest``, convex in ``s``; ``λ_i``
+      minimises it at ``σ*`` among the breakpoints ``X'_ij(s*) / k_ij`` of the variables
+      with ``|k_ij| t_j ≥`` :data:`DUAL_SHARE` ``τ_i``, and 0 (``λ = 0`` is the box support
+      of :func:`second_order_bound`); ``-X_i`` likewise at ``-σ*``.
+
+    So ``ℓᵀσ + h_u ≤ g⁺(σ)`` and ``-(ℓᵀσ + h_u) ≤ g⁻(σ)``, both convex;
+    ``max(g⁺, g⁻) ≥ |⟨u, v⟩| ≥ 0`` is convex, so is its square, and
+
+        ‖v‖² ≤ F(σ) = max(g⁺, g⁻)² + (‖P⊥ J⁻¹ s‖ + β⊥)²,
+
+    convex: its maximum over the ``σ`` box is at one of the 64 corners ``±σ_c``. With ``u`` the
+    direction of the first-order worst case and ``σ* = sign ℓ`` (its corner) the tangents are
+    exact at ``σ*`` and ``P⊥ J⁻¹ s* = 0``: there ``h`` is counted at the first-order worst
+    corner, not at its own. Rounding: every term of ``g^±`` is a sum of products of entries
+    of ``J⁻¹``, ``K`` (``|ℓᵀσ| ≤ Σ|ℓ|``, ``|σᵀQ̂σ| ≤ Σ|Q̂_ij|``), so ``g^±`` is raised by
+    ``pad`` times ``M = Σ|ℓ| + Σ|Q̂_ij| + 4 Σ_i (D⁺_i + D⁻_i) + max |X| + C⁺ + C⁻``, and
+    ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
+    """
+    F = along_values(Fr, Jr, tau, parts, b_perp, k_own, t_own, pad)
+    return np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
+
+
+def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
+                 b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
+                 pts: FloatArray | None = None, sig: FloatArray | None = None,
+                 rest: FloatArray | None = None) -> FloatArray:
+    """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
+    square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
+    (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
+    ``(N, 6)``, the corner ``σ*`` of the tangents and multipliers, to ``sign ℓ``. With
+    ``rest`` ``(N, 3)``, a bound ``|ε_k| ≤ rest_k`` on the error beyond second order (§4 of
+    docs/nonlinear.md), ``F ≥ ‖v + ε‖²``: ``|⟨u, ε⟩| ≤ Σ_k |u_k| rest_k`` joins ``g^±`` and
+    ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part."""
+    N = Fr.shape[0]
+    if pts is None:
+        pts = np.broadcast_to(CORNERS, (N,) + CORNERS.shape)
+    n = pts.shape[1]
+    C = pts.swapaxes(1, 2)                                           # (N, 6, n); and -C
+    ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
+    lin = np.matmul(ell[:, :1], C)[:, 0]                             # ℓᵀσ_c (odd)
+    if sig is None:
+        sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                    # σ* (N, 6)
+    assert parts.lam is not None and parts.V is not None
+    lam, V = parts.lam[:, 0], parts.V[:, 0]
+    P = np.matmul(V.swapaxes(1, 2), C)                               # v_aᵀσ_c (N, 6, n)
+    lp, lm = np.maximum(lam, 0), np.maximum(-lam, 0)
+    ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
+    proj = P * P
+    plus = np.matmul(lp[:, None], proj)[:, 0]                        # σ_cᵀQ̂⁺σ_c (even)
+    minus = np.matmul(lm[:, None], proj)[:, 0]
+    t_minus = np.matmul((lm * ps)[:, None], P)[:, 0]                 # σ*ᵀQ̂⁻σ_c (odd)
+    t_plus = np.matmul((lp * ps)[:, None], P)[:, 0]
+    # the own variables by duality: one multiplier a strut for X (the best at σ*) and one
+    # for -X (at -σ*); Σ_o t_o |±X'_o(σ_c) - λ k_o| at the points and their opposites
+    coef = parts.own_coef[:, 0]                                      # (N, 6, own, 6) in σ
+    n_own = coef.shape[2]
+    at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
+    at_c = np.matmul(pts, coef.reshape(N, -1, 6).swapaxes(1, 2))     # (N, n, 6·own)
+    tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
+        + pad[:, None] * tau
+    ts = tau * sig                                                   # s*_i
+    with np.errstate(divide="ignore", invalid="ignore"):            # breakpoints of the
+        cand = np.where(np.abs(k_own) * t_own >= DUAL_SHARE * tau[..., None],  # aligned
+                        at_star / k_own, 0.0)                        # variables only
+    cand = np.concatenate([cand, np.zeros(cand.shape[:2] + (1,))], axis=2)   # (N, 6, c)
+    common = np.abs(cand) * tau_rest[..., None] + np.einsum(
+        "ij,nijc->nic", t_own, np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
+    t_flat = t_own.reshape(-1)
+    lam_lin: list[FloatArray] = []
+    lam_abs: list[FloatArray] = []
+    dev_at: list[FloatArray] = []
+    dev_op: list[FloatArray] = []
+    buf = np.empty_like(at_c)
+    for sign in (1.0, -1.0):      # X at σ* (s_i = τ_i σ*_i), -X at -σ* (s_i = -τ_i σ*_i)
+        val = sign * cand * ts[..., None] + common
+        lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
+        lk = (lam_i[..., None] * k_own).reshape(N, 1, 6 * n_own)
+        # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c):
+        # |sign X' - λk| = |X' - sign λk| there, |X' + sign λk| at -σ_c
+        for dev, shift in ((dev_at, -sign * lk), (dev_op, sign * lk)):
+            np.add(at_c, shift, out=buf)
+            dev.append((np.abs(buf, out=buf).reshape(-1, 6 * n_own) @ t_flat).reshape(N, n))
+        lam_lin.append(np.matmul((lam_i * tau)[:, None], C)[:, 0])   # Σ_i λ_i s_i at σ_c
+        lam_abs.append((np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
+    # g⁺ (bounds ℓᵀσ + h_u) and g⁻ (bounds -(ℓᵀσ + h_u)) at σ_c and at -σ_c
+    e_plus = plus + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None] + lam_abs[0]
+    e_minus = minus + ((lp * ps * ps).sum(axis=1) + parts.const[1][:, 0])[:, None] + lam_abs[1]
+    o_plus = lin - 2 * t_minus + lam_lin[0]
+    o_minus = 2 * t_plus - lin + lam_lin[1]
+    g_at = np.maximum(e_plus + o_plus + dev_at[0], e_minus + o_minus + dev_at[1])
+    g_op = np.maximum(e_plus - o_plus + dev_op[0], e_minus - o_minus + dev_op[1])
+    M = (np.abs(ell[:, 0]).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
+         + np.abs(np.stack(lam_lin)).max(axis=(0, 2)) + np.maximum(*lam_abs)[:, 0]
+         + np.stack(dev_at + dev_op).max(axis=(0, 2))
+         + parts.const[0][:, 0] + parts.const[1][:, 0])
+    slack = (pad * M)[:, None]
+    perp = np.hypot(*np.matmul(ell[:, 1:], C).swapaxes(0, 1))       # ‖P⊥ J⁻¹ s_c‖ (even)
+    side = (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
+    if rest is not None:
+        slack = slack + (np.abs(Fr[:, 0]) * rest).sum(axis=1)[:, None]
+        side = (np.sqrt(side) + np.linalg.norm(rest, axis=1)[:, None]) ** 2
+    g = np.stack([g_at, g_op], axis=1)                               # (N, 2, n)
+    g = np.maximum(g, 0) + slack[:, None]
+    return g * g + side[:, None]
+
+
+_G = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 2, *[[-1.0, 1.0]] * 3, indexing="ij")
+              ).reshape(5, -1).T
+SPLIT_POINTS = np.column_stack([_G[:, :2], np.ones(len(_G)), _G[:, 2:]])
+"""``(72, 6)`` one of each pair ``±σ`` of the vertices of the four sub-boxes
+``{sign σ_0 = a, sign σ_1 = b}`` of ``[-1, 1]⁶`` (``σ_0, σ_1 ∈ {-1, 0, 1}``, the others
+``±1``; coordinate 2 fixed at +1): :func:`along_split`, in its coordinates ``(l, m, ...)``."""
+
+
+def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
+                tau: FloatArray, Jr: FloatArray, b_perp: tuple[FloatArray, FloatArray],
+                k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
+                rest: FloatArray | None = None) -> FloatArray:
+    """The bound of :func:`along_direction` with the box split between two directions, where
+    the largest value of one frame is at a corner ``σ₂ ≠ ±σ*`` (a near tie of the first-order
+    problem along another direction): ``(N,)``.
+
+    With ``l`` a coordinate where ``σ₂`` and ``σ*`` differ and ``m`` one where they agree, the
+    four closed sub-boxes ``{σ_l a ≥ 0, σ_m b ≥ 0}`` (``a, b = ±1``) cover the box and each
+    holds one of ``±σ*``, ``±σ₂``. On each, the ``F`` of the frame of its point (``frames`` =
+    ``((Fr₁, parts₁), (Fr₂, parts₂))``, :func:`along_values`) is convex and ``≥ ‖v‖²``, so its
+    maximum there is at the sub-box's vertices: ``σ_l ∈ {0, a}``, ``σ_m ∈ {0, b}``, the others
+    ``±1`` (:data:`SPLIT_POINTS` and their opposites). The bound is the largest of the four."""
+    N = sig1.shape[0]
+    differ = sig1 != sig2
+    l = differ.argmax(axis=1)
+    m = (~differ).argmax(axis=1)
+    others = np.argsort(np.where((np.arange(6) == l[:, None]) | (np.arange(6) == m[:, None]),
+                                 -1, np.arange(6)), axis=1, kind="stable")[:, 2:]
+    order = np.concatenate([l[:, None], m[:, None], others], axis=1)   # canonical → actual
+    pts = np.empty((N, SPLIT_POINTS.shape[0], 6))
+    np.put_along_axis(pts, np.broadcast_to(order[:, None, :], pts.shape),
+                      np.broadcast_to(SPLIT_POINTS, pts.shape), axis=2)
+    rows = np.arange(N)
+    s_l = (sig1[rows, l][:, None] * pts[rows, :, l])[:, None] * np.array([1.0, -1.0])[:, None]
+    s_m = (sig1[rows, m][:, None] * pts[rows, :, m])[:, None] * np.array([1.0, -1.0])[:, None]
+    first = ((s_l >= 0) & (s_m >= 0)) | ((s_l <= 0) & (s_m <= 0))   # the quadrants of ±σ*
+    second = ((s_l <= 0) & (s_m >= 0)) | ((s_l >= 0) & (s_m <= 0))  # those of ±σ₂
+    best = np.zeros(N)
+    for (Fr, parts), mask, bp in zip(frames, (first, second), b_perp):
+        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest)
+        best = np.maximum(best, np.where(mask, F, 0.0).max(axis=(1, 2)))
+    return np.sqrt(best) * (1 + 8 * EPS)
+
+
+def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
+                forms: StrutForms, q: FloatArray, pad: FloatArray, k_own: FloatArray,
+                rest: FloatArray | None = None) -> FloatArray:
+    """``(N,)`` ``≥ max ‖G z + h(z)‖`` over the box (the target's rows ``Jr = J⁻¹[rows]``): the
+    bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`) and,
+    where its largest value is at another corner ``σ₂``, the smaller of it and the split
+    between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`), and where that is still
+    above the first-order value by :data:`ORTHANT_ABOVE`, the split into orthants
+    (:func:`along_orthants`). ``pad`` ``(N,)``; with ``rest`` ``(N, 3)`` (``|ε_k| ≤ rest_k``)
+    the bound is on ``max ‖G z + h(z) + ε‖`` (:func:`along_values`)."""
+    if rest is None:
+        rest = np.zeros((Fr.shape[0], 3))
+    N = Fr.shape[0]
+    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, ss.Z, eigen=True)
+    qp = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, ss.Z)
+    b_perp = np.hypot(qp.b[:, 0], qp.b[:, 1]) * (1 + pad)
+    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
+    bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
+    top = F.reshape(N, -1).argmax(axis=1)
+    sig2 = np.vstack([CORNERS, -CORNERS])[top]
+    sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
+    first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
+    tied = np.flatnonzero(~((sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1))
+                          & (bound > (1 + SPLIT_ABOVE) * first))
+    if tied.size:
+        sub = _take(forms, tied)
+        Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], ss.tau[tied] * sig2[tied]))
+        qp2 = quadratic_parts(-Fr2[:, :1] @ Jr[tied], sub, q[tied], ss.Z, eigen=True)
+        qe2 = quadratic_parts(-Fr2[:, 1:] @ Jr[tied], sub, q[tied], ss.Z)
+        split = along_split(sig1[tied], sig2[tied],
+                            ((Fr[tied], _take(parts, tied)),
+                             (Fr2, qp2)),
+                            ss.tau[tied], Jr[tied],
+                            (b_perp[tied], np.hypot(qe2.b[:, 0], qe2.b[:, 1]) * (1 + pad[tied])),
+                            k_own[tied], own.t, pad[tied], rest[tied])
+        bound[tied] = np.minimum(bound[tied], split)
+    # still above the first-order value at σ* by ORTHANT_ABOVE: every corner its own frame
+    hard = np.flatnonzero(bound > (1 + ORTHANT_ABOVE) * first)
+    if hard.size:
+        bound[hard] = np.minimum(bound[hard], along_orthants(
+            Jr[hard], ss.tau[hard], _take(forms, hard), q[hard], ss.Z, k_own[hard], own.t,
+            pad[hard], rest[hard]))
+    return bound
+
+
+SPLIT_ABOVE = 0.005
+"""The two-frame split of :func:`along_bound` is taken where the single frame's bound is more
+than this fraction above the first-order value ``‖J⁻¹ τ σ*‖`` (and its largest value is at
+another corner)."""
+
+ORTHANT_ABOVE = 0.015
+"""Where the bound of :func:`along_bound` is still more than this fraction above the
+first-order value at ``σ*``, the box is split into its 64 orthants (:func:`along_orthants`)."""
+
+ORTHANTS = np.array(np.meshgrid(*[[0.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T
+"""``(64, 6)`` the vertices of the orthant ``[0, 1]⁶``: those of the orthant of a corner
+``σ_c`` are ``σ_c ⊙`` these."""
+
+
+def along_orthants(Jr: FloatArray, tau: FloatArray, forms: StrutForms, q: FloatArray,
+                   Z: FloatArray, k_own: FloatArray, t_own: FloatArray,
+                   pad: FloatArray, rest: FloatArray | None = None) -> FloatArray:
+    """:func:`along_direction` with every orthant of the ``σ`` box in the frame of its own
+    corner: ``(N,)``. The 64 closed orthants ``{σ : σ_i σ_ci ≥ 0}`` cover the box; on the
+    orthants of ``±σ_c`` the ``F`` of the frame of ``G s_c`` (``σ* = σ_c``) is convex and
+    ``≥ ‖v‖²``, so its maximum there is at the orthant's vertices ``±σ_c ⊙ {0, 1}⁶``
+    (:data:`ORTHANTS`; :func:`along_values` evaluates at ``pts`` and ``-pts``). Robust against
+    any number of near ties, at 32 frames a pose."""
+    N, n_c = Jr.shape[0], CORNERS.shape[0]
+    rep = np.repeat(np.arange(N), n_c)                               # pose of each (pose, c)
+    sig = np.tile(CORNERS, (N, 1))                                   # (N·32, 6)
+    Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
+    forms = _take(forms, rep)
+    Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
+    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, Z, eigen=True)
+    qe = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, Z)
+    pts = ORTHANTS[None] * sig[:, None, :]                           # (N·32, 64, 6)
+    F = along_values(Fr, Jr, tau, parts, np.hypot(qe.b[:, 0], qe.b[:, 1]) * (1 + pad),
+                     k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep])
+    return np.sqrt(F.max(axis=(1, 2)).reshape(N, n_c).max(axis=1)) * (1 + 8 * EPS)
+
+
+def _put(a: NDArray, idx: NDArray[np.int_], v: NDArray) -> NDArray:
+    """``a`` with ``a[idx] = v`` (a copy)."""
+    a = a.copy()
+    a[idx] = v
+    return a
+
+
+def _take(obj, idx):
+    """A dataclass of per-pose arrays (and tuples of them) at the poses ``idx``."""
+    from dataclasses import fields, replace
+    out = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, tuple):
+            out[f.name] = tuple(x[idx] for x in v)
+        elif v is not None:
+            out[f.name] = v[idx]
+    return replace(obj, **out)
+
+
+def frame_of(v: FloatArray) -> FloatArray:
+    """``(N, 3, 3)`` orthonormal frames ``(u, e₁, e₂)`` (rows) with ``u`` along ``v`` ``(N, 3)``
+    (the x axis where ``v = 0``)."""
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    u = np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([1.0, 0.0, 0.0]))
+    a = np.eye(3)[np.argmin(np.abs(u), axis=1)]
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return np.stack([u, e1, np.cross(u, e1)], axis=1)
 
 
 def _rotation_forms(w: FloatArray, Ra: FloatArray) -> FloatArray:
@@ -852,6 +1247,14 @@ CHUNK = 256
 """Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
 cache; 2048 is 1.7× slower per pose)."""
 
+REST_SHARE = 2e-3
+"""Where the existence test fails, its rest beyond second order exceeds this share of the
+first-order bound, or the box combination (:func:`with_second_order`) is below the bound
+along the worst direction, the six rows of ``h`` are bounded again with the eigenvalue splits
+as well as Gershgorin's shifts (:func:`quadratic_parts`) and the test rerun: a smaller ``b``, a
+smaller box. At the paper's tolerance on Table 1 the rest is a few 10⁻⁴ of the bound and the
+shifts suffice at most poses."""
+
 UNBOUNDED = "nonlinear-unbounded"
 """The status of a pose where the existence test fails: ``upper = inf``."""
 
@@ -886,10 +1289,13 @@ def rounding_pad(m: int, cond: FloatArray) -> FloatArray:
 def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: FloatArray,
                       rows: slice, upper_first_order: FloatArray, witness: FloatArray,
                       regular: NDArray[np.bool_],
-                      lower_first_order: FloatArray | None = None) -> NonlinearBounds:
+                      lower_first_order: FloatArray | None = None,
+                      cond: FloatArray | None = None) -> NonlinearBounds:
     """The nonlinear interval at N poses from their first-order certificates
     (``upper_first_order``, ``lower_first_order``, the first-order ``witness`` in the original
-    sources); poses not ``regular`` (singular, unreachable) are left unbounded.
+    sources, and ``cond`` = cond(J) as :func:`hexcert.errors.inverse_jacobian` computed it
+    there, recomputed when ``None``); poses not ``regular`` (singular, unreachable) are left
+    unbounded.
 
     Raises ``InputError`` for tolerances below :data:`SMALLEST_TOLERANCE` of the design's size
     (all of them): the certificate is computed at the design's scale, and squares of such
@@ -916,18 +1322,22 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     for a in range(0, idx_all.size, CHUNK):
         idx = idx_all[a:a + CHUNK]
         _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
-               out, idx, lower_first_order[idx])
+               out, idx, lower_first_order[idx], None if cond is None else cond[idx])
     return out
 
 
-def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
+def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None):
     """The nonlinear interval at one chunk of regular poses, written into ``out[idx]``.
 
     Where the true FK cannot resolve the error (tolerances so small that the closure's
     rounding exceeds it), ``lower`` falls back on the proof itself: at the first-order witness
     ``‖e‖ ≥ ‖G z‖ - ‖h‖ - ‖ε‖ ≥ L₁ - ‖b‖ - ‖rest‖``, ``L₁`` the first-order lower bound."""
     lg = legs(design, p, R)
-    Jinv, cond, singular = inverse_jacobian(lg.J)
+    if cond is None:
+        Jinv, cond, singular = inverse_jacobian(lg.J)
+    else:   # the first-order pass's cond(J): only the inverse is left to compute
+        singular = ~(cond < SINGULAR_COND)
+        Jinv = np.linalg.inv(np.where(singular[:, None, None], np.eye(6), lg.J))
     ok = ~singular
     if not ok.all():   # first-order regular poses have a regular J; keep the guard
         Jinv = np.where(ok[:, None, None], Jinv, np.eye(6))
@@ -938,15 +1348,68 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1):
     with np.errstate(all="ignore"):
         gamma = (np.abs(G) @ pm.t) * (1 + pad)
         ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii)
-        b = second_order_bound(-Jinv, ss, own, lg.w, lg.Ra, lg.q, R, Jinv) * (1 + pad)
+        # the six rows of h for the existence test, and the target's rows in the frame of the
+        # first-order worst case for the bound along it
+        Fr = frame_of(np.einsum("nkm,nm->nk", G[:, rows], _merged_corner(pm, witness_fo)))
+        forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
+        k_own = own.loop(lg.w, R)
+        b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
-        enc = enclose(b, Jinv, gamma, ss, Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]),
-                      rho, lg.q, pm.part_radii)
-        enc = enclose_sharp(enc, np.flatnonzero(~enc.proved & ok), b, Jinv, G, gamma, ss,
-                            Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None]), rho,
-                            lg.q, lg.w, lg.Ra, R, pm, pad)
-        second = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0])
-        excess = second - U1 + np.linalg.norm(enc.rest[:, rows], axis=1) * (1 + pad[:, 0])
+        Ez, Ed = Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None])
+        enc = enclose(b, Jinv, gamma, ss, Ez, Ed, rho, lg.q, pm.part_radii)
+        rest = enc.rest[:, rows] * (1 + pad)
+        along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0], k_own, rest)
+        box = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0]) \
+            + np.linalg.norm(rest, axis=1)
+        # where the existence test fails, its rest is not negligible or the box combination
+        # is the smaller bound, again with the eigenvalue splits of the six rows as well (a
+        # smaller b, a smaller box δ)
+        redo = np.flatnonzero(~enc.proved | (box < along)
+                              | (np.linalg.norm(rest, axis=1) > REST_SHARE * U1))
+        if redo.size:
+            b_e = quadratic_parts(-Jinv[redo], _take(forms, redo), lg.q[redo], ss.Z,
+                                  eigen=True).b * (1 + pad[redo])
+            b[redo] = np.minimum(b[redo], b_e)
+            sub = StrutSpace(ss.tau[redo], ss.NJ[redo], ss.PNJ[redo], ss.U[redo], ss.Z,
+                             ss.S[redo])
+            again = enclose(b[redo], Jinv[redo], gamma[redo], sub, Ez[redo], Ed[redo],
+                            rho[redo], lg.q[redo], pm.part_radii)
+            # the bound along the worst direction again where the first test failed (its rest
+            # held nothing there) or its rest was not negligible; elsewhere the first rest
+            # bounds ε and the bound stands
+            newly = redo[~enc.proved[redo]
+                         | (np.linalg.norm(rest[redo], axis=1) > REST_SHARE * U1[redo])]
+            enc = Enclosure(*(_put(getattr(enc, f), redo, getattr(again, f))
+                              for f in ("proved", "delta", "rest", "contraction")))
+            rest[redo] = again.rest[:, rows] * (1 + pad[redo])
+            if newly.size:
+                sub = StrutSpace(ss.tau[newly], ss.NJ[newly], ss.PNJ[newly], ss.U[newly],
+                                 ss.Z, ss.S[newly])
+                along[newly] = along_bound(Fr[newly], Jinv[newly][:, rows], sub, own,
+                                           _take(forms, newly), lg.q[newly], pad[newly, 0],
+                                           k_own[newly], rest[newly])
+            box[redo] = with_second_order(U1[redo], b[redo][:, rows], G[redo][:, rows], pm.t) \
+                * (1 + pad[redo, 0]) + np.linalg.norm(rest[redo], axis=1)
+        # where the test still fails, the sharper existence test (§4a), with the smaller b; the
+        # bounds again where it proves
+        failed = np.flatnonzero(~enc.proved & ok)
+        if failed.size:
+            enc = enclose_sharp(enc, failed, b, Jinv, G, gamma, ss, Ez, Ed, rho, lg.q, lg.w,
+                                lg.Ra, R, pm, pad)
+            newly = failed[enc.proved[failed]]
+            if newly.size:
+                rest[newly] = enc.rest[newly][:, rows] * (1 + pad[newly])
+                sub = StrutSpace(ss.tau[newly], ss.NJ[newly], ss.PNJ[newly], ss.U[newly],
+                                 ss.Z, ss.S[newly])
+                along[newly] = along_bound(Fr[newly], Jinv[newly][:, rows], sub, own,
+                                           _take(forms, newly), lg.q[newly], pad[newly, 0],
+                                           k_own[newly], rest[newly])
+                box[newly] = with_second_order(U1[newly], b[newly][:, rows], G[newly][:, rows],
+                                               pm.t) * (1 + pad[newly, 0]) \
+                    + np.linalg.norm(rest[newly], axis=1)
+        # never below U₁ (raising a bound keeps it one): max ‖G z + h‖ ≥ max ‖G z‖ (h is even,
+        # ‖G z + h‖² + ‖-G z + h‖² ≥ 2 ‖G z‖²), so this costs at most U₁'s own slack
+        excess = np.maximum(np.minimum(box, along) - U1, 0.0)
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
     lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)

@@ -203,6 +203,126 @@ def test_second_order_bound_holds_over_the_box(designs, name):
         assert (b[i] <= factor * best + 1e-30).all(), (b[i], best)
 
 
+def _along_bounds(s, Fr, rows, R, rng):
+    """The bound along the frame ``Fr`` alone (:func:`along_direction`), split with a second
+    frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), as the
+    certificate takes it (:func:`along_bound`), and split into orthants
+    (:func:`along_orthants`)."""
+    Jr = s.Jinv[:, rows]
+    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
+    pad = nl.rounding_pad(s.pm.m, s.cond)
+    k_own = s.own.loop(s.lg.w, R)
+
+    def frame(F):
+        qp = nl.quadratic_parts(-F @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
+        return qp.rows(slice(0, 1)), np.hypot(qp.b[:, 1], qp.b[:, 2])
+
+    parts, b_perp = frame(Fr)
+    single = nl.along_direction(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad)
+    sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * s.ss.tau >= 0, 1.0, -1.0)
+    sig2 = sig1.copy()
+    n = len(sig1)
+    flip = rng.random((n, 6)) < 0.5
+    flip[np.arange(n), rng.integers(0, 6, n)] = True          # at least one flipped ...
+    keep = rng.integers(0, 6, n)
+    flip[np.arange(n), keep] = False                          # ... and one kept: σ₂ ≠ ±σ*
+    sig2[flip] *= -1
+    Fr2 = nl.frame_of(np.einsum("nkj,nj->nk", Jr, s.ss.tau * sig2))
+    parts2, b_perp2 = frame(Fr2)
+    split = nl.along_split(sig1, sig2, ((Fr, parts), (Fr2, parts2)), s.ss.tau, Jr,
+                           (b_perp, b_perp2), k_own, s.own.t, pad)
+    along = nl.along_bound(Fr, Jr, s.ss, s.own, forms, s.lg.q, pad, k_own)
+    orthants = nl.along_orthants(Jr, s.ss.tau, forms, s.lg.q, s.ss.Z, k_own, s.own.t, pad)
+    return single, split, along, orthants
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+@pytest.mark.parametrize("target", ["position", "orientation"])
+def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, target):
+    """``max ‖G z + h(z)‖ ≤`` :func:`along_direction`, :func:`along_split` (with a random
+    second corner) and :func:`along_bound` at random corners, interior points and after 1-flip
+    hill climbing on the second-order model from ``±`` the first-order witness and from random
+    corners; and :func:`along_bound` with :func:`with_second_order` is tight: within 1 % of the
+    best found at every pose on Table 1 at t/size = 2e-4, 5 % on Table 3, 70 % on the 6-3
+    design (whose shared joints the strut variables treat as two)."""
+    d = designs[name]
+    p, R = map_poses(d, 8, seed=11)
+    tol = hc.Tolerances.uniform(2e-4 * d.size)
+    s = Setup(d, p, R, tol)
+    rows = TARGETS[target].rows
+    fo = hc.certify_poses(d, p, R, tol, target=target)
+    z = nl._merged_corner(s.pm, fo.witness)
+    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
+    single, split, along, orthants = _along_bounds(s, Fr, rows, R, np.random.default_rng(13))
+    b = nl.second_order_bound(-s.Jinv, s.ss, s.own, s.lg.w, s.lg.Ra, s.lg.q, R, s.Jinv)
+    old = nl.with_second_order(fo.upper, b[:, rows], s.G[:, rows], s.pm.t)
+    rng = np.random.default_rng(12)
+    for i in range(len(p)):
+        def model(Z, i=i):
+            y1 = Z @ s.G[i].T
+            return np.linalg.norm((y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows], axis=1)
+        Z = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(300, rng),
+                       rng.uniform(-1, 1, (100, s.pm.m)) * s.pm.t])
+        v = model(Z)
+        assert (v <= single[i]).all() and (v <= split[i]).all() and (v <= along[i]).all()
+        assert (v <= orthants[i]).all()
+        Zc = np.vstack([z[i:i + 1], -z[i:i + 1], s.corners(6, rng)])
+        v = model(Zc)
+        for _ in range(3):
+            for j in range(s.pm.m):
+                Z2 = Zc.copy()
+                Z2[:, j] *= -1
+                v2 = model(Z2)
+                up = v2 > v
+                Zc[up], v[up] = Z2[up], v2[up]
+        assert v.max() <= min(single[i], split[i], along[i], orthants[i])
+        slack = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.05}.get(name, 0.7)
+        assert min(along[i], old[i]) <= v.max() * (1 + slack) + 1e-30, (along[i], old[i], v.max())
+
+
+@pytest.mark.parametrize("name", ["jelenkovic2004-table1", "wang-xu-6-3"])
+def test_bound_along_the_worst_direction_against_every_corner(designs, name):
+    """Strut lengths, the base joints of struts 1 and 2 and the platform joint of strut 3
+    (15 variables on Table 1, 14 on the 6-3 design, whose platform joints are shared): the
+    second-order model at every corner and at interior points stays below
+    :func:`along_direction`, :func:`along_split` (a random second corner),
+    :func:`along_orthants` and :func:`along_bound` (t/size = 1e-3), for both targets; with a
+    random ``rest`` the model moved by every ``ε = ±rest`` stays below the bound with it."""
+    d = designs[name]
+    p, R = map_poses(d, 3, seed=21)
+    t = 1e-3 * d.size
+    joints = np.zeros((6, 3))
+    joints[:2] = t
+    platform = np.zeros((6, 3))
+    platform[2] = t
+    tol = hc.Tolerances(strut_length=t, base_joint=joints, platform_joint=platform)
+    s = Setup(d, p, R, tol)
+    m = s.pm.m
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * m)).reshape(m, -1).T
+    rng = np.random.default_rng(22)
+    for target in ("position", "orientation"):
+        rows = TARGETS[target].rows
+        fo = hc.certify_poses(d, p, R, tol, target=target)
+        z = nl._merged_corner(s.pm, fo.witness)
+        Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], z))
+        single, split, along, orthants = _along_bounds(s, Fr, rows, R, rng)
+        # with a rest: F ≥ ‖v + ε‖² for every |ε_k| ≤ rest_k
+        rest = rng.uniform(0, 0.05, (len(p), 3)) * fo.upper[:, None]
+        with_rest = nl.along_bound(Fr, s.Jinv[:, rows], s.ss, s.own,
+                                   nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv),
+                                   s.lg.q, nl.rounding_pad(m, s.cond), s.own.loop(s.lg.w, R),
+                                   rest)
+        eps_signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T
+        for i in range(len(p)):
+            Z = np.vstack([signs * s.pm.t, rng.uniform(-1, 1, (2000, m)) * s.pm.t])
+            y1 = Z @ s.G[i].T
+            hv = (y1 - s.phi2(i, y1, Z) @ s.Jinv[i].T)[:, rows]
+            v = np.linalg.norm(hv, axis=1)
+            assert v.max() <= min(single[i], split[i], along[i], orthants[i]), (target, i)
+            worst = max(np.linalg.norm(hv + e * rest[i], axis=1).max() for e in eps_signs)
+            assert worst <= with_rest[i]
+
+
 @pytest.mark.parametrize("name", DESIGNS)
 def test_higher_order_and_derivative_bounds(designs, name):
     """On sampled points of ``{G z + Δ : |Δ| ≤ δ}``: ``|Φ - Φ₂| ≤ A`` and the derivative of
@@ -344,16 +464,18 @@ def test_first_order_model_is_unchanged(designs):
 
 
 def test_tight_at_the_papers_tolerance(designs):
-    """Table 1 at ±0.01: the real robot's bound stays close to the first-order one (median
-    within 2 %; the largest excess, about 3 %, is above the 2 % aimed at) and the interval is
-    narrow: relative gap at most 3 % at every pose of the sample."""
+    """Table 1 at ±0.01, both targets: the real robot's bound stays within 2 % of the
+    first-order one at every pose of the sample (median within 0.5 %), and the interval is
+    narrow: relative gap at most 3 % at every pose."""
     d = designs["jelenkovic2004-table1"]
     p, R = map_poses(d, 300, seed=15)
-    pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), model="nonlinear")
-    assert (pc.status == "certified").all()
-    ratio = pc.upper / pc.upper_first_order
-    assert np.median(ratio) <= 1.02 and ratio.max() <= 1.04
-    assert np.median(pc.relative_gap) <= 0.02 and pc.relative_gap.max() <= 0.03
+    for target in ("position", "orientation"):
+        pc = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), target=target,
+                              model="nonlinear")
+        assert (pc.status == "certified").all()
+        ratio = pc.upper / pc.upper_first_order
+        assert np.median(ratio) <= 1.005 and ratio.max() <= 1.02, (target, ratio.max())
+        assert pc.relative_gap.max() <= 0.03, (target, pc.relative_gap.max())
 
 
 @pytest.mark.parametrize("bad, exc", [("second-order", ValueError), (2, TypeError),
