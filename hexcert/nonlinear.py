@@ -1247,6 +1247,12 @@ CHUNK = 256
 """Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
 cache; 2048 is 1.7× slower per pose)."""
 
+SHARP_REST_RATIO = 1.015
+"""Above this ratio of the bound to the first-order one at a proved pose, its rest beyond second
+order is bounded again by the sharper existence test (:func:`enclose_sharp`), the smaller kept:
+near the 2 % the paper's tolerance asks for, the entrywise rest (up to ten times the true third
+order there) decides."""
+
 REST_SHARE = 2e-3
 """Where the existence test fails, its rest beyond second order exceeds this share of the
 first-order bound, or the box combination (:func:`with_second_order`) is below the bound
@@ -1407,6 +1413,25 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
                 box[newly] = with_second_order(U1[newly], b[newly][:, rows], G[newly][:, rows],
                                                pm.t) * (1 + pad[newly, 0]) \
                     + np.linalg.norm(rest[newly], axis=1)
+        # near the mark, the sharper test's rest as well: both enclosures hold the continued
+        # assembly (unique in the larger box), so the smaller of their rests bounds its ε
+        near = np.flatnonzero(enc.proved & ok & (np.minimum(box, along) > SHARP_REST_RATIO * U1))
+        if near.size:
+            blank = Enclosure(np.zeros_like(enc.proved), enc.delta, enc.rest, enc.contraction)
+            sharp = enclose_sharp(blank, near, b, Jinv, G, gamma, ss, Ez, Ed, rho, lg.q, lg.w,
+                                  lg.Ra, R, pm, pad)
+            took = near[sharp.proved[near]]
+            if took.size:
+                enc.rest[took] = np.minimum(enc.rest[took], sharp.rest[took])
+                rest[took] = np.minimum(rest[took], sharp.rest[took][:, rows] * (1 + pad[took]))
+                sub = StrutSpace(ss.tau[took], ss.NJ[took], ss.PNJ[took], ss.U[took], ss.Z,
+                                 ss.S[took])
+                along[took] = along_bound(Fr[took], Jinv[took][:, rows], sub, own,
+                                          _take(forms, took), lg.q[took], pad[took, 0],
+                                          k_own[took], rest[took])
+                box[took] = with_second_order(U1[took], b[took][:, rows], G[took][:, rows],
+                                              pm.t) * (1 + pad[took, 0]) \
+                    + np.linalg.norm(rest[took], axis=1)
         # never below U₁ (raising a bound keeps it one): max ‖G z + h‖ ≥ max ‖G z‖ (h is even,
         # ‖G z + h‖² + ‖-G z + h‖² ≥ 2 ‖G z‖²), so this costs at most U₁'s own slack
         excess = np.maximum(np.minimum(box, along) - U1, 0.0)

@@ -406,6 +406,30 @@ def test_upper_holds_for_the_real_robot(designs, name, target, frac):
         assert pc.upper[i] >= pc.upper_first_order[i]
 
 
+def test_sharper_rest_near_the_mark_at_the_maps_worst_poses(designs, monkeypatch):
+    """The main job's map poses where the bound is furthest above first order (Table 1, ±0.01,
+    (-18, ±16, 66), tilt 20°, azimuth ±45°): the sharper test's rest, taken where the bound
+    exceeds SHARP_REST_RATIO, brings it below 2 % of first order for both targets; it never
+    raises a bound, and the adversarial search on the exact FK stays below it."""
+    d = designs["jelenkovic2004-table1"]
+    p = np.array([[-18.0, -16.0, 66.0], [-18.0, 16.0, 66.0]])
+    R = tilt_azimuth(np.radians([20.0, 20.0]), np.radians([45.0, -45.0]))
+    tol = hc.Tolerances.uniform(0.01)
+    ts = source_widths(d, tol)
+    rng = np.random.default_rng(21)
+    for target in ("orientation", "position"):
+        pc = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+        with monkeypatch.context() as m:
+            m.setattr(nl, "SHARP_REST_RATIO", np.inf)
+            without = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+        assert (pc.upper <= without.upper).all() and (pc.upper < without.upper).any()
+        assert (pc.upper <= 1.02 * pc.upper_first_order).all(), (target, pc.upper /
+                                                                   pc.upper_first_order)
+        for i in range(len(p)):
+            found = adversarial_max(d, p[i], R[i], ts, target, pc.witness[i], rng)
+            assert pc.lower[i] <= found * (1 + 1e-9) and found <= pc.upper[i]
+
+
 def test_brute_force_on_a_small_box(designs):
     """Strut lengths only (six variables): every corner and a grid of interior points on the
     exact FK stay below ``upper``, which is within 2 % of the largest of them."""
