@@ -358,6 +358,12 @@ class CellReach:
     """``(N, 6)`` Lemma 2's ``Δw_i``: bound on ``|w_i − w0_i|`` over the cell."""
     s_range: FloatArray | None
     """``(N, 6, 2)`` the rail parameters' range over the cell (guideway), else None."""
+    v_lo: FloatArray | None = None
+    """``(N, 6)`` lower bound on the strut length ``‖v_i‖`` over the cell (fixed base joints:
+    ``‖max(|c'−b| − h, 0)‖ − ρ_i``; a rail: the fixed length ``l``)."""
+    wl_lo: FloatArray | None = None
+    """``(N, 6)`` lower bound on ``|w_i·l̂_i|`` over the cell (rails:
+    ``√(l² − min(d⊥,hi, l)²)/l``), else None."""
 
 
 def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho: FloatArray,
@@ -386,6 +392,8 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         v0 = A0 - B0
         r_in = hn + rho_i
         r_out = np.broadcast_to(hn, rho_i.shape)
+        v_lo = dmin - rho_i
+        wl_lo = None
     elif isinstance(design, Guideway):                             # sliders on rails
         L = design.rails
         nL = np.linalg.norm(L, axis=1)
@@ -424,6 +432,8 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         os_ = np.maximum(o_hi - s0, s0 - o_lo)
         r_in = hn + rho_i + np.maximum(ds, 0.0) * nL
         r_out = hn + np.maximum(os_, 0.0) * nL
+        v_lo = np.full(rho_i.shape, float(ell))
+        wl_lo = np.sqrt(np.maximum(ell**2 - np.minimum(d_hi, ell)**2, 0.0)) / ell
     else:
         raise InputError(f"design: cells are bounded for Gough-Stewart and guideway designs, "
                          f"not {type(design).__name__}")
@@ -444,7 +454,7 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         outside |= ((ang_b - spread_out > gamma + REACH_MARGIN)
                     | (ang_p - spread_out > gamma + REACH_MARGIN)).any(axis=1)
     dw = np.where(spread_in < np.pi, 2.0 * np.sin(0.5 * spread_in), 2.0) + ROW_PAD
-    return CellReach(inside & ~outside, outside, dw, s_range)
+    return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo)
 
 
 # -- error bound of cells ------------------------------------------------------------------
@@ -489,21 +499,37 @@ class CellErrors:
     source acts on one strut), or the certified bound; ``inf`` where singular."""
     singular: NDArray[np.bool_]
     """The cell may contain a singular pose (the spectral test failed)."""
+    corner: FloatArray | None = None
+    """``(N, 5)`` the corner ``(p, θ, φ)`` of the cell where the centred form's linear part
+    peaks (NaN where it was not computed): a pose of the cell for the lower bound."""
+    corner_value: FloatArray | None = None
+    """``(N,)`` the linear part's value there (an estimate of the error at that corner)."""
+    centred: FloatArray | None = None
+    """``(N,)`` the centred form's bound alone (inf where it was not computed or failed);
+    ``upper`` is the smaller of it and the first bound."""
 
 
 def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatArray,
                 R0: FloatArray, rho: FloatArray, target: str = "position",
-                method: str = "auto", dw: FloatArray | None = None) -> CellErrors:
+                method: str = "auto", dw: FloatArray | None = None,
+                ob: FloatArray | None = None, centred_above: float = -np.inf) -> CellErrors:
     """Upper bound of the certified worst-case first-order error over whole cells (the
     Theorem of the module docstring); ``dw`` from :func:`cell_reach` when already known.
 
     Where a platform joint is shared (6-3), ``y = K x`` does not fill the box ``|y| ≤ T`` and
     the target's ``a`` also takes the certified bound at the centre
-    (:func:`hexcert.poses.certify_poses` with ``method``)."""
+    (:func:`hexcert.poses.certify_poses` with ``method``).
+
+    With the orientation boxes ``ob`` ``(N, 4)`` (then ``R0`` and ``rho`` must be theirs:
+    :func:`orientation_centres`, :func:`orientation_radius`), the bound is also taken in the
+    centred form (Theorem 2, :func:`centred_bound`) where the first bound exceeds
+    ``centred_above``, and the smaller of the two is returned."""
     rows = check_target(target)
     other = slice(3, 6) if rows.start == 0 else slice(0, 3)
-    if dw is None:
-        dw = cell_reach(design, c, h, R0, rho).dw
+    cr = None
+    if dw is None or ob is not None:
+        cr = cell_reach(design, c, h, R0, rho)
+        dw = cr.dw
     lg = legs(design, c, R0)
     Jinv, _, singular = inverse_jacobian(lg.J)
     t_src = source_widths(design, tolerances)
@@ -551,7 +577,264 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
         up[idx[good]] = F[good]
         centre[idx] = c_t
         sing[idx[~good]] = True
+        good_c = good & (F > centred_above)
+        if ob is not None and cr is not None and good_c.any():
+            good = good_c
+            g = idx[good]
+            # (I − N)⁻¹ in the order (position, orientation) of the rows
+            if rows.start == 0:
+                n_rr, n_rO, n_Or, n_OO = n_tt, n_to, n_ot, n_oo
+            else:
+                n_rr, n_rO, n_Or, n_OO = n_oo, n_ot, n_to, n_tt
+            Ninv = np.stack([np.stack([1.0 - n_OO, n_rO], -1),
+                             np.stack([n_Or, 1.0 - n_rr], -1)], -2) / det[:, None, None]
+            assert cr.v_lo is not None
+            cb = centred_bound(design, t_src, c[g], h[g], ob[g], lg.w[g], lg.Ra[g], lg.q[g],
+                               M[good], K0[g], T0[g], dT[g], dw[g], dwh[g], cr.v_lo[g],
+                               None if cr.wl_lo is None else cr.wl_lo[g], Ninv[good],
+                               e0[good], rows)
+            up[g] = np.minimum(up[g], cb.upper)
+            centred = np.full(c.shape[0], np.inf)
+            centred[g] = cb.upper
+            corner = np.full((c.shape[0], 5), np.nan)
+            corner[idx, :3] = c[idx]
+            corner[idx, 3] = 0.5 * (ob[idx, 0] + ob[idx, 1])
+            corner[idx, 4] = 0.5 * (ob[idx, 2] + ob[idx, 3])
+            corner[g] = cb.corner
+            value = np.full(c.shape[0], np.nan)
+            value[idx] = c_t
+            value[g] = cb.value
+            return CellErrors(up, centre, sing, corner, value, centred)
     return CellErrors(up, centre, sing)
+
+
+@dataclass(frozen=True)
+class CentredBound:
+    """The centred form of N cells (Theorem 2 of ``docs/continuous.md``)."""
+
+    upper: FloatArray
+    """``(N,)`` proved bound on ``β(P J⁻¹, T)`` over every pose of the cell (inf where the
+    remainder's hypotheses fail)."""
+    linear: FloatArray
+    """``(N,)`` the linear part: ``max ‖u_s + Σ_k δ_k g_s,k‖`` over signs and corners."""
+    remainder: FloatArray
+    """``(N,)`` ``½ Z''``: the bound on the second-order remainder."""
+    flips: FloatArray
+    """``(N,)`` the bound on the change of ``T`` from entries of ``K`` that may change sign."""
+    corner: FloatArray
+    """``(N, 5)`` the corner ``(p, θ, φ)`` where the linear part peaks."""
+    value: FloatArray
+    """``(N,)`` the linear part at that corner."""
+
+
+_CORNERS = np.array(list(product((1.0, -1.0), repeat=5)))
+"""The 32 corners of a box in the five coordinates ``(p_x, p_y, p_z, θ, φ)``, as signs."""
+
+
+def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
+                       R0: FloatArray, phi: FloatArray):
+    """Derivatives at the centre in the five coordinates ``(p_x, p_y, p_z, θ, φ)``:
+    ``dJ`` ``(N, 5, 6, 6)`` and the linear part of the loop matrix ``dK`` ``(N, 5, 6, n)``.
+
+    ``∂A_i/∂p_k = e_k``, ``∂R/∂θ = [ω_θ]× R`` with ``ω_θ = Rz(φ) e_y``, ``∂R/∂φ = [ω_φ]× R``
+    with ``ω_φ = e_z − R e_z``; on a rail the slider follows,
+    ``ṡ = (w·Ȧ)/(w·L)``, ``v̇ = Ȧ − ṡ L``; ``ẇ = (I − w wᵀ) v̇ / q``,
+    ``ṁ = (ω × R a) × w + R a × ẇ``, ``ŵ̇ = Rᵀ(ẇ − ω × w)``; ``K`` is affine in ``(w, ŵ)``."""
+    N = w.shape[0]
+    om = np.zeros((N, 5, 3))
+    om[:, 3] = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
+    om[:, 4] = np.array([0.0, 0.0, 1.0]) - R0[:, :, 2]
+    dA = np.cross(om[:, :, None, :], Ra[:, None, :, :])            # (N, 5, 6, 3)
+    for k in range(3):
+        dA[:, k, :, k] += 1.0
+    if isinstance(design, Guideway):
+        L = design.rails
+        sdot = np.einsum("nkij,nij->nki", dA, w) / np.einsum("nij,ij->ni", w, L)[:, None, :]
+        dv = dA - sdot[..., None] * L
+    else:
+        dv = dA
+    wb = np.broadcast_to(w[:, None], dv.shape)
+    dw = (dv - wb * np.einsum("nkij,nkij->nki", dv, wb)[..., None]) / q[:, None, :, None]
+    dm = (np.cross(np.cross(om[:, :, None, :], Ra[:, None]), wb)
+          + np.cross(np.broadcast_to(Ra[:, None], dv.shape), dw))
+    dJ = np.concatenate([dw, dm], axis=-1)
+    dwh = np.einsum("nji,nkmj->nkmi", R0, dw - np.cross(om[:, :, None, :], wb))
+    flat = (N * 5, 6, 3)
+    K1, _ = _loop_matrix(design, dw.reshape(flat), dwh.reshape(flat))
+    K00, _ = _loop_matrix(design, np.zeros((1, 6, 3)), np.zeros((1, 6, 3)))
+    dK = (K1 - K00).reshape(N, 5, 6, -1)
+    return dJ, dK
+
+
+@dataclass(frozen=True)
+class SegmentBounds:
+    """Bounds, per cell and strut ``(N, 6)``, on the first and second derivatives along every
+    segment ``τ ↦ Π0 + τ δ`` (``τ ∈ [0, 1]``) from the centre to a pose of the cell (Lemma 3 of
+    ``docs/continuous.md``): ``‖ẇ_i‖ ≤ W1``, ``‖ẅ_i‖ ≤ W2``, ``‖ṁ_i‖ ≤ M1``, ``‖m̈_i‖ ≤ M2``,
+    ``‖ŵ̇_i‖ ≤ Wh1``, ``‖ŵ̈_i‖ ≤ Wh2``, and for any fixed signs ``σ`` the derivatives of
+    ``T̃_i = Σ_j σ_ij K_ij t_j``: ``|T̃̇_i| ≤ Y1``, ``|T̃̈_i| ≤ Y2``."""
+
+    W1: FloatArray
+    W2: FloatArray
+    M1: FloatArray
+    M2: FloatArray
+    Wh1: FloatArray
+    Wh2: FloatArray
+    Y1: FloatArray
+    Y2: FloatArray
+    valid: NDArray[np.bool_]
+    """``(N,)`` the lower bounds the derivation divides by are positive."""
+
+
+def segment_bounds(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatArray,
+                   v_lo: FloatArray, wl_lo: FloatArray | None) -> SegmentBounds:
+    """Lemma 3: along a segment of the cell, ``‖ω‖ ≤ ρ = Δθ + 2 sin(θb/2) Δφ``,
+    ``‖ω̇‖ ≤ Ω2 = 2 Δθ Δφ + Δφ² sin θb``, ``‖Ȧ_i‖ ≤ r_i = ‖h‖ + ρ‖a_i‖``,
+    ``‖Ä_i‖ ≤ A2_i = (Ω2 + ρ²)‖a_i‖``. Fixed base joints (``q ≥ v_lo``):
+    ``W1 = r/v_lo``, ``W2 = A2/v_lo + 3 r²/v_lo²``. A rail (``‖v‖ = l``, ``|w·L| ≥ g = |L| wl_lo``):
+    ``‖v̇‖ ≤ V1 = r (1 + |L|/g)``, ``|s̈| ≤ (A2 + V1²/l)/g``, ``‖v̈‖ ≤ V2 = A2 + |s̈| |L|``,
+    ``W1 = V1/l``, ``W2 = V2/l``. Then ``M1 = (ρ + W1)‖a‖``, ``M2 = A2 + (2ρW1 + W2)‖a‖``,
+    ``Wh1 = W1 + ρ``, ``Wh2 = W2 + 2ρW1 + ρ² + Ω2``, ``Y1 = W1 τ_b + Wh1 τ_p``,
+    ``Y2 = W2 τ_b + Wh2 τ_p`` (``τ_b = ‖τ^b_i‖ + τ^s_i``, ``τ_p = ‖τ^p_i‖``)."""
+    na = np.linalg.norm(design.platform_joints, axis=1)
+    dth = 0.5 * (ob[:, 1] - ob[:, 0])
+    dph = 0.5 * (ob[:, 3] - ob[:, 2])
+    thb = ob[:, 1]
+    rho = (dth + 2.0 * np.sin(0.5 * thb) * dph)[:, None]
+    om2 = (2.0 * dth * dph + dph**2 * np.sin(thb))[:, None]
+    r_i = np.linalg.norm(h, axis=1)[:, None] + rho * na
+    A2 = (om2 + rho**2) * na
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if isinstance(design, Guideway):
+            ell = float(design.strut_length)
+            nL = np.linalg.norm(design.rails, axis=1)
+            if wl_lo is None:
+                raise InputError("segment_bounds: a rail design needs wl_lo (cell_reach)")
+            g_lo = nL * wl_lo
+            V1 = r_i * (1.0 + nL / g_lo)
+            s2 = (A2 + V1**2 / ell) / g_lo
+            W1, W2 = V1 / ell, (A2 + s2 * nL) / ell
+            valid = (g_lo > 0).all(axis=1)
+        else:
+            W1 = r_i / v_lo
+            W2 = A2 / v_lo + 3.0 * r_i**2 / v_lo**2
+            valid = (v_lo > 0).all(axis=1)
+    W1 = np.where(np.isfinite(W1) & (W1 >= 0), W1, np.inf)
+    W2 = np.where(np.isfinite(W2) & (W2 >= 0), W2, np.inf)
+    M1 = (rho + W1) * na
+    M2 = A2 + (2.0 * rho * W1 + W2) * na
+    Wh1 = W1 + rho
+    Wh2 = W2 + 2.0 * rho * W1 + rho**2 + om2
+    tw_b, tw_p = _strut_widths(design, t_src)
+    return SegmentBounds(W1, W2, M1, M2, Wh1, Wh2, W1 * tw_b + Wh1 * tw_p,
+                         W2 * tw_b + Wh2 * tw_p, valid)
+
+
+def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArray,
+                  ob: FloatArray, w: FloatArray, Ra: FloatArray, q: FloatArray, M: FloatArray,
+                  K0: FloatArray, T0: FloatArray, dT: FloatArray, dw: FloatArray,
+                  dwh: FloatArray, v_lo: FloatArray, wl_lo: FloatArray | None,
+                  Ninv: FloatArray, e0: FloatArray, rows: slice,
+                  sub: int = 512) -> CentredBound:
+    """The centred form of the bound over N cells whose spectral test passed (Theorem 2 of
+    ``docs/continuous.md``).
+
+    For a sign vector ``s`` put ``y_s(Π) = s ∘ T̃(Π)``, ``T̃_i = Σ_j σ_ij K_ij(Π) t_j`` with the
+    centre's signs ``σ = sign K0``, and ``u_s(Π) = P J(Π)⁻¹ y_s(Π)``. Along the segment from
+    the centre to any pose of the cell (offsets ``δ`` in ``(p, θ, φ)``, ``|δ_k| ≤`` the
+    half-widths), ``u_s = u_s(0) + Σ_k δ_k ∂_k u_s(0) + R_s`` with ``‖R_s‖ ≤ ½ Z''``; the linear
+    part is convex in ``δ`` and peaks at one of the 32 corners. ``T − T̃ ≤ E`` (entries that
+    may change sign) adds ``Φ(E)``. ``Ninv`` ``(N, 2, 2)`` is ``(I − N)⁻¹`` in the order
+    (position, orientation); ``Φ(Q) = (I − N)⁻¹ [β(P_r M, Q), β(P_Ω M, Q)]`` bounds
+    ``(‖(J⁻¹p)_r‖, ‖(J⁻¹p)_Ω‖)`` for every ``|p| ≤ Q`` at every pose of the cell."""
+    n = c.shape[0]
+    dth = 0.5 * (ob[:, 1] - ob[:, 0])
+    dph = 0.5 * (ob[:, 3] - ob[:, 2])
+    phc = 0.5 * (ob[:, 2] + ob[:, 3])
+    R0 = orientation_centres(ob)
+    Mr, MO = M[:, 0:3], M[:, 3:6]
+
+    def phi(Q):
+        """``Φ(Q)`` ``(n, 2)``: bounds on ``‖(J⁻¹p)_r‖``, ``‖(J⁻¹p)_Ω‖`` for ``|p| ≤ Q``."""
+        return np.einsum("nij,nj->ni", Ninv, np.stack([box_norm(Mr, Q), box_norm(MO, Q)], -1))
+
+    tgt = 0 if rows.start == 0 else 1
+    # --- second-order remainder: bounds along every segment of the cell -----------------
+    sb = segment_bounds(design, t_src, h, ob, v_lo, wl_lo)
+    valid = sb.valid
+    W1, W2, M1, M2, Y1, Y2 = sb.W1, sb.W2, sb.M1, sb.M2, sb.Y1, sb.Y2
+    with np.errstate(invalid="ignore"):
+        Z = phi(T0 + dT)
+        Z1 = phi(Y1 + W1 * Z[:, 0:1] + M1 * Z[:, 1:2])
+        Z2 = phi(Y2 + W2 * Z[:, 0:1] + M2 * Z[:, 1:2]
+                 + 2.0 * (W1 * Z1[:, 0:1] + M1 * Z1[:, 1:2]))
+    rem = 0.5 * Z2[:, tgt]
+    # --- entries of K that may change sign over the cell ---------------------------------
+    kind, on = _entry_kinds(design)          # 0 length, 1 moves with w, 2 with ŵ; on strut i
+    Delta = np.where(kind == 1, dw[:, :, None], np.where(kind == 2, dwh[:, :, None], 0.0)) * on
+    E = np.einsum("nij,j->ni", 2.0 * np.maximum(Delta - np.abs(K0), 0.0), t_src)
+    flips = phi(E)[:, tgt]
+    # --- the linear part, exactly over the corners ----------------------------------------
+    sig = np.where(K0 < 0, -1.0, 1.0)
+    width = np.concatenate([h, dth[:, None], dph[:, None]], axis=1)        # (n, 5)
+    linear = np.empty(n)
+    value = np.empty(n)
+    corner = np.empty((n, 5))
+    mag = np.empty(n)
+    num = np.empty(n)
+    gam = 8 * 6 * np.finfo(float).eps
+    kappa = np.where(e0 < 0.5, e0 / (1.0 - e0), np.inf)
+    for s0 in range(0, n, sub):
+        sl = slice(s0, s0 + sub)
+        dJ, dK = centre_derivatives(design, w[sl], Ra[sl], q[sl], R0[sl], phc[sl])
+        m = dJ.shape[0]
+        dTt = (dK * (sig[sl] * t_src)[:, None]).sum(axis=-1)             # ∂_k T̃ (m, 5, 6)
+        ys = _SIGNS[None] * T0[sl, None, :]                              # (m, 32, 6)
+        z = np.matmul(ys, np.swapaxes(M[sl], 1, 2))                      # (m, 32, 6)
+        dJz = np.matmul(z, dJ.transpose(0, 3, 1, 2).reshape(m, 6, 30)).reshape(m, 32, 5, 6)
+        rhs = _SIGNS[None, :, None, :] * dTt[:, None] - dJz              # (m, 32, 5, 6)
+        zd = np.matmul(rhs.reshape(m, 160, 6), np.swapaxes(M[sl], 1, 2)).reshape(m, 32, 5, 6)
+        u, gk = z[..., rows], zd[..., rows]
+        D = _CORNERS[None] * width[sl, None, :]                          # (m, 32c, 5)
+        G = np.swapaxes(gk, 2, 3).reshape(m, 96, 5)                      # (m, 32·3, 5)
+        V = (np.matmul(G, np.swapaxes(D, 1, 2)).reshape(m, 32, 3, 32)
+             + u[..., None])                                             # (m, 32, 3, 32c)
+        nv = np.sqrt((V * V).sum(axis=2))                                # (m, 32, 32c)
+        flat = nv.reshape(m, -1)
+        j = np.argmax(flat, axis=1)
+        linear[sl] = flat[np.arange(flat.shape[0]), j]
+        value[sl] = linear[sl]
+        cj = j % _CORNERS.shape[0]
+        corner[sl] = np.concatenate([c[sl], 0.5 * (ob[sl][:, [0]] + ob[sl][:, [1]]),
+                                     phc[sl, None]], axis=1) + D[np.arange(D.shape[0]), cj]
+        # magnitudes: rounding pad, and the inverse's residual (κ = e0 / (1 − e0))
+        zn = np.linalg.norm(z, axis=-1).max(axis=1)                      # max_s ‖z̃_s‖
+        zdn = np.einsum("nk,nk->n", np.linalg.norm(zd, axis=-1).max(axis=1),
+                        width[sl])                                       # Σ_k |δ_k| ‖ż̃_k‖
+        un = np.linalg.norm(u, axis=-1).max(axis=1)
+        gn = np.einsum("nk,nk->n", np.linalg.norm(gk, axis=-1).max(axis=1), width[sl])
+        J1 = np.einsum("nk,nk->n", np.linalg.norm(dJ.reshape(dJ.shape[0], 5, -1), axis=-1),
+                       width[sl])
+        Mn = np.linalg.norm(M[sl].reshape(M[sl].shape[0], -1), axis=1)
+        kap = kappa[sl] + gam
+        num[sl] = kap * (zn * (1.0 + (1.0 + kap) * Mn * J1) + zdn)
+        mag[sl] = un + gn
+    upper = linear + rem + flips + num
+    upper = upper + SLOP_PAD * (mag + rem + flips)
+    upper = np.where(valid & np.isfinite(upper), upper, np.inf)
+    return CentredBound(upper, linear, rem, flips, corner, value)
+
+
+def _entry_kinds(design: Design) -> tuple[NDArray[np.int_], FloatArray]:
+    """Per error source: 0 (coefficient 1, strut length), 1 (moves with ``w``: base axes,
+    rails), 2 (moves with ``ŵ = Rᵀw``: platform axes); and ``(6, n)`` 1 where source j acts on
+    strut i (elsewhere ``K_ij`` is 0 at every pose)."""
+    code = {"length": 0, "base-axis": 1, "rail": 1, "platform-axis": 2}
+    src = design.error_sources
+    on = np.zeros((6, len(src)))
+    for j, s in enumerate(src):
+        on[list(s.struts), j] = 1.0
+    return np.array([code[s.kind.rule.name] for s in src]), on
 
 
 # -- branch and bound ----------------------------------------------------------------------
@@ -797,19 +1080,26 @@ class _Leaves:
                        np.concatenate([self.upper, self.upper]))
 
 
-def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts):
-    """``upper``, ``singular`` and the centre's value of every leaf, a chunk at a time."""
+def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float):
+    """``upper``, ``singular``, the centre's value of every leaf, and a pose of each leaf
+    (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else the
+    centre) with its estimated value, a chunk at a time. The centred form is computed where
+    the first bound exceeds ``thr`` (elsewhere the leaf retires without it)."""
     n = leaves.size
-    upper, centre = np.empty(n), np.empty(n)
+    upper, centre, value = np.empty(n), np.empty(n), np.full(n, np.nan)
+    corner = np.full((n, 5), np.nan)
     sing = np.zeros(n, dtype=bool)
     for a in range(0, n, opts.chunk):
         sl = slice(a, a + opts.chunk)
         ob = leaves.ob[sl]
         ce = cell_errors(design, tolerances, 0.5 * (leaves.lo[sl] + leaves.hi[sl]),
                          0.5 * (leaves.hi[sl] - leaves.lo[sl]), orientation_centres(ob),
-                         orientation_radius(ob), target, opts.method)
+                         orientation_radius(ob), target, opts.method, ob=ob,
+                         centred_above=thr)
         upper[sl], sing[sl], centre[sl] = ce.upper, ce.singular, ce.centre
-    return upper, sing, centre
+        if ce.corner is not None and ce.corner_value is not None:
+            corner[sl], value[sl] = ce.corner, ce.corner_value
+    return upper, sing, centre, corner, value
 
 
 def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.0,
@@ -888,7 +1178,9 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         pool = pool.take(np.zeros(0, dtype=int))
         rnd = 0
         while fresh.size:
-            up, sing_, centre = _evaluate_leaves(design, tolerances, fresh, target, opts)
+            thr = best[0] / (1.0 - gap) if best[0] > 0 else -np.inf
+            up, sing_, centre, corner, cval = _evaluate_leaves(design, tolerances, fresh,
+                                                               target, opts, thr)
             # a child's bound: its parent's holds too
             fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
             clock.evaluated += fresh.size
@@ -901,6 +1193,16 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                 j = int(np.argmax(cert.lower))
                 if cert.lower[j] > best[0]:
                     best = (float(cert.lower[j]), cc[j].copy(), R0c[j].copy(),
+                            cert.witness[j].copy())
+            cand = np.flatnonzero(np.isfinite(cval) & (cval > best[0]))
+            if cand.size:       # and the peak corners of the centred form (poses of the cell)
+                cand = cand[np.argsort(-cval[cand])[:CERTIFY_BEST]]
+                pc = corner[cand, :3]
+                Rc = tilt_azimuth(corner[cand, 3], corner[cand, 4], 0.0)
+                cert = certify_poses(design, pc, Rc, tolerances, target, opts.method)
+                j = int(np.argmax(cert.lower))
+                if cert.lower[j] > best[0]:
+                    best = (float(cert.lower[j]), pc[j].copy(), Rc[j].copy(),
                             cert.witness[j].copy())
             pool = pool.join(fresh)
             rnd += 1

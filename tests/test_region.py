@@ -175,12 +175,14 @@ def test_cell_upper_bound_holds_at_every_sampled_pose(maps, name, target):
     rng = np.random.default_rng(7)
     c, h, ob = random_cells(rng, d, points, 40, 0.01)
     ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob),
-                        target)
+                        target, ob=ob)
     finite = np.flatnonzero(np.isfinite(ce.upper))
     assert finite.size > 10
+    assert ce.centred is not None and np.isfinite(ce.centred).sum() > 10
     for k in finite:
         sampled = _sampled_max(d, c[k], h[k], ob[k], rng, 300, target)
         assert np.nanmax(sampled) <= ce.upper[k]
+        assert np.nanmax(sampled) <= ce.centred[k]       # the centred form on its own
         assert ce.centre[k] <= ce.upper[k]
 
 
@@ -190,7 +192,13 @@ def test_a_search_cannot_break_the_cell_bound(maps):
     d, points = maps["jelenkovic2004-table1"]
     rng = np.random.default_rng(8)
     c, h, ob = random_cells(rng, d, points, 6, 0.004)
-    ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    ob[:, 1] = np.minimum(ob[:, 0] + 0.02, CONE)
+    ob[:, 3] = ob[:, 2] + 0.05
+    ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob),
+                        ob=ob)
+    assert ce.centred is not None
+    first = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    assert (ce.centred < first.upper).sum() >= 4      # the centred form is the one tested
     for k in np.flatnonzero(np.isfinite(ce.upper)):
         lo = np.concatenate([c[k] - h[k], ob[k, [0, 2]]])
         hi = np.concatenate([c[k] + h[k], ob[k, [1, 3]]])
@@ -225,7 +233,7 @@ def test_a_cell_containing_a_singularity_has_no_finite_bound():
             c = (p + off * hw)[None]
             ob = np.array([[0.0, 0.01, 0.0, 2 * np.pi]])
             ce = rg.cell_errors(d, TOL, c, np.full((1, 3), hw), rg.orientation_centres(ob),
-                                rg.orientation_radius(ob))
+                                rg.orientation_radius(ob), ob=ob)
             assert ce.singular[0] and ce.upper[0] == np.inf
 
 
@@ -239,7 +247,7 @@ def test_cells_near_a_singularity_bound_the_growing_error():
         c = p + np.array([dist, 0.0, 0.0])
         h = np.full(3, dist / 20)
         ce = rg.cell_errors(d, TOL, c[None], h[None], rg.orientation_centres(ob[None]),
-                            rg.orientation_radius(ob[None]))
+                            rg.orientation_radius(ob[None]), ob=ob[None])
         if np.isfinite(ce.upper[0]):
             assert _sampled_max(d, c, h, ob, rng, 200).max() <= ce.upper[0]
 
@@ -425,3 +433,116 @@ def test_the_study_quick_run_writes_its_results(tmp_path):
     text = (tmp_path / "results.md").read_text(encoding="utf-8")
     assert "Produced by `python studies/continuous_workspace/run.py --quick`" in text
     assert "Where the grid misses the maximum" in text
+
+
+# -- the centred form (Theorem 2) ------------------------------------------------------------
+
+def _params_pose(d, x):
+    """Poses at points ``x`` ``(m, 5)`` of the cell coordinates ``(p, θ, φ)``."""
+    return x[:, :3], tilt_azimuth(x[:, 3], x[:, 4], 0.0)
+
+
+def _rows_along(d, x, K_sign, t_src):
+    """``w``, ``m = R a × w``, ``ŵ = Rᵀ w``, ``T̃ = Σ σ K t`` at points ``x`` ``(m, 5)``."""
+    from hexcert.errors import _loop_matrix
+    from hexcert.geometry import in_platform_frame
+    p, R = _params_pose(d, x)
+    lg = legs(d, p, R)
+    wh = in_platform_frame(R, lg.w)
+    K, _ = _loop_matrix(d, lg.w, wh)
+    return lg.w, lg.J[..., 3:], wh, np.einsum("nij,ij,j->ni", K, K_sign, t_src)
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_centre_derivatives_match_finite_differences(maps, name):
+    """``∂_k J`` and ``∂_k K`` at the centre against central differences in ``(p, θ, φ)``."""
+    from hexcert.errors import _loop_matrix
+    from hexcert.geometry import in_platform_frame
+    d, pts = maps[name]
+    rng = np.random.default_rng(11)
+    n = 20
+    x0 = np.concatenate([pts[rng.integers(0, len(pts), n)],
+                         rng.uniform(0.05, CONE, (n, 1)), rng.uniform(0, 2 * np.pi, (n, 1))], 1)
+    p, R = _params_pose(d, x0)
+    lg = legs(d, p, R)
+    dJ, dK = rg.centre_derivatives(d, lg.w, lg.Ra, lg.q, R, x0[:, 4])
+    eps = 1e-6 * np.array([d.size] * 3 + [1.0, 1.0])
+    for k in range(5):
+        e = np.zeros(5)
+        e[k] = eps[k]
+        out = []
+        for sgn in (1, -1):
+            pp, RR = _params_pose(d, x0 + sgn * e)
+            lk = legs(d, pp, RR)
+            K, _ = _loop_matrix(d, lk.w, in_platform_frame(RR, lk.w))
+            out.append((lk.J, K))
+        fdJ = (out[0][0] - out[1][0]) / (2 * eps[k])
+        fdK = (out[0][1] - out[1][1]) / (2 * eps[k])
+        scale = 1.0 + np.abs(fdJ).max()
+        assert np.abs(dJ[:, k] - fdJ).max() <= 1e-5 * scale, k
+        assert np.abs(dK[:, k] - fdK).max() <= 1e-5 * (1.0 + np.abs(fdK).max()), k
+
+
+def _inside_cells(d, pts, rng, n, size):
+    """Random cells about workspace points, half-widths ``size``·design size, orientation
+    boxes anywhere in the cone, kept where the strut bounds the lemma divides by are positive."""
+    c, h, ob = random_cells(rng, d, pts, n, size, jitter=0.0)
+    ob[:, 1] = np.minimum(ob[:, 0] + 0.1 * rng.uniform(0.01, 1, n), CONE)
+    ob[:, 3] = ob[:, 2] + 0.3 * rng.uniform(0.01, 1, n)
+    cr = rg.cell_reach(d, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    keep = (cr.v_lo > 0).all(axis=1)
+    if cr.wl_lo is not None:
+        keep &= (cr.wl_lo > 0).all(axis=1)
+    return c[keep], h[keep], ob[keep], cr
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_segment_derivative_bounds_hold_by_finite_differences(maps, name):
+    """Lemma 3: along random segments from the centre to random poses of random cells, the
+    first and second derivatives of ``w``, ``m``, ``ŵ`` and ``T̃`` (central differences) stay
+    below their bounds; the bounds are not vacuous (the first ones within 30× the largest
+    seen)."""
+    from hexcert.errors import source_widths
+    d, pts = maps[name]
+    rng = np.random.default_rng(12)
+    t_src = source_widths(d, TOL)
+    c, h, ob, _ = _inside_cells(d, pts, rng, 120, 0.03)
+    cr = rg.cell_reach(d, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    sb = rg.segment_bounds(d, t_src, h, ob, cr.v_lo, cr.wl_lo)
+    assert sb.valid.all()
+    x0 = np.concatenate([c, 0.5 * (ob[:, [0]] + ob[:, [1]]), 0.5 * (ob[:, [2]] + ob[:, [3]])], 1)
+    width = np.concatenate([h, 0.5 * (ob[:, [1]] - ob[:, [0]]), 0.5 * (ob[:, [3]] - ob[:, [2]])],
+                           1)
+    from hexcert.errors import _loop_matrix
+    from hexcert.geometry import in_platform_frame
+    p, R = _params_pose(d, x0)
+    lg = legs(d, p, R)
+    K0, _ = _loop_matrix(d, lg.w, in_platform_frame(R, lg.w))
+    first_seen = np.zeros(4)
+    eps = 1e-4
+    for _trial in range(4):
+        u = rng.uniform(-1, 1, width.shape)
+        u[:, :] = np.where(rng.random(width.shape) < 0.5, np.sign(u), u)   # corners too
+        delta = u * width
+        tau = rng.uniform(eps, 1 - eps)
+        rows_m, rows_0, rows_p = [], [], []
+        for i in range(x0.shape[0]):
+            sig = np.where(K0[i] < 0, -1.0, 1.0)
+            out = [_rows_along(d, (x0[i] + (tau + dt) * delta[i])[None], sig, t_src)
+                   for dt in (-eps, 0.0, eps)]
+            rows_m.append(out[0])
+            rows_0.append(out[1])
+            rows_p.append(out[2])
+        for q, (B1, B2) in enumerate([(sb.W1, sb.W2), (sb.M1, sb.M2), (sb.Wh1, sb.Wh2),
+                                      (sb.Y1, sb.Y2)]):
+            fm = np.concatenate([r[q] for r in rows_m])
+            f0 = np.concatenate([r[q] for r in rows_0])
+            fp = np.concatenate([r[q] for r in rows_p])
+            d1 = (fp - fm) / (2 * eps)
+            d2 = (fp - 2 * f0 + fm) / eps**2
+            n1 = np.abs(d1) if d1.ndim == 2 else np.linalg.norm(d1, axis=-1)
+            n2 = np.abs(d2) if d2.ndim == 2 else np.linalg.norm(d2, axis=-1)
+            assert (n1 <= B1 * (1 + 1e-6) + 1e-9).all(), q
+            assert (n2 <= B2 * (1 + 1e-3) + 1e-5 * (1 + B2)).all(), q
+            first_seen[q] = max(first_seen[q], float((n1 / B1).max()))
+    assert first_seen.min() > 1 / 30, first_seen
