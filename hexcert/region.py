@@ -525,7 +525,7 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     centred form (Theorem 2, :func:`centred_bound`) where the first bound exceeds
     ``centred_above``, and the smaller of the two is returned."""
     rows = check_target(target)
-    other = slice(3, 6) if rows.start == 0 else slice(0, 3)
+    tgt = 0 if rows.start == 0 else 1
     cr = None
     if dw is None or ob is not None:
         cr = cell_reach(design, c, h, R0, rho)
@@ -542,70 +542,70 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     dT = dw * tw_b + dwh * tw_p
     shared = bool(merged_layout(design).shared)
     ok = ~singular & np.isfinite(T0).all(axis=1)
-    up = np.full(c.shape[0], np.inf)
-    centre = np.full(c.shape[0], np.inf)
+    n_all = c.shape[0]
+    up = np.full(n_all, np.inf)
+    centre = np.full(n_all, np.inf)
     sing = ~ok
-    if ok.any():
-        M, J = Jinv[ok], lg.J[ok]
-        E = M @ J
-        E[:, np.arange(6), np.arange(6)] -= 1.0
-        gamma = 8 * 6 * np.finfo(float).eps
-        e0 = (np.linalg.norm(E.reshape(E.shape[0], -1), axis=1)
-              + gamma * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(E.shape[0], -1), axis=1))
-        Mt, Mo = M[:, rows], M[:, other]
-        dwk, dmk, dTk, Tk = dw[ok], dm[ok], dT[ok], T0[ok]
-        a_t = box_norm(Mt, Tk + dTk)
-        c_t = box_norm(Mt, Tk)
-        if shared:
-            cert = certify_poses(design, c[ok], R0[ok], tolerances, target, method)
-            eps0 = solve_error(J, M, K0[ok], t_src, rows)
-            a_t = np.minimum(a_t, cert.upper + eps0 + box_norm(Mt, dTk))
-            c_t = np.minimum(c_t, cert.upper)
-        a_o = box_norm(Mo, Tk + dTk)
-        n_tw, n_tm = box_norm(Mt, dwk) + e0, box_norm(Mt, dmk) + e0
-        n_ow, n_om = box_norm(Mo, dwk) + e0, box_norm(Mo, dmk) + e0
-        # position rows pair with Δw (‖δr‖), orientation rows with Δm (‖δΩ‖)
-        if rows.start == 0:
-            n_tt, n_to, n_ot, n_oo = n_tw, n_tm, n_ow, n_om
-        else:
-            n_tt, n_to, n_ot, n_oo = n_tm, n_tw, n_om, n_ow
-        det = (1.0 - n_tt) * (1.0 - n_oo) - n_to * n_ot
-        good = (n_tt < 1.0) & (n_oo < 1.0) & (det > DET_MIN)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            F = ((1.0 - n_oo) * a_t + n_to * a_o) / det * (1.0 + SLOP_PAD)
-        idx = np.flatnonzero(ok)
-        up[idx[good]] = F[good]
-        centre[idx] = c_t
-        sing[idx[~good]] = True
-        good_c = good & (F > centred_above)
-        if ob is not None and cr is not None and good_c.any():
-            good = good_c
-            g = idx[good]
-            # (I − N)⁻¹ in the order (position, orientation) of the rows
-            if rows.start == 0:
-                n_rr, n_rO, n_Or, n_OO = n_tt, n_to, n_ot, n_oo
-            else:
-                n_rr, n_rO, n_Or, n_OO = n_oo, n_ot, n_to, n_tt
-            Ninv = np.stack([np.stack([1.0 - n_OO, n_rO], -1),
-                             np.stack([n_Or, 1.0 - n_rr], -1)], -2) / det[:, None, None]
-            assert cr.v_lo is not None
-            cb = centred_bound(design, t_src, c[g], h[g], ob[g], lg.w[g], lg.Ra[g], lg.q[g],
-                               M[good], K0[g], T0[g], dT[g], dw[g], dwh[g], cr.v_lo[g],
-                               None if cr.wl_lo is None else cr.wl_lo[g], Ninv[good],
-                               e0[good], rows)
-            up[g] = np.minimum(up[g], cb.upper)
-            centred = np.full(c.shape[0], np.inf)
-            centred[g] = cb.upper
-            corner = np.full((c.shape[0], 5), np.nan)
-            corner[idx, :3] = c[idx]
-            corner[idx, 3] = 0.5 * (ob[idx, 0] + ob[idx, 1])
-            corner[idx, 4] = 0.5 * (ob[idx, 2] + ob[idx, 3])
-            corner[g] = cb.corner
-            value = np.full(c.shape[0], np.nan)
-            value[idx] = c_t
-            value[g] = cb.value
-            return CellErrors(up, centre, sing, corner, value, centred)
-    return CellErrors(up, centre, sing)
+    if not ok.any():
+        return CellErrors(up, centre, sing)
+    idx = np.flatnonzero(ok)
+    M, J = Jinv[ok], lg.J[ok]
+    E = M @ J
+    E[:, np.arange(6), np.arange(6)] -= 1.0
+    gamma = 8 * 6 * np.finfo(float).eps
+    e0 = (np.linalg.norm(E.reshape(E.shape[0], -1), axis=1)
+          + gamma * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(E.shape[0], -1), axis=1))
+    Mr, MO = M[:, 0:3], M[:, 3:6]
+    dwk, dmk, dTk, Tk = dw[ok], dm[ok], dT[ok], T0[ok]
+    # N in the order (position, orientation): rows k, columns ‖δr‖ (Δw) and ‖δΩ‖ (Δm)
+    N = np.stack([np.stack([box_norm(Mr, dwk), box_norm(Mr, dmk)], -1),
+                  np.stack([box_norm(MO, dwk), box_norm(MO, dmk)], -1)], -2) + e0[:, None, None]
+    a_k = np.stack([box_norm(Mr, Tk + dTk), box_norm(MO, Tk + dTk)], -1)
+    c_t = box_norm(M[:, rows], Tk)
+    if shared:
+        cert = certify_poses(design, c[ok], R0[ok], tolerances, target, method)
+        eps0 = solve_error(J, M, K0[ok], t_src, rows)
+        a_k[:, tgt] = np.minimum(a_k[:, tgt], cert.upper + eps0 + box_norm(M[:, rows], dTk))
+        c_t = np.minimum(c_t, cert.upper)
+    centre[idx] = c_t
+    ct = None
+    if ob is not None and cr is not None:
+        assert cr.v_lo is not None
+        sb = segment_bounds(design, t_src, h[ok], ob[ok], cr.v_lo[ok],
+                            None if cr.wl_lo is None else cr.wl_lo[ok])
+        ct = _fill_geometry(centre_terms(design, M, lg.w[ok], lg.Ra[ok], lg.q[ok], R0[ok],
+                                         ob[ok], K0[ok], t_src), c[ok], h[ok], M)
+        # Lemma 4: D = Σ δ_k ∂_k J + D2, |D2 rows| ≤ ½ (W2, M2)
+        N2 = ct.N1 + 0.5 * np.stack(
+            [np.stack([box_norm(Mr, sb.W2), box_norm(Mr, sb.M2)], -1),
+             np.stack([box_norm(MO, sb.W2), box_norm(MO, sb.M2)], -1)], -2) + e0[:, None, None]
+        N2 = np.where(sb.valid[:, None, None] & np.isfinite(N2), N2, np.inf)
+        N = np.minimum(N, N2)
+    det = (1.0 - N[:, 0, 0]) * (1.0 - N[:, 1, 1]) - N[:, 0, 1] * N[:, 1, 0]
+    good = (N[:, 0, 0] < 1.0) & (N[:, 1, 1] < 1.0) & (det > DET_MIN)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Ninv = np.stack([np.stack([1.0 - N[:, 1, 1], N[:, 0, 1]], -1),
+                         np.stack([N[:, 1, 0], 1.0 - N[:, 0, 0]], -1)], -2) / det[:, None, None]
+        F = np.einsum("nj,nj->n", Ninv[:, tgt], a_k) * (1.0 + SLOP_PAD)
+    up[idx[good]] = F[good]
+    sing[idx[~good]] = True
+    if ct is None:
+        return CellErrors(up, centre, sing)
+    corner = np.full((n_all, 5), np.nan)
+    corner[idx] = ct.x0
+    value = np.full(n_all, np.nan)
+    value[idx] = c_t
+    centred = np.full(n_all, np.inf)
+    run = good & (F > centred_above)
+    if run.any() and ob is not None:
+        g = idx[run]
+        cb = centred_bound(design, t_src, h[g], ob[g], ct.take(run), sb.take(run), M[run],
+                           K0[g], T0[g], dT[g], dw[g], dwh[g], Ninv[run], e0[run], rows)
+        up[g] = np.minimum(up[g], cb.upper)
+        centred[g] = cb.upper
+        corner[g] = cb.corner
+        value[g] = cb.value
+    return CellErrors(up, centre, sing, corner, value, centred)
 
 
 @dataclass(frozen=True)
@@ -632,14 +632,15 @@ _CORNERS = np.array(list(product((1.0, -1.0), repeat=5)))
 
 
 def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
-                       R0: FloatArray, phi: FloatArray):
+                       R0: FloatArray, phi: FloatArray, loop: bool = True):
     """Derivatives at the centre in the five coordinates ``(p_x, p_y, p_z, θ, φ)``:
     ``dJ`` ``(N, 5, 6, 6)`` and the linear part of the loop matrix ``dK`` ``(N, 5, 6, n)``.
 
     ``∂A_i/∂p_k = e_k``, ``∂R/∂θ = [ω_θ]× R`` with ``ω_θ = Rz(φ) e_y``, ``∂R/∂φ = [ω_φ]× R``
     with ``ω_φ = e_z − R e_z``; on a rail the slider follows,
     ``ṡ = (w·Ȧ)/(w·L)``, ``v̇ = Ȧ − ṡ L``; ``ẇ = (I − w wᵀ) v̇ / q``,
-    ``ṁ = (ω × R a) × w + R a × ẇ``, ``ŵ̇ = Rᵀ(ẇ − ω × w)``; ``K`` is affine in ``(w, ŵ)``."""
+    ``ṁ = (ω × R a) × w + R a × ẇ``, ``ŵ̇ = Rᵀ(ẇ − ω × w)``; ``K`` is affine in ``(w, ŵ)``.
+    With ``loop=False``: ``dJ``, ``ẇ`` and ``ŵ̇`` ``(N, 5, 6, 3)`` instead of ``dK``."""
     N = w.shape[0]
     om = np.zeros((N, 5, 3))
     om[:, 3] = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
@@ -659,6 +660,8 @@ def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatAr
           + np.cross(np.broadcast_to(Ra[:, None], dv.shape), dw))
     dJ = np.concatenate([dw, dm], axis=-1)
     dwh = np.einsum("nji,nkmj->nkmi", R0, dw - np.cross(om[:, :, None, :], wb))
+    if not loop:
+        return dJ, dw, dwh
     flat = (N * 5, 6, 3)
     K1, _ = _loop_matrix(design, dw.reshape(flat), dwh.reshape(flat))
     K00, _ = _loop_matrix(design, np.zeros((1, 6, 3)), np.zeros((1, 6, 3)))
@@ -684,6 +687,10 @@ class SegmentBounds:
     Y2: FloatArray
     valid: NDArray[np.bool_]
     """``(N,)`` the lower bounds the derivation divides by are positive."""
+
+    def take(self, m) -> SegmentBounds:
+        return SegmentBounds(self.W1[m], self.W2[m], self.M1[m], self.M2[m], self.Wh1[m],
+                             self.Wh2[m], self.Y1[m], self.Y2[m], self.valid[m])
 
 
 def segment_bounds(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatArray,
@@ -730,10 +737,94 @@ def segment_bounds(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatAr
                          W2 * tw_b + Wh2 * tw_p, valid)
 
 
-def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArray,
-                  ob: FloatArray, w: FloatArray, Ra: FloatArray, q: FloatArray, M: FloatArray,
-                  K0: FloatArray, T0: FloatArray, dT: FloatArray, dw: FloatArray,
-                  dwh: FloatArray, v_lo: FloatArray, wl_lo: FloatArray | None,
+@dataclass(frozen=True)
+class CentreTerms:
+    """The centre's derivatives of N cells in the five coordinates ``(p_x, p_y, p_z, θ, φ)``."""
+
+    x0: FloatArray
+    """``(N, 5)`` the centre."""
+    width: FloatArray
+    """``(N, 5)`` the half-widths ``(h, Δθ, Δφ)``."""
+    dJ: FloatArray
+    """``(N, 5, 6, 6)`` ``∂_k J``."""
+    dTt: FloatArray
+    """``(N, 5, 6)`` ``∂_k T̃`` with the centre's signs ``σ = sign K0``."""
+    N1: FloatArray
+    """``(N, 2, 2)`` ``max_δ ‖P_k M D1(δ)_l‖_F`` over the 32 corners (``D1 = Σ δ_k ∂_k J``,
+    ``k, l`` position / orientation)."""
+
+    def take(self, m) -> CentreTerms:
+        return CentreTerms(self.x0[m], self.width[m], self.dJ[m], self.dTt[m], self.N1[m])
+
+
+def centre_terms(design: Design, M: FloatArray, w: FloatArray, Ra: FloatArray, q: FloatArray,
+                 R0: FloatArray, ob: FloatArray, K0: FloatArray, t_src: FloatArray,
+                 sub: int = 1024) -> CentreTerms:
+    """:func:`centre_derivatives` reduced to what the bounds use, a sub-chunk at a time."""
+    n = w.shape[0]
+    x0 = np.concatenate([np.zeros((n, 3)), 0.5 * (ob[:, [0]] + ob[:, [1]]),
+                         0.5 * (ob[:, [2]] + ob[:, [3]])], axis=1)
+    width = np.concatenate([np.zeros((n, 3)), 0.5 * (ob[:, [1]] - ob[:, [0]]),
+                            0.5 * (ob[:, [3]] - ob[:, [2]])], axis=1)
+    dJ = np.empty((n, 5, 6, 6))
+    dTt = np.empty((n, 5, 6))
+    N1 = np.empty((n, 2, 2))
+    sig_t = np.where(K0 < 0, -1.0, 1.0) * t_src                   # σ_ij t_j
+    Bb, Br, Bp = _coefficient_maps(design)
+    Sb = np.einsum("nij,ikj->nik", sig_t, Bb)                       # per strut and base axis
+    Sr = np.einsum("nij,ij->ni", sig_t, Br)
+    Sp = np.einsum("nij,ikj->nik", sig_t, Bp)
+    for s0 in range(0, n, sub):
+        sl = slice(s0, s0 + sub)
+        dJ[sl], dw, dwh = centre_derivatives(design, w[sl], Ra[sl], q[sl], R0[sl], x0[sl, 4],
+                                             loop=False)
+        # ∂_k T̃_i = Σ_j σ_ij t_j ∂_k K_ij, K linear in (w, ŵ): ẇ·Sb + (ẇ·l̂) Sr − ŵ̇·Sp
+        dTt[sl] = (np.einsum("nkij,nij->nki", dw, Sb[sl])
+                   - np.einsum("nkij,nij->nki", dwh, Sp[sl]))
+        if isinstance(design, Guideway):
+            dTt[sl] += np.einsum("nkij,ij->nki", dw, design.unit_rails) * Sr[sl, None]
+    return CentreTerms(x0, width, dJ, dTt, N1)
+
+
+def _coefficient_maps(design: Design) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Which source enters which entry of ``K``: ``Bb`` ``(6, 3, n)`` 1 where source j is a
+    base-axis source on strut i along axis k (coefficient ``w_ik``), ``Br`` ``(6, n)`` a rail
+    source (``w_i·l̂_i``), ``Bp`` ``(6, 3, n)`` a platform-axis source (``−ŵ_ik``)."""
+    src = design.error_sources
+    Bb = np.zeros((6, 3, len(src)))
+    Br = np.zeros((6, len(src)))
+    Bp = np.zeros((6, 3, len(src)))
+    for j, s in enumerate(src):
+        rule = s.kind.rule.name
+        for i in s.struts:
+            if rule == "base-axis":
+                Bb[i, s.axis, j] = 1.0
+            elif rule == "platform-axis":
+                Bp[i, s.axis, j] = 1.0
+            elif rule == "rail":
+                Br[i, j] = 1.0
+    return Bb, Br, Bp
+
+
+def _fill_geometry(ct: CentreTerms, c: FloatArray, h: FloatArray, M: FloatArray,
+                   sub: int = 1024) -> CentreTerms:
+    """The position parts of ``x0`` and ``width``, and ``N1`` (Lemma 4)."""
+    ct.x0[:, :3] = c
+    ct.width[:, :3] = h
+    n = c.shape[0]
+    for s0 in range(0, n, sub):
+        sl = slice(s0, s0 + sub)
+        m = M[sl].shape[0]
+        MdJ = np.matmul(M[sl, None], ct.dJ[sl]).reshape(m, 5, 36)       # M ∂_k J
+        D = _CORNERS[None] * ct.width[sl, None, :]                       # (m, 32, 5)
+        C = np.matmul(D, MdJ).reshape(m, 32, 2, 3, 2, 3)                 # blocks k, l
+        ct.N1[sl] = np.sqrt((C * C).sum(axis=(3, 5))).max(axis=1)
+    return ct
+
+
+def centred_bound(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatArray,
+                  ct: CentreTerms, sb: SegmentBounds, M: FloatArray, K0: FloatArray,
+                  T0: FloatArray, dT: FloatArray, dw: FloatArray, dwh: FloatArray,
                   Ninv: FloatArray, e0: FloatArray, rows: slice,
                   sub: int = 512) -> CentredBound:
     """The centred form of the bound over N cells whose spectral test passed (Theorem 2 of
@@ -747,11 +838,7 @@ def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArra
     may change sign) adds ``Φ(E)``. ``Ninv`` ``(N, 2, 2)`` is ``(I − N)⁻¹`` in the order
     (position, orientation); ``Φ(Q) = (I − N)⁻¹ [β(P_r M, Q), β(P_Ω M, Q)]`` bounds
     ``(‖(J⁻¹p)_r‖, ‖(J⁻¹p)_Ω‖)`` for every ``|p| ≤ Q`` at every pose of the cell."""
-    n = c.shape[0]
-    dth = 0.5 * (ob[:, 1] - ob[:, 0])
-    dph = 0.5 * (ob[:, 3] - ob[:, 2])
-    phc = 0.5 * (ob[:, 2] + ob[:, 3])
-    R0 = orientation_centres(ob)
+    n = h.shape[0]
     Mr, MO = M[:, 0:3], M[:, 3:6]
 
     def phi(Q):
@@ -759,9 +846,7 @@ def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArra
         return np.einsum("nij,nj->ni", Ninv, np.stack([box_norm(Mr, Q), box_norm(MO, Q)], -1))
 
     tgt = 0 if rows.start == 0 else 1
-    # --- second-order remainder: bounds along every segment of the cell -----------------
-    sb = segment_bounds(design, t_src, h, ob, v_lo, wl_lo)
-    valid = sb.valid
+    # --- second-order remainder (Lemma 3) ------------------------------------------------
     W1, W2, M1, M2, Y1, Y2 = sb.W1, sb.W2, sb.M1, sb.M2, sb.Y1, sb.Y2
     with np.errstate(invalid="ignore"):
         Z = phi(T0 + dT)
@@ -775,10 +860,8 @@ def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArra
     E = np.einsum("nij,j->ni", 2.0 * np.maximum(Delta - np.abs(K0), 0.0), t_src)
     flips = phi(E)[:, tgt]
     # --- the linear part, exactly over the corners ----------------------------------------
-    sig = np.where(K0 < 0, -1.0, 1.0)
-    width = np.concatenate([h, dth[:, None], dph[:, None]], axis=1)        # (n, 5)
+    width = ct.width
     linear = np.empty(n)
-    value = np.empty(n)
     corner = np.empty((n, 5))
     mag = np.empty(n)
     num = np.empty(n)
@@ -786,9 +869,8 @@ def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArra
     kappa = np.where(e0 < 0.5, e0 / (1.0 - e0), np.inf)
     for s0 in range(0, n, sub):
         sl = slice(s0, s0 + sub)
-        dJ, dK = centre_derivatives(design, w[sl], Ra[sl], q[sl], R0[sl], phc[sl])
+        dJ, dTt = ct.dJ[sl], ct.dTt[sl]
         m = dJ.shape[0]
-        dTt = (dK * (sig[sl] * t_src)[:, None]).sum(axis=-1)             # ∂_k T̃ (m, 5, 6)
         ys = _SIGNS[None] * T0[sl, None, :]                              # (m, 32, 6)
         z = np.matmul(ys, np.swapaxes(M[sl], 1, 2))                      # (m, 32, 6)
         dJz = np.matmul(z, dJ.transpose(0, 3, 1, 2).reshape(m, 6, 30)).reshape(m, 32, 5, 6)
@@ -796,33 +878,52 @@ def centred_bound(design: Design, t_src: FloatArray, c: FloatArray, h: FloatArra
         zd = np.matmul(rhs.reshape(m, 160, 6), np.swapaxes(M[sl], 1, 2)).reshape(m, 32, 5, 6)
         u, gk = z[..., rows], zd[..., rows]
         D = _CORNERS[None] * width[sl, None, :]                          # (m, 32c, 5)
-        G = np.swapaxes(gk, 2, 3).reshape(m, 96, 5)                      # (m, 32·3, 5)
-        V = (np.matmul(G, np.swapaxes(D, 1, 2)).reshape(m, 32, 3, 32)
-             + u[..., None])                                             # (m, 32, 3, 32c)
-        nv = np.sqrt((V * V).sum(axis=2))                                # (m, 32, 32c)
-        flat = nv.reshape(m, -1)
-        j = np.argmax(flat, axis=1)
-        linear[sl] = flat[np.arange(flat.shape[0]), j]
-        value[sl] = linear[sl]
-        cj = j % _CORNERS.shape[0]
-        corner[sl] = np.concatenate([c[sl], 0.5 * (ob[sl][:, [0]] + ob[sl][:, [1]]),
-                                     phc[sl, None]], axis=1) + D[np.arange(D.shape[0]), cj]
+        # signs that cannot peak are skipped: ‖u_s + G_s δ‖ ≤ ‖u_s‖ + Σ_k |δ_k| ‖g_s,k‖
+        un = np.sqrt((u * u).sum(axis=-1))                               # (m, 32)
+        gkn = np.sqrt((gk * gk).sum(axis=-1))                            # (m, 32, 5)
+        ub = un + np.einsum("nsk,nk->ns", gkn, width[sl])
+        order = np.argsort(-ub, axis=1)
+        top = order[:, :_TOP_SIGNS]
+        lin, cj = _corner_peak(np.take_along_axis(u, top[..., None], 1),
+                               np.take_along_axis(gk, top[..., None, None], 1), D)
+        rest = np.take_along_axis(ub, order[:, _TOP_SIGNS:_TOP_SIGNS + 1], 1)[:, 0]
+        redo = np.flatnonzero(rest > lin)
+        if redo.size:                                # the full 32 signs where needed
+            lin[redo], cj[redo] = _corner_peak(u[redo], gk[redo], D[redo])
+        linear[sl] = lin
+        corner[sl] = ct.x0[sl] + D[np.arange(m), cj]
         # magnitudes: rounding pad, and the inverse's residual (κ = e0 / (1 − e0))
-        zn = np.linalg.norm(z, axis=-1).max(axis=1)                      # max_s ‖z̃_s‖
-        zdn = np.einsum("nk,nk->n", np.linalg.norm(zd, axis=-1).max(axis=1),
-                        width[sl])                                       # Σ_k |δ_k| ‖ż̃_k‖
-        un = np.linalg.norm(u, axis=-1).max(axis=1)
-        gn = np.einsum("nk,nk->n", np.linalg.norm(gk, axis=-1).max(axis=1), width[sl])
-        J1 = np.einsum("nk,nk->n", np.linalg.norm(dJ.reshape(dJ.shape[0], 5, -1), axis=-1),
-                       width[sl])
-        Mn = np.linalg.norm(M[sl].reshape(M[sl].shape[0], -1), axis=1)
+        zn = np.sqrt((z * z).sum(axis=-1)).max(axis=1)                   # max_s ‖z̃_s‖
+        dJn = np.sqrt((dJ * dJ).sum(axis=(2, 3)))                        # ‖∂_k J‖_F (m, 5)
+        J1 = np.einsum("nk,nk->n", dJn, width[sl])
+        Mn = np.sqrt((M[sl] * M[sl]).sum(axis=(1, 2)))
+        # Σ_k |δ_k| ‖ż̃_s,k‖ ≤ ‖M‖_F Σ_k |δ_k| (‖∂_k T̃‖ + ‖∂_k J‖_F ‖z̃_s‖)
+        zdn = Mn * (np.einsum("nk,nk->n", np.sqrt((dTt * dTt).sum(axis=-1)), width[sl])
+                    + J1 * zn)
         kap = kappa[sl] + gam
         num[sl] = kap * (zn * (1.0 + (1.0 + kap) * Mn * J1) + zdn)
-        mag[sl] = un + gn
+        mag[sl] = un.max(axis=1) + np.einsum("nk,nk->n", gkn.max(axis=1), width[sl])
     upper = linear + rem + flips + num
     upper = upper + SLOP_PAD * (mag + rem + flips)
-    upper = np.where(valid & np.isfinite(upper), upper, np.inf)
-    return CentredBound(upper, linear, rem, flips, corner, value)
+    upper = np.where(sb.valid & np.isfinite(upper), upper, np.inf)
+    return CentredBound(upper, linear, rem, flips, corner, linear.copy())
+
+
+_TOP_SIGNS = 4
+"""Sign vectors of largest ``‖u_s‖ + Σ|δ_k|‖g_s,k‖`` whose corners are evaluated first; the
+other signs are evaluated too wherever that bound of the next one exceeds the peak found."""
+
+
+def _corner_peak(u: FloatArray, gk: FloatArray, D: FloatArray
+                 ) -> tuple[FloatArray, NDArray[np.int_]]:
+    """``max_{s, c} ‖u_s + Σ_k D_ck g_s,k‖`` and the corner ``c`` reaching it, for ``u``
+    ``(m, S, 3)``, ``gk`` ``(m, S, 5, 3)``, corners ``D`` ``(m, 32, 5)``."""
+    m, S = u.shape[:2]
+    G = np.swapaxes(gk, 2, 3).reshape(m, S * 3, 5)
+    V = np.matmul(G, np.swapaxes(D, 1, 2)).reshape(m, S, 3, -1) + u[..., None]
+    flat = np.sqrt((V * V).sum(axis=2)).reshape(m, -1)
+    j = np.argmax(flat, axis=1)
+    return flat[np.arange(m), j], j % D.shape[1]
 
 
 def _entry_kinds(design: Design) -> tuple[NDArray[np.int_], FloatArray]:
