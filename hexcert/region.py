@@ -365,6 +365,12 @@ class CellReach:
     """``(N, 6)`` lower bound on ``|w_i·l̂_i|`` over the cell (rails:
     ``√(l² − min(d⊥,hi, l)²)/l``), else None."""
 
+    def take(self, m) -> CellReach:
+        def t(x):
+            return None if x is None else x[m]
+        return CellReach(self.inside[m], self.outside[m], self.dw[m], t(self.s_range),
+                         t(self.v_lo), t(self.wl_lo))
+
 
 def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho: FloatArray,
                opts: WorkspaceOptions | None = None) -> CellReach:
@@ -455,6 +461,75 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
                     | (ang_p - spread_out > gamma + REACH_MARGIN)).any(axis=1)
     dw = np.where(spread_in < np.pi, 2.0 * np.sin(0.5 * spread_in), 2.0) + ROW_PAD
     return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo)
+
+
+def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
+                   cr: CellReach, opts: WorkspaceOptions | None = None) -> NDArray[np.bool_]:
+    """Cells proved inside by the centred form of every constraint (Lemma 5 of
+    ``docs/continuous.md``): a constraint's value at the centre, plus ``Σ_k |∂_k g| ·
+    width_k`` (its exact derivative at the centre over the cell), plus half a bound on its
+    second derivative along every segment of the cell (Lemma 3). ``cr`` is
+    :func:`cell_reach` of the same cells (its strut bounds ``v_lo``, ``wl_lo``)."""
+    opts = opts or WorkspaceOptions()
+    n = c.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    R0 = orientation_centres(ob)
+    lg = legs(design, c, R0, jacobian=False)
+    na = np.linalg.norm(design.platform_joints, axis=1)
+    dth = 0.5 * (ob[:, 1] - ob[:, 0])
+    dph = 0.5 * (ob[:, 3] - ob[:, 2])
+    width = np.concatenate([h, dth[:, None], dph[:, None]], axis=1)
+    _, dw, dwh, dA = centre_derivatives(design, lg.w, lg.Ra, lg.q, R0,
+                                        0.5 * (ob[:, 2] + ob[:, 3]), loop=False)
+    assert cr.v_lo is not None
+    sb = segment_bounds(design, np.zeros(len(design.error_sources)), h, ob, cr.v_lo, cr.wl_lo)
+    rho = (dth + 2.0 * np.sin(0.5 * ob[:, 1]) * dph)[:, None]
+    om2 = (2.0 * dth * dph + dph**2 * np.sin(ob[:, 1]))[:, None]
+    r_i = np.linalg.norm(h, axis=1)[:, None] + rho * na
+    A2 = (om2 + rho**2) * na
+
+    def spread(d):                      # Σ_k |∂_k g| width_k, d (n, 5, 6)
+        return np.einsum("nki,nk->ni", np.abs(d), width)
+
+    tol = REACH_MARGIN * design.size
+    inside = sb.valid.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if isinstance(design, GoughStewart):
+            lo, hi = design.actuator_range()
+            lin = spread(np.einsum("nkij,nij->nki", dA, lg.w))          # q̇ = w·Ȧ
+            q_lo = lg.q - lin - 0.5 * A2                                # q̈ ≥ −‖Ä‖
+            q_hi = lg.q + lin + 0.5 * (A2 + r_i**2 / cr.v_lo)           # q̈ ≤ ‖Ä‖ + ‖Ȧ‖²/q
+            inside &= ((q_lo >= lo + tol) & (q_hi <= hi - tol)).all(axis=1)
+        elif isinstance(design, Guideway):
+            assert cr.wl_lo is not None
+            ell = float(design.strut_length)
+            nL = np.linalg.norm(design.rails, axis=1)
+            g_lo = nL * cr.wl_lo
+            root = cr.wl_lo >= np.sqrt(max(ell**2 - (ell - tol) ** 2, 0.0)) / ell
+            sdot = (np.einsum("nkij,nij->nki", dA, lg.w)
+                    / np.einsum("nij,ij->ni", lg.w, design.rails)[:, None, :])
+            V1 = r_i * (1.0 + nL / g_lo)
+            s2 = (A2 + V1**2 / ell) / g_lo                              # |s̈|
+            half = spread(sdot) + 0.5 * s2
+            st = tol / nL
+            s0 = lg.actuators
+            inside &= (root & (s0 - half >= st) & (s0 + half <= 1 - st)).all(axis=1)
+        else:
+            raise InputError(f"design: cells are bounded for Gough-Stewart and guideway "
+                             f"designs, not {type(design).__name__}")
+        if opts.above_base:
+            z_lo = lg.A[..., 2] - spread(dA[..., 2]) - 0.5 * A2
+            inside &= (z_lo >= tol).all(axis=1)
+        if opts.joint_cones and design.joint_cone_deg is not None:
+            cos_g = np.cos(np.radians(design.joint_cone_deg) - REACH_MARGIN)
+            base_axes, plat_axes = design.joint_axis_vectors
+            cb = np.einsum("nij,ij->ni", lg.w, base_axes)               # w·u
+            cb_lo = cb - spread(np.einsum("nkij,ij->nki", dw, base_axes)) - 0.5 * sb.W2
+            cp = np.einsum("nij,ij->ni", in_platform_frame(R0, lg.w), plat_axes)   # ŵ·u'
+            cp_lo = cp - spread(np.einsum("nkij,ij->nki", dwh, plat_axes)) - 0.5 * sb.Wh2
+            inside &= ((cb_lo >= cos_g) & (cp_lo >= cos_g)).all(axis=1)
+    return inside & np.isfinite(lg.q).all(axis=1)
 
 
 # -- error bound of cells ------------------------------------------------------------------
@@ -631,6 +706,13 @@ _CORNERS = np.array(list(product((1.0, -1.0), repeat=5)))
 """The 32 corners of a box in the five coordinates ``(p_x, p_y, p_z, θ, φ)``, as signs."""
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a × b`` over the last axis, broadcast (faster than ``np.cross`` on small batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
                        R0: FloatArray, phi: FloatArray, loop: bool = True):
     """Derivatives at the centre in the five coordinates ``(p_x, p_y, p_z, θ, φ)``:
@@ -640,28 +722,32 @@ def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatAr
     with ``ω_φ = e_z − R e_z``; on a rail the slider follows,
     ``ṡ = (w·Ȧ)/(w·L)``, ``v̇ = Ȧ − ṡ L``; ``ẇ = (I − w wᵀ) v̇ / q``,
     ``ṁ = (ω × R a) × w + R a × ẇ``, ``ŵ̇ = Rᵀ(ẇ − ω × w)``; ``K`` is affine in ``(w, ŵ)``.
-    With ``loop=False``: ``dJ``, ``ẇ`` and ``ŵ̇`` ``(N, 5, 6, 3)`` instead of ``dK``."""
+    With ``loop=False``: ``dJ``, ``ẇ``, ``ŵ̇`` and ``Ȧ`` ``(N, 5, 6, 3)`` instead of ``dK``."""
     N = w.shape[0]
     om = np.zeros((N, 5, 3))
     om[:, 3] = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
     om[:, 4] = np.array([0.0, 0.0, 1.0]) - R0[:, :, 2]
-    dA = np.cross(om[:, :, None, :], Ra[:, None, :, :])            # (N, 5, 6, 3)
+    rot = _cross(om[:, 3:, None, :], Ra[:, None, :, :])           # ω × R a (N, 2, 6, 3)
+    dA = np.zeros((N, 5, 6, 3))
     for k in range(3):
-        dA[:, k, :, k] += 1.0
+        dA[:, k, :, k] = 1.0
+    dA[:, 3:] = rot
+    wb = w[:, None]
     if isinstance(design, Guideway):
         L = design.rails
-        sdot = np.einsum("nkij,nij->nki", dA, w) / np.einsum("nij,ij->ni", w, L)[:, None, :]
+        sdot = (dA * wb).sum(axis=-1) / np.einsum("nij,ij->ni", w, L)[:, None, :]
         dv = dA - sdot[..., None] * L
     else:
         dv = dA
-    wb = np.broadcast_to(w[:, None], dv.shape)
-    dw = (dv - wb * np.einsum("nkij,nkij->nki", dv, wb)[..., None]) / q[:, None, :, None]
-    dm = (np.cross(np.cross(om[:, :, None, :], Ra[:, None]), wb)
-          + np.cross(np.broadcast_to(Ra[:, None], dv.shape), dw))
+    dw = (dv - wb * (dv * wb).sum(axis=-1)[..., None]) / q[:, None, :, None]
+    dm = _cross(Ra[:, None], dw)
+    dm[:, 3:] += _cross(rot, wb)
     dJ = np.concatenate([dw, dm], axis=-1)
-    dwh = np.einsum("nji,nkmj->nkmi", R0, dw - np.cross(om[:, :, None, :], wb))
+    x = dw.copy()
+    x[:, 3:] -= _cross(om[:, 3:, None, :], wb)
+    dwh = np.matmul(x.reshape(N, 30, 3), R0).reshape(N, 5, 6, 3)  # Rᵀ(ẇ − ω × w)
     if not loop:
-        return dJ, dw, dwh
+        return dJ, dw, dwh, dA
     flat = (N * 5, 6, 3)
     K1, _ = _loop_matrix(design, dw.reshape(flat), dwh.reshape(flat))
     K00, _ = _loop_matrix(design, np.zeros((1, 6, 3)), np.zeros((1, 6, 3)))
@@ -733,8 +819,10 @@ def segment_bounds(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatAr
     Wh1 = W1 + rho
     Wh2 = W2 + 2.0 * rho * W1 + rho**2 + om2
     tw_b, tw_p = _strut_widths(design, t_src)
-    return SegmentBounds(W1, W2, M1, M2, Wh1, Wh2, W1 * tw_b + Wh1 * tw_p,
-                         W2 * tw_b + Wh2 * tw_p, valid)
+    with np.errstate(invalid="ignore"):         # inf · 0 where a strut has no source
+        Y1 = np.where(tw_b > 0, W1 * tw_b, 0.0) + np.where(tw_p > 0, Wh1 * tw_p, 0.0)
+        Y2 = np.where(tw_b > 0, W2 * tw_b, 0.0) + np.where(tw_p > 0, Wh2 * tw_p, 0.0)
+    return SegmentBounds(W1, W2, M1, M2, Wh1, Wh2, Y1, Y2, valid)
 
 
 @dataclass(frozen=True)
@@ -776,8 +864,8 @@ def centre_terms(design: Design, M: FloatArray, w: FloatArray, Ra: FloatArray, q
     Sp = np.einsum("nij,ikj->nik", sig_t, Bp)
     for s0 in range(0, n, sub):
         sl = slice(s0, s0 + sub)
-        dJ[sl], dw, dwh = centre_derivatives(design, w[sl], Ra[sl], q[sl], R0[sl], x0[sl, 4],
-                                             loop=False)
+        dJ[sl], dw, dwh, _ = centre_derivatives(design, w[sl], Ra[sl], q[sl], R0[sl],
+                                                x0[sl, 4], loop=False)
         # ∂_k T̃_i = Σ_j σ_ij t_j ∂_k K_ij, K linear in (w, ŵ): ẇ·Sb + (ẇ·l̂) Sr − ŵ̇·Sp
         dTt[sl] = (np.einsum("nkij,nij->nki", dw, Sb[sl])
                    - np.einsum("nkij,nij->nki", dwh, Sp[sl]))
@@ -1048,9 +1136,20 @@ def _reach_phase(design, cone, opts, wo, clock):
         for a in range(0, it_ob.shape[0], opts.chunk):
             sl = slice(a, a + opts.chunk)
             ob = it_ob[sl]
-            cr = cell_reach(design, c[it_cell[sl]], h[it_cell[sl]], orientation_centres(ob),
-                            orientation_radius(ob), wo)
-            inside[sl], outside[sl] = cr.inside, cr.outside
+            cc, hh = c[it_cell[sl]], h[it_cell[sl]]
+            cr = cell_reach(design, cc, hh, orientation_centres(ob), orientation_radius(ob), wo)
+            ins, out = cr.inside.copy(), cr.outside.copy()
+            und = np.flatnonzero(~ins & ~out)
+            if und.size:        # one more tool axis each: the corners of the orientation box
+                for ti, pj in ((1, 2), (1, 3), (0, 2), (0, 3)):
+                    Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
+                    out[und] |= cell_reach(design, cc[und], hh[und], Rc, np.zeros(und.size),
+                                           wo).outside
+                und = und[~out[und]]
+            if und.size:        # and the centred form of the constraints
+                sub = cr.take(und)
+                ins[und] = centred_inside(design, cc[und], hh[und], ob[und], sub, wo)
+            inside[sl], outside[sl] = ins, out
         clock.evaluated += it_ob.shape[0]
         cell_out = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(cell_out, it_cell, outside)

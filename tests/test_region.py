@@ -546,3 +546,47 @@ def test_segment_derivative_bounds_hold_by_finite_differences(maps, name):
             assert (n2 <= B2 * (1 + 1e-3) + 1e-5 * (1 + B2)).all(), q
             first_seen[q] = max(first_seen[q], float((n1 / B1).max()))
     assert first_seen.min() > 1 / 30, first_seen
+
+
+def _box_corners_poses(c, h, ob):
+    """The 32 corners of one cell in ``(p, θ, φ)`` as poses."""
+    s = np.array(np.meshgrid(*[[-1, 1]] * 5)).reshape(5, -1).T
+    x = np.concatenate([c, [0.5 * (ob[0] + ob[1]), 0.5 * (ob[2] + ob[3])]]) + s * np.concatenate(
+        [h, [0.5 * (ob[1] - ob[0]), 0.5 * (ob[3] - ob[2])]])
+    return x[:, :3], tilt_azimuth(x[:, 3], x[:, 4], 0.0)
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_centred_inside_cells_are_reachable_at_every_sampled_pose(maps, name):
+    """Lemma 5: every cell the centred form proves inside is reachable at 100 random poses
+    and at its 32 corners; the form proves cells the first test cannot (it is not vacuous)."""
+    d, points = maps[name]
+    rng = np.random.default_rng(13)
+    c, h, ob = random_cells(rng, d, points, 3000, 0.02)
+    R0, rho = rg.orientation_centres(ob), rg.orientation_radius(ob)
+    cr = rg.cell_reach(d, c, h, R0, rho)
+    ins = rg.centred_inside(d, c, h, ob, cr)
+    assert not (ins & cr.outside).any()
+    idx = np.flatnonzero(ins)
+    assert idx.size > 30 and (ins & ~cr.inside).sum() > 10
+    for k in idx[:200]:
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 100)
+        pc, Rc = _box_corners_poses(c[k], h[k], ob[k])
+        assert reachable(d, np.concatenate([p, pc]), np.concatenate([R, Rc])).all(), k
+
+
+def test_centred_inside_refuses_cells_across_the_boundary(maps):
+    """Cells with an unreachable sampled pose are never proved inside (the converse check,
+    on cells straddling the workspace's boundary)."""
+    d, points = maps["jelenkovic2004-table1"]
+    rng = np.random.default_rng(14)
+    c, h, ob = random_cells(rng, d, points, 3000, 0.05, jitter=0.2)
+    R0, rho = rg.orientation_centres(ob), rg.orientation_radius(ob)
+    ins = rg.centred_inside(d, c, h, ob, rg.cell_reach(d, c, h, R0, rho))
+    bad = 0
+    for k in range(400):
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 60)
+        if not reachable(d, p, R).all():
+            bad += 1
+            assert not ins[k]
+    assert bad > 20
