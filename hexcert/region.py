@@ -171,6 +171,9 @@ SLOP_PAD = 1e-9
 """Relative pad on a cell's upper bound, covering the rounding of its few hundred operations."""
 DET_MIN = 1e-12
 """Least ``det(I − N)`` accepted (below it the cell is treated as possibly singular)."""
+OUTSIDE_CORNERS = ((1, 2), (1, 3), (0, 2), (0, 3))
+"""Corners ``(tilt index, azimuth index)`` of an orientation box ``[θa, θb, φa, φb]`` at which a
+position cell's outside test is also tried (each is a tool axis of the cone)."""
 CERTIFY_BEST = 16
 """Centres certified per round of phase 2 (the highest ``β`` first) for the lower bound ``L``."""
 """Relative pad on a cell's upper bound, covering the rounding of its few hundred operations."""
@@ -1141,7 +1144,7 @@ def _reach_phase(design, cone, opts, wo, clock):
             ins, out = cr.inside.copy(), cr.outside.copy()
             und = np.flatnonzero(~ins & ~out)
             if und.size:        # one more tool axis each: the corners of the orientation box
-                for ti, pj in ((1, 2), (1, 3), (0, 2), (0, 3)):
+                for ti, pj in OUTSIDE_CORNERS:
                     Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
                     out[und] |= cell_reach(design, cc[und], hh[und], Rc, np.zeros(und.size),
                                            wo).outside
@@ -1212,6 +1215,65 @@ def _reach_phase(design, cone, opts, wo, clock):
     LO, HI, ST = np.concatenate(lo), np.concatenate(hi), np.concatenate(status)
     keep = ST >= 0
     return LO[keep], HI[keep], ST[keep], budget_hit, min_h
+
+
+def merge_inside(lo: FloatArray, hi: FloatArray, reach: float
+                 ) -> tuple[FloatArray, FloatArray, NDArray[np.int_]]:
+    """The inside cells ``[lo, hi]`` ``(n, 3)`` of phase 1 merged, pair by pair, into their
+    parents wherever both halves are inside: boxes ``(m, 3)`` twice, and ``member`` ``(n,)`` the
+    box holding each cell. Phase 1 halves the cube ``[−reach, reach]³`` along its longest side,
+    the first on ties, so a cell of depth ``d`` (its volume ``(2 reach)³ / 2^d``) was cut from
+    its parent along axis ``(d − 1) mod 3``, and its sibling is its neighbour across that cut.
+    A merged box is the union of cells: every pose of it lies in a proved-inside cell."""
+    n = lo.shape[0]
+    if n == 0:
+        return lo.copy(), hi.copy(), np.zeros(0, dtype=int)
+    side = 2.0 * reach
+    width = hi - lo
+    # depth from the widths: each axis has been halved ⌈(d − k)/3⌉ times (k the axis)
+    halvings = np.rint(np.log2(side / width)).astype(int)              # (n, 3)
+    depth = halvings.sum(axis=1)
+    index = np.rint((lo + reach) / width).astype(np.int64)             # dyadic coordinates
+    member = np.arange(n)
+    key = {(int(d), *map(int, ix)): i for i, (d, ix) in enumerate(zip(depth, index))}
+    boxes_lo, boxes_hi = [lo[i].copy() for i in range(n)], [hi[i].copy() for i in range(n)]
+    parent_of = np.arange(n)
+    changed = True
+    while changed:
+        changed = False
+        for kk in sorted(key, key=lambda t: -t[0]):
+            if kk not in key or kk[0] == 0:
+                continue
+            d, ix = kk[0], np.array(kk[1:])
+            axis = (d - 1) % 3
+            sib = ix.copy()
+            sib[axis] ^= 1
+            ks = (d, *map(int, sib))
+            if ks not in key:
+                continue
+            a, b = key.pop(kk), key.pop(ks)
+            new = len(boxes_lo)
+            boxes_lo.append(np.minimum(boxes_lo[a], boxes_lo[b]))
+            boxes_hi.append(np.maximum(boxes_hi[a], boxes_hi[b]))
+            parent_of = np.append(parent_of, new)
+            parent_of[a] = parent_of[b] = new
+            up = ix.copy()
+            up[axis] >>= 1
+            key[(d - 1, *map(int, up))] = new
+            changed = True
+    roots = np.array(sorted(key.values()))
+    # follow each cell to its root box
+    top = parent_of.copy()
+    while True:
+        nxt = top[top]
+        if np.array_equal(nxt, top):
+            break
+        top = nxt
+    pos = np.full(len(boxes_lo), -1)
+    pos[roots] = np.arange(roots.size)
+    member = pos[top[:n]]
+    B_lo, B_hi = np.array(boxes_lo)[roots], np.array(boxes_hi)[roots]
+    return B_lo, B_hi, member
 
 
 def _set_status(status: list, ids: NDArray[np.int_], values: NDArray[np.int_]) -> None:
@@ -1360,6 +1422,9 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     n_src = len(labels)
     cell_upper = np.full(ST.size, np.nan)
     inside_ids = np.flatnonzero(ST == 1)
+    # phase 2 works on the inside cells merged into larger boxes; box_upper maps back
+    m_lo, m_hi, member = merge_inside(LO[inside_ids], HI[inside_ids], design.reach())
+    box_upper = np.full(m_lo.shape[0], np.nan)
     r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
     best = (-np.inf, np.zeros(3), np.eye(3), np.zeros(n_src))
     U_done = -np.inf
@@ -1368,10 +1433,10 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     if inside_ids.size:
         ob0 = initial_orientations(cone, opts.tilt_cells, opts.azimuth_cells)
         k = ob0.shape[0]
-        p_lo = np.repeat(LO[inside_ids], k, axis=0)
-        p_hi = np.repeat(HI[inside_ids], k, axis=0)
-        obs = np.tile(ob0, (inside_ids.size, 1))
-        owner = np.repeat(inside_ids, k)
+        p_lo = np.repeat(m_lo, k, axis=0)
+        p_hi = np.repeat(m_hi, k, axis=0)
+        obs = np.tile(ob0, (m_lo.shape[0], 1))
+        owner = np.repeat(np.arange(m_lo.shape[0]), k)
         # leaves of the refinement, each with its bound; the new ones are evaluated first
         pool = _Leaves(p_lo, p_hi, obs, owner, np.full(owner.size, np.inf))
         fresh = pool
@@ -1410,7 +1475,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             done = pool.upper <= thr
             if done.any():
                 U_done = max(U_done, float(pool.upper[done].max()))
-                np.fmax.at(cell_upper, pool.owner[done], pool.upper[done])
+                np.fmax.at(box_upper, pool.owner[done], pool.upper[done])
                 pool = pool.take(np.flatnonzero(~done))
             singular_cells = int(pool.singular.sum()) if pool.singular is not None else 0
             if progress is not None:
@@ -1430,7 +1495,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             pool = pool.take(rest)
         if pool.size:                       # the budget is spent: the leaves' bounds hold
             U_done = max(U_done, float(pool.upper.max()))
-            np.fmax.at(cell_upper, pool.owner, pool.upper)
+            np.fmax.at(box_upper, pool.owner, pool.upper)
+        cell_upper[inside_ids] = box_upper[member]
     U = U_done if inside_ids.size else float("nan")
     if budget_a or budget_b:
         status = "budget"

@@ -590,3 +590,22 @@ def test_centred_inside_refuses_cells_across_the_boundary(maps):
             bad += 1
             assert not ins[k]
     assert bad > 20
+
+
+def test_merged_boxes_are_unions_of_inside_cells(quick_region):
+    """Phase 2's boxes: each is exactly covered by its member cells (equal volumes, members
+    within it, random points of it in a member)."""
+    d, r = quick_region
+    ins = r.cells[r.cells.status == "inside"]
+    lo = ins[["x_lo", "y_lo", "z_lo"]].to_numpy()
+    hi = ins[["x_hi", "y_hi", "z_hi"]].to_numpy()
+    B_lo, B_hi, member = rg.merge_inside(lo, hi, d.reach())
+    assert B_lo.shape[0] < lo.shape[0]
+    assert ((lo >= B_lo[member]) & (hi <= B_hi[member])).all()
+    vol = np.prod(hi - lo, axis=1)
+    assert np.allclose(np.bincount(member, vol), np.prod(B_hi - B_lo, axis=1))
+    rng = np.random.default_rng(15)
+    for b in rng.choice(B_lo.shape[0], 50):
+        x = rng.uniform(B_lo[b], B_hi[b], (20, 3))
+        m = np.flatnonzero(member == b)
+        assert ((x[:, None] >= lo[m][None]) & (x[:, None] <= hi[m][None])).all(2).any(1).all()
