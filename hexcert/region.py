@@ -1186,7 +1186,8 @@ def _reach_phase(design, cone, opts, wo, clock):
         # position splits: a cell that wants one is replaced by two children
         split = want_pos & live
         stay = live & ~split
-        axis = np.argmax(w_hi - w_lo, axis=1)
+        wid = w_hi - w_lo                   # the longest side, the first on (rounded) ties
+        axis = np.argmax(wid >= wid.max(axis=1, keepdims=True) * (1 - 1e-9), axis=1)
         (l1, h1), (l2, h2) = _halve(w_lo[split], w_hi[split], axis[split])
         n_split = int(split.sum())
         new_ids = n_cells + np.arange(2 * n_split)
@@ -1217,63 +1218,43 @@ def _reach_phase(design, cone, opts, wo, clock):
     return LO[keep], HI[keep], ST[keep], budget_hit, min_h
 
 
-def merge_inside(lo: FloatArray, hi: FloatArray, reach: float
-                 ) -> tuple[FloatArray, FloatArray, NDArray[np.int_]]:
-    """The inside cells ``[lo, hi]`` ``(n, 3)`` of phase 1 merged, pair by pair, into their
-    parents wherever both halves are inside: boxes ``(m, 3)`` twice, and ``member`` ``(n,)`` the
-    box holding each cell. Phase 1 halves the cube ``[−reach, reach]³`` along its longest side,
-    the first on ties, so a cell of depth ``d`` (its volume ``(2 reach)³ / 2^d``) was cut from
-    its parent along axis ``(d − 1) mod 3``, and its sibling is its neighbour across that cut.
-    A merged box is the union of cells: every pose of it lies in a proved-inside cell."""
-    n = lo.shape[0]
-    if n == 0:
-        return lo.copy(), hi.copy(), np.zeros(0, dtype=int)
+MAX_DEPTH = 60
+"""Deepest dyadic position cell of phase 2 (its path code, with a leading 1, fits an int64);
+below it only orientations are halved."""
+
+
+def dyadic_codes(lo: FloatArray, hi: FloatArray, reach: float
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int_], NDArray[np.int64]]:
+    """Path codes of dyadic cells of the cube ``[−reach, reach]³``.
+
+    Phase 1 halves the cube along its longest side, the first on ties, so the j-th cut of a
+    cell's history is along axis ``j mod 3``, and a cell of depth ``d`` is named by its ``d``
+    cuts: ``code = 1 b_0 b_1 … b_(d−1)`` in binary, ``b_j = 1`` for the upper half. A cell's
+    parent is ``code >> 1``, its ancestor at depth ``d'`` is ``code >> (d − d')``; two dyadic
+    cells are nested or have disjoint interiors. Returns ``code``, ``depth`` ``(n,)`` and the
+    integer coordinates ``(n, 3)`` (``lo = −reach + ix · width``)."""
     side = 2.0 * reach
-    width = hi - lo
-    # depth from the widths: each axis has been halved ⌈(d − k)/3⌉ times (k the axis)
-    halvings = np.rint(np.log2(side / width)).astype(int)              # (n, 3)
+    halvings = np.rint(np.log2(side / (hi - lo))).astype(int)           # (n, 3)
     depth = halvings.sum(axis=1)
-    index = np.rint((lo + reach) / width).astype(np.int64)             # dyadic coordinates
-    member = np.arange(n)
-    key = {(int(d), *map(int, ix)): i for i, (d, ix) in enumerate(zip(depth, index))}
-    boxes_lo, boxes_hi = [lo[i].copy() for i in range(n)], [hi[i].copy() for i in range(n)]
-    parent_of = np.arange(n)
-    changed = True
-    while changed:
-        changed = False
-        for kk in sorted(key, key=lambda t: -t[0]):
-            if kk not in key or kk[0] == 0:
-                continue
-            d, ix = kk[0], np.array(kk[1:])
-            axis = (d - 1) % 3
-            sib = ix.copy()
-            sib[axis] ^= 1
-            ks = (d, *map(int, sib))
-            if ks not in key:
-                continue
-            a, b = key.pop(kk), key.pop(ks)
-            new = len(boxes_lo)
-            boxes_lo.append(np.minimum(boxes_lo[a], boxes_lo[b]))
-            boxes_hi.append(np.maximum(boxes_hi[a], boxes_hi[b]))
-            parent_of = np.append(parent_of, new)
-            parent_of[a] = parent_of[b] = new
-            up = ix.copy()
-            up[axis] >>= 1
-            key[(d - 1, *map(int, up))] = new
-            changed = True
-    roots = np.array(sorted(key.values()))
-    # follow each cell to its root box
-    top = parent_of.copy()
-    while True:
-        nxt = top[top]
-        if np.array_equal(nxt, top):
-            break
-        top = nxt
-    pos = np.full(len(boxes_lo), -1)
-    pos[roots] = np.arange(roots.size)
-    member = pos[top[:n]]
-    B_lo, B_hi = np.array(boxes_lo)[roots], np.array(boxes_hi)[roots]
-    return B_lo, B_hi, member
+    expect = np.stack([(depth - k + 2) // 3 for k in range(3)], axis=1)
+    if not np.array_equal(halvings, np.maximum(expect, 0)):
+        raise InputError("dyadic_codes: cells are not the phase-1 halvings of the cube")
+    ix = np.rint((lo + reach) / (hi - lo)).astype(np.int64)
+    code = np.ones(lo.shape[0], dtype=np.int64)
+    for j in range(int(depth.max(initial=0))):
+        axis = j % 3
+        live = j < depth
+        bit = (ix[:, axis] >> np.maximum(halvings[:, axis] - 1 - j // 3, 0)) & 1
+        code = np.where(live, code * 2 + bit, code)
+    return code, depth, ix
+
+
+def _member_of(x: NDArray[np.int64], sorted_codes: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """``x ∈ sorted_codes`` elementwise."""
+    if sorted_codes.size == 0:
+        return np.zeros(x.shape, dtype=bool)
+    i = np.minimum(np.searchsorted(sorted_codes, x), sorted_codes.size - 1)
+    return sorted_codes[i] == x
 
 
 def _set_status(status: list, ids: NDArray[np.int_], values: NDArray[np.int_]) -> None:
@@ -1304,6 +1285,11 @@ class _Leaves:
     ob: FloatArray
     owner: NDArray[np.int_]
     upper: FloatArray
+    code: NDArray[np.int64]
+    """Dyadic path code of the position box (:func:`dyadic_codes`)."""
+    depth: NDArray[np.int_]
+    within: NDArray[np.bool_]
+    """The position box lies in one proved-inside cell (its poses are poses of ``W``)."""
     singular: NDArray[np.bool_] | None = None
 
     @property
@@ -1313,15 +1299,16 @@ class _Leaves:
     def take(self, idx) -> _Leaves:
         sing = None if self.singular is None else self.singular[idx]
         return _Leaves(self.lo[idx], self.hi[idx], self.ob[idx], self.owner[idx],
-                       self.upper[idx], sing)
+                       self.upper[idx], self.code[idx], self.depth[idx], self.within[idx],
+                       sing)
 
     def join(self, other: _Leaves) -> _Leaves:
         def sg(x):
             return np.zeros(x.size, dtype=bool) if x.singular is None else x.singular
-        return _Leaves(np.concatenate([self.lo, other.lo]), np.concatenate([self.hi, other.hi]),
-                       np.concatenate([self.ob, other.ob]),
-                       np.concatenate([self.owner, other.owner]),
-                       np.concatenate([self.upper, other.upper]),
+        def cat(f):
+            return np.concatenate([getattr(self, f), getattr(other, f)])
+        return _Leaves(cat("lo"), cat("hi"), cat("ob"), cat("owner"), cat("upper"),
+                       cat("code"), cat("depth"), cat("within"),
                        np.concatenate([sg(self), sg(other)]))
 
     def halved(self, r_a: float) -> _Leaves:
@@ -1332,14 +1319,23 @@ class _Leaves:
                               r_a * 0.5 * (ob[:, 1:2] - ob[:, 0:1]),
                               r_a * np.sin(0.5 * ob[:, 1:2]) * (ob[:, 3:4] - ob[:, 2:3])],
                              axis=1)
+        ext[self.depth >= MAX_DEPTH, :3] = -np.inf
         dim = np.argmax(ext, axis=1)
+        dim = np.where(dim < 3, self.depth % 3, dim)    # a position cut: the dyadic axis
         box_lo = np.concatenate([self.lo, ob[:, [0, 2]]], axis=1)
         box_hi = np.concatenate([self.hi, ob[:, [1, 3]]], axis=1)
         (l1, h1), (l2, h2) = _halve(box_lo, box_hi, dim)
         L_, H_ = np.concatenate([l1, l2]), np.concatenate([h1, h2])
         obs = np.stack([L_[:, 3], H_[:, 3], L_[:, 4], H_[:, 4]], axis=1)
-        return _Leaves(L_[:, :3], H_[:, :3], obs, np.concatenate([self.owner, self.owner]),
-                       np.concatenate([self.upper, self.upper]))
+        pos = dim < 3
+        code = np.concatenate([np.where(pos, 2 * self.code, self.code),
+                               np.where(pos, 2 * self.code + 1, self.code)])
+        depth = np.tile(self.depth + pos, 2)
+
+        def two(x):
+            return np.concatenate([x, x])
+        return _Leaves(L_[:, :3], H_[:, :3], obs, two(self.owner), two(self.upper), code,
+                       depth, two(self.within))
 
 
 def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float):
@@ -1422,8 +1418,22 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     n_src = len(labels)
     cell_upper = np.full(ST.size, np.nan)
     inside_ids = np.flatnonzero(ST == 1)
-    # phase 2 works on the inside cells merged into larger boxes; box_upper maps back
-    m_lo, m_hi, member = merge_inside(LO[inside_ids], HI[inside_ids], design.reach())
+    # phase 2 refines dyadic boxes that hold inside cells, from their ancestors at the
+    # shallowest depth; a box holding none is dropped, box_upper maps back to the cells
+    reach = design.reach()
+    I_code, I_depth, I_ix = dyadic_codes(LO[inside_ids], HI[inside_ids], reach)
+    d0 = int(I_depth.min()) if inside_ids.size else 0
+    anc = I_code >> (I_depth - d0)
+    m_code, member = np.unique(anc, return_inverse=True)
+    first = np.unique(member, return_index=True)[1]
+    n0 = np.array([max((d0 - k + 2) // 3, 0) for k in range(3)])
+    w0 = 2.0 * reach / 2.0**n0
+    m_ix = I_ix[first] >> (np.maximum(I_depth[first, None] - np.arange(3) + 2, 0) // 3 - n0)
+    m_lo = -reach + m_ix * w0
+    m_hi = m_lo + w0
+    I_sorted = np.unique(I_code)
+    A_sorted = np.unique(np.concatenate(
+        [I_code[I_depth - d0 >= t] >> t for t in range(int(I_depth.max(initial=0)) - d0 + 1)]))
     box_upper = np.full(m_lo.shape[0], np.nan)
     r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
     best = (-np.inf, np.zeros(3), np.eye(3), np.zeros(n_src))
@@ -1438,7 +1448,9 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         obs = np.tile(ob0, (m_lo.shape[0], 1))
         owner = np.repeat(np.arange(m_lo.shape[0]), k)
         # leaves of the refinement, each with its bound; the new ones are evaluated first
-        pool = _Leaves(p_lo, p_hi, obs, owner, np.full(owner.size, np.inf))
+        pool = _Leaves(p_lo, p_hi, obs, owner, np.full(owner.size, np.inf),
+                       np.repeat(m_code, k), np.full(owner.size, d0),
+                       np.repeat(_member_of(m_code, I_sorted), k))
         fresh = pool
         pool = pool.take(np.zeros(0, dtype=int))
         rnd = 0
@@ -1449,6 +1461,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             # a child's bound: its parent's holds too
             fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
             clock.evaluated += fresh.size
+            centre = np.where(fresh.within, centre, np.nan)      # poses of W only
+            cval = np.where(fresh.within, cval, np.nan)
             cand = np.flatnonzero(np.isfinite(centre) & (centre > best[0]))
             if cand.size:       # the lower bound L: certify the centres of highest value
                 cand = cand[np.argsort(-centre[cand])[:CERTIFY_BEST]]
@@ -1492,6 +1506,9 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             order = np.argsort(-pool.upper, kind="stable")
             pick, rest = order[:room], order[room:]
             fresh = pool.take(pick).halved(r_a)
+            inner = fresh.within | _member_of(fresh.code, I_sorted)
+            fresh = replace(fresh, within=inner)
+            fresh = fresh.take(np.flatnonzero(inner | _member_of(fresh.code, A_sorted)))
             pool = pool.take(rest)
         if pool.size:                       # the budget is spent: the leaves' bounds hold
             U_done = max(U_done, float(pool.upper.max()))

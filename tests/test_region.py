@@ -592,20 +592,32 @@ def test_centred_inside_refuses_cells_across_the_boundary(maps):
     assert bad > 20
 
 
-def test_merged_boxes_are_unions_of_inside_cells(quick_region):
-    """Phase 2's boxes: each is exactly covered by its member cells (equal volumes, members
-    within it, random points of it in a member)."""
+def test_dyadic_codes_name_nested_cells(quick_region):
+    """Phase 1's cells as dyadic path codes: the box rebuilt from a code is the cell, a parent
+    code's box holds its children, and two codes of one depth never overlap."""
     d, r = quick_region
-    ins = r.cells[r.cells.status == "inside"]
-    lo = ins[["x_lo", "y_lo", "z_lo"]].to_numpy()
-    hi = ins[["x_hi", "y_hi", "z_hi"]].to_numpy()
-    B_lo, B_hi, member = rg.merge_inside(lo, hi, d.reach())
-    assert B_lo.shape[0] < lo.shape[0]
-    assert ((lo >= B_lo[member]) & (hi <= B_hi[member])).all()
-    vol = np.prod(hi - lo, axis=1)
-    assert np.allclose(np.bincount(member, vol), np.prod(B_hi - B_lo, axis=1))
+    t = r.cells
+    lo = t[["x_lo", "y_lo", "z_lo"]].to_numpy()
+    hi = t[["x_hi", "y_hi", "z_hi"]].to_numpy()
+    code, depth, ix = rg.dyadic_codes(lo, hi, d.reach())
+    assert np.unique(code).size == code.size          # the cells tile: distinct codes
+    reach = d.reach()
+
+    def box(c, dd):
+        x = np.array([-reach] * 3)
+        w = np.array([2 * reach] * 3)
+        for j in range(dd):
+            bit = (c >> (dd - 1 - j)) & 1
+            w[j % 3] /= 2
+            x[j % 3] += bit * w[j % 3]
+        return x, x + w
+
     rng = np.random.default_rng(15)
-    for b in rng.choice(B_lo.shape[0], 50):
-        x = rng.uniform(B_lo[b], B_hi[b], (20, 3))
-        m = np.flatnonzero(member == b)
-        assert ((x[:, None] >= lo[m][None]) & (x[:, None] <= hi[m][None])).all(2).any(1).all()
+    for i in rng.choice(code.size, 200):
+        b_lo, b_hi = box(int(code[i]), int(depth[i]))
+        assert np.allclose(b_lo, lo[i]) and np.allclose(b_hi, hi[i])
+        if depth[i] > 0:                               # the parent holds the cell
+            p_lo, p_hi = box(int(code[i]) >> 1, int(depth[i]) - 1)
+            assert (p_lo <= lo[i] + 1e-12).all() and (hi[i] <= p_hi + 1e-12).all()
+    vol = np.prod(hi - lo, axis=1)
+    assert vol.sum() == pytest.approx((2 * reach) ** 3)
