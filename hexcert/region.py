@@ -484,7 +484,7 @@ def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
     dph = 0.5 * (ob[:, 3] - ob[:, 2])
     width = np.concatenate([h, dth[:, None], dph[:, None]], axis=1)
     _, dw, dwh, dA = centre_derivatives(design, lg.w, lg.Ra, lg.q, R0,
-                                        0.5 * (ob[:, 2] + ob[:, 3]), loop=False)
+                                        0.5 * (ob[:, 2] + ob[:, 3]), loop=None)
     assert cr.v_lo is not None
     sb = segment_bounds(design, np.zeros(len(design.error_sources)), h, ob, cr.v_lo, cr.wl_lo)
     rho = (dth + 2.0 * np.sin(0.5 * ob[:, 1]) * dph)[:, None]
@@ -500,7 +500,7 @@ def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
     with np.errstate(divide="ignore", invalid="ignore"):
         if isinstance(design, GoughStewart):
             lo, hi = design.actuator_range()
-            lin = spread(np.einsum("nkij,nij->nki", dA, lg.w))          # q̇ = w·Ȧ
+            lin = spread((dA * lg.w[:, None]).sum(axis=-1))            # q̇ = w·Ȧ
             q_lo = lg.q - lin - 0.5 * A2                                # q̈ ≥ −‖Ä‖
             q_hi = lg.q + lin + 0.5 * (A2 + r_i**2 / cr.v_lo)           # q̈ ≤ ‖Ä‖ + ‖Ȧ‖²/q
             inside &= ((q_lo >= lo + tol) & (q_hi <= hi - tol)).all(axis=1)
@@ -510,7 +510,7 @@ def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
             nL = np.linalg.norm(design.rails, axis=1)
             g_lo = nL * cr.wl_lo
             root = cr.wl_lo >= np.sqrt(max(ell**2 - (ell - tol) ** 2, 0.0)) / ell
-            sdot = (np.einsum("nkij,nij->nki", dA, lg.w)
+            sdot = ((dA * lg.w[:, None]).sum(axis=-1)
                     / np.einsum("nij,ij->ni", lg.w, design.rails)[:, None, :])
             V1 = r_i * (1.0 + nL / g_lo)
             s2 = (A2 + V1**2 / ell) / g_lo                              # |s̈|
@@ -528,9 +528,9 @@ def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
             cos_g = np.cos(np.radians(design.joint_cone_deg) - REACH_MARGIN)
             base_axes, plat_axes = design.joint_axis_vectors
             cb = np.einsum("nij,ij->ni", lg.w, base_axes)               # w·u
-            cb_lo = cb - spread(np.einsum("nkij,ij->nki", dw, base_axes)) - 0.5 * sb.W2
+            cb_lo = cb - spread((dw * base_axes).sum(axis=-1)) - 0.5 * sb.W2
             cp = np.einsum("nij,ij->ni", in_platform_frame(R0, lg.w), plat_axes)   # ŵ·u'
-            cp_lo = cp - spread(np.einsum("nkij,ij->nki", dwh, plat_axes)) - 0.5 * sb.Wh2
+            cp_lo = cp - spread((dwh * plat_axes).sum(axis=-1)) - 0.5 * sb.Wh2
             inside &= ((cb_lo >= cos_g) & (cp_lo >= cos_g)).all(axis=1)
     return inside & np.isfinite(lg.q).all(axis=1)
 
@@ -717,7 +717,7 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
-                       R0: FloatArray, phi: FloatArray, loop: bool = True):
+                       R0: FloatArray, phi: FloatArray, loop: bool | None = True):
     """Derivatives at the centre in the five coordinates ``(p_x, p_y, p_z, θ, φ)``:
     ``dJ`` ``(N, 5, 6, 6)`` and the linear part of the loop matrix ``dK`` ``(N, 5, 6, n)``.
 
@@ -725,7 +725,8 @@ def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatAr
     with ``ω_φ = e_z − R e_z``; on a rail the slider follows,
     ``ṡ = (w·Ȧ)/(w·L)``, ``v̇ = Ȧ − ṡ L``; ``ẇ = (I − w wᵀ) v̇ / q``,
     ``ṁ = (ω × R a) × w + R a × ẇ``, ``ŵ̇ = Rᵀ(ẇ − ω × w)``; ``K`` is affine in ``(w, ŵ)``.
-    With ``loop=False``: ``dJ``, ``ẇ``, ``ŵ̇`` and ``Ȧ`` ``(N, 5, 6, 3)`` instead of ``dK``."""
+    With ``loop=False``: ``dJ``, ``ẇ``, ``ŵ̇`` and ``Ȧ`` ``(N, 5, 6, 3)`` instead of ``dK``;
+    ``loop=None`` likewise, without ``dJ`` (empty)."""
     N = w.shape[0]
     om = np.zeros((N, 5, 3))
     om[:, 3] = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
@@ -743,9 +744,12 @@ def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatAr
     else:
         dv = dA
     dw = (dv - wb * (dv * wb).sum(axis=-1)[..., None]) / q[:, None, :, None]
-    dm = _cross(Ra[:, None], dw)
-    dm[:, 3:] += _cross(rot, wb)
-    dJ = np.concatenate([dw, dm], axis=-1)
+    if loop is None:                    # the constraints' derivatives only (no ∂m, no ∂K)
+        dJ = np.empty((N, 5, 6, 0))
+    else:
+        dm = _cross(Ra[:, None], dw)
+        dm[:, 3:] += _cross(rot, wb)
+        dJ = np.concatenate([dw, dm], axis=-1)
     x = dw.copy()
     x[:, 3:] -= _cross(om[:, 3:, None, :], wb)
     dwh = np.matmul(x.reshape(N, 30, 3), R0).reshape(N, 5, 6, 3)  # Rᵀ(ẇ − ω × w)
