@@ -97,6 +97,23 @@ contain a singularity*: its upper bound is ``inf``, it is refined, never average
 and the row bounds carry an absolute pad :data:`ROW_PAD` (×‖a_i‖ for ``Δm``): together they
 cover the rounding of the centre's ``J0``, ``K0`` and of the few hundred operations above.
 
+The centred form (second order)
+-------------------------------
+On a segment ``Π(τ) = x0 + τδ`` from the centre ``x0 = (c, θc, φc)`` to a pose of the cell
+(``|δ_k| ≤ width_k``, ``width = (h, Δθ, Δφ)``), **Lemma 3** bounds the derivatives:
+``‖ω‖ ≤ ρ``, ``‖ω̇‖ ≤ Ω2 = 2ΔθΔφ + Δφ² sin θb``, ``‖Ȧ_i‖ ≤ r_i``,
+``‖Ä_i‖ ≤ A2 = (Ω2 + ρ²)‖a_i‖``; for a fixed base joint (``q ≥ v_lo``) ``‖ẇ‖ ≤ r/v_lo``,
+``‖ẅ‖ ≤ A2/v_lo + 3r²/v_lo²``; on a rail (``‖v‖ = l``, ``|w·L| ≥ g``) through
+``ṡ = (w·Ȧ)/(w·L)``, ``s̈ (v·L) = v·Ä + ‖v̇‖²``; then ``m``, ``ŵ``, ``T̃``
+(:func:`segment_bounds`). **Lemma 4**: ``D = Σ δ_k ∂_k J + D2`` with ``|D2 rows| ≤ ½ (W2, M2)``
+gives a second ``N`` (the largest Frobenius norm of ``P_k M D1_l`` over the 32 corners, plus
+``β(P_k M, ½ W2 or ½ M2)``); the smaller entry is kept. **Theorem 2**: with
+``T̃ = Σ_j σ_ij K_ij t_j`` at the centre's signs (``0 ≤ T − T̃ ≤ E``) and
+``u_s = P J⁻¹ (s ∘ T̃)``, ``f ≤ max_{s, corners} ‖u_s(0) + Σ δ_k ∂_k u_s(0)‖ + ½ Z2 + Φ(E)``,
+``Φ(Q) = (I − N)⁻¹ [β(P_r M, Q), β(P_Ω M, Q)]``, ``Z2`` from ``Φ`` of the bounds of
+``ÿ − J̈ z − 2 J̇ ż`` (:func:`centred_bound`). **Lemma 5**: a constraint ``g`` lies in
+``g(0) ± Σ|∂_k g| width_k`` widened by half the range of ``g̈`` (:func:`centred_inside`).
+
 Branch and bound
 ----------------
 *Phase 1 (reachability)*: position cells, from a cube holding the design's reach ball, each
@@ -106,10 +123,14 @@ otherwise the undecided orientation cells are halved where the orientation's sha
 ``ρ_R·max‖a_i‖`` exceeds the position's ``‖h‖``, and the position cell is halved along its
 longest side otherwise, its children inheriting only what is still undecided. It stops when
 ``(V_outside − V_inside)/V_inside ≤ volume_gap`` or the cells reach ``min_cell``.
-*Phase 2 (error)*: the cells of every inside position cell, each bounded as above;
-``L`` is the largest certified lower bound at a centre (a reachable pose of the workspace,
-with its witness); every cell whose upper bound exceeds ``L / (1 − rel_gap)`` is halved along
-its widest dimension (position sides against ``max‖a_i‖ ×`` orientation half-widths) until
+A position cell is also proved outside at the corners ``(θb, φa)``, ``(θb, φb)`` of its
+orientation boxes, and inside by Lemma 5. *Phase 2 (error)*: dyadic boxes holding inside cells
+(:func:`dyadic_codes`: the cube's halvings named by their cuts), from the ancestors at the
+shallowest depth, halved along the same axes, a box holding none dropped; each bounded as
+above. ``L`` is the largest certified lower bound at a centre or a peak corner of a box inside
+one inside cell (a reachable pose of the workspace, with its witness); every box whose
+upper bound exceeds ``L / (1 − rel_gap)`` is halved along its widest dimension (position sides
+against ``max‖a_i‖ ×`` orientation half-widths), highest bound first, until
 ``(U − L)/U ≤ rel_gap`` or the cell budget is spent, which gives a stated partial result.
 
 >>> import hexcert as hc
@@ -654,9 +675,11 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
         ct = _fill_geometry(centre_terms(design, M, lg.w[ok], lg.Ra[ok], lg.q[ok], R0[ok],
                                          ob[ok], K0[ok], t_src), c[ok], h[ok], M)
         # Lemma 4: D = Σ δ_k ∂_k J + D2, |D2 rows| ≤ ½ (W2, M2)
-        N2 = ct.N1 + 0.5 * np.stack(
-            [np.stack([box_norm(Mr, sb.W2), box_norm(Mr, sb.M2)], -1),
-             np.stack([box_norm(MO, sb.W2), box_norm(MO, sb.M2)], -1)], -2) + e0[:, None, None]
+        with np.errstate(invalid="ignore"):      # inf bounds where the strut bound fails
+            N2 = ct.N1 + 0.5 * np.stack(
+                [np.stack([box_norm(Mr, sb.W2), box_norm(Mr, sb.M2)], -1),
+                 np.stack([box_norm(MO, sb.W2), box_norm(MO, sb.M2)], -1)], -2) \
+                + e0[:, None, None]
         N2 = np.where(sb.valid[:, None, None] & np.isfinite(N2), N2, np.inf)
         N = np.minimum(N, N2)
     det = (1.0 - N[:, 0, 0]) * (1.0 - N[:, 1, 1]) - N[:, 0, 1] * N[:, 1, 0]
