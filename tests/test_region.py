@@ -621,3 +621,31 @@ def test_dyadic_codes_name_nested_cells(quick_region):
             assert (p_lo <= lo[i] + 1e-12).all() and (hi[i] <= p_hi + 1e-12).all()
     vol = np.prod(hi - lo, axis=1)
     assert vol.sum() == pytest.approx((2 * reach) ** 3)
+
+
+def test_the_6_3_workspace_holds_a_singular_pose():
+    """Why the 6-3 design's U stays unbounded: a position cell that is proved inside for a
+    small box of tool axes about (15°, 22.5°) has poses, at that one tool axis, where det J
+    has both signs, so by continuity along the segment between them (in the box) J is singular
+    at a pose of the proved workspace: the worst-case first-order error has no finite maximum
+    there, and no finite U can hold."""
+    d = hc.designs.load("wang-xu-6-3")
+    lo, hi = np.array([0.0, -3.9375, 0.5625]), np.array([0.5625, -3.375, 1.125])
+    th, ph = np.radians(15.0), np.radians(22.5)
+    ob = np.array([[th - 0.01, th + 0.01, ph - 0.01, ph + 0.01]])
+    cr = rg.cell_reach(d, (0.5 * (lo + hi))[None], (0.5 * (hi - lo))[None],
+                       rg.orientation_centres(ob), rg.orientation_radius(ob))
+    assert cr.inside[0]
+    rng = np.random.default_rng(16)
+    P = rng.uniform(lo, hi, (500, 3))
+    R = np.broadcast_to(tilt_azimuth(th, ph, 0.0), (500, 3, 3)).copy()
+    det = np.linalg.det(d.jacobian(P, R))
+    i, j = int(np.argmax(det)), int(np.argmin(det))
+    assert det[i] > 1e-3 and det[j] < -1e-3
+    # the certified error grows without bound towards the sign change on the segment
+    t = np.linspace(0, 1, 2001)[:, None]
+    seg = P[j] + t * (P[i] - P[j])
+    dseg = np.linalg.det(d.jacobian(seg, np.broadcast_to(R[0], (t.size, 3, 3)).copy()))
+    k = int(np.flatnonzero(np.diff(np.sign(dseg)))[0])
+    near = hc.certify_poses(d, seg[k:k + 2], R[:2], TOL).upper
+    assert np.nanmax(near) > 100 * hc.certify_poses(d, P[[i]], R[:1], TOL).upper[0]
