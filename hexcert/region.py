@@ -97,6 +97,23 @@ contain a singularity*: its upper bound is ``inf``, it is refined, never average
 and the row bounds carry an absolute pad :data:`ROW_PAD` (×‖a_i‖ for ``Δm``): together they
 cover the rounding of the centre's ``J0``, ``K0`` and of the few hundred operations above.
 
+The centred form (second order)
+-------------------------------
+On a segment ``Π(τ) = x0 + τδ`` from the centre ``x0 = (c, θc, φc)`` to a pose of the cell
+(``|δ_k| ≤ width_k``, ``width = (h, Δθ, Δφ)``), **Lemma 3** bounds the derivatives:
+``‖ω‖ ≤ ρ``, ``‖ω̇‖ ≤ Ω2 = 2ΔθΔφ + Δφ² sin θb``, ``‖Ȧ_i‖ ≤ r_i``,
+``‖Ä_i‖ ≤ A2 = (Ω2 + ρ²)‖a_i‖``; for a fixed base joint (``q ≥ v_lo``) ``‖ẇ‖ ≤ r/v_lo``,
+``‖ẅ‖ ≤ A2/v_lo + 3r²/v_lo²``; on a rail (``‖v‖ = l``, ``|w·L| ≥ g``) through
+``ṡ = (w·Ȧ)/(w·L)``, ``s̈ (v·L) = v·Ä + ‖v̇‖²``; then ``m``, ``ŵ``, ``T̃``
+(:func:`segment_bounds`). **Lemma 4**: ``D = Σ δ_k ∂_k J + D2`` with ``|D2 rows| ≤ ½ (W2, M2)``
+gives a second ``N`` (the largest Frobenius norm of ``P_k M D1_l`` over the 32 corners, plus
+``β(P_k M, ½ W2 or ½ M2)``); the smaller entry is kept. **Theorem 2**: with
+``T̃ = Σ_j σ_ij K_ij t_j`` at the centre's signs (``0 ≤ T − T̃ ≤ E``) and
+``u_s = P J⁻¹ (s ∘ T̃)``, ``f ≤ max_{s, corners} ‖u_s(0) + Σ δ_k ∂_k u_s(0)‖ + ½ Z2 + Φ(E)``,
+``Φ(Q) = (I − N)⁻¹ [β(P_r M, Q), β(P_Ω M, Q)]``, ``Z2`` from ``Φ`` of the bounds of
+``ÿ − J̈ z − 2 J̇ ż`` (:func:`centred_bound`). **Lemma 5**: a constraint ``g`` lies in
+``g(0) ± Σ|∂_k g| width_k`` widened by half the range of ``g̈`` (:func:`centred_inside`).
+
 Branch and bound
 ----------------
 *Phase 1 (reachability)*: position cells, from a cube holding the design's reach ball, each
@@ -106,10 +123,14 @@ otherwise the undecided orientation cells are halved where the orientation's sha
 ``ρ_R·max‖a_i‖`` exceeds the position's ``‖h‖``, and the position cell is halved along its
 longest side otherwise, its children inheriting only what is still undecided. It stops when
 ``(V_outside − V_inside)/V_inside ≤ volume_gap`` or the cells reach ``min_cell``.
-*Phase 2 (error)*: the cells of every inside position cell, each bounded as above;
-``L`` is the largest certified lower bound at a centre (a reachable pose of the workspace,
-with its witness); every cell whose upper bound exceeds ``L / (1 − rel_gap)`` is halved along
-its widest dimension (position sides against ``max‖a_i‖ ×`` orientation half-widths) until
+A position cell is also proved outside at the corners ``(θb, φa)``, ``(θb, φb)`` of its
+orientation boxes, and inside by Lemma 5. *Phase 2 (error)*: dyadic boxes holding inside cells
+(:func:`dyadic_codes`: the cube's halvings named by their cuts), from the ancestors at the
+shallowest depth, halved along the same axes, a box holding none dropped; each bounded as
+above. ``L`` is the largest certified lower bound at a centre or a peak corner of a box inside
+one inside cell (a reachable pose of the workspace, with its witness); every box whose
+upper bound exceeds ``L / (1 − rel_gap)`` is halved along its widest dimension (position sides
+against ``max‖a_i‖ ×`` orientation half-widths), highest bound first, until
 ``(U − L)/U ≤ rel_gap`` or the cell budget is spent, which gives a stated partial result.
 
 >>> import hexcert as hc
@@ -171,6 +192,9 @@ SLOP_PAD = 1e-9
 """Relative pad on a cell's upper bound, covering the rounding of its few hundred operations."""
 DET_MIN = 1e-12
 """Least ``det(I − N)`` accepted (below it the cell is treated as possibly singular)."""
+OUTSIDE_CORNERS = ((1, 2), (1, 3), (0, 2), (0, 3))
+"""Corners ``(tilt index, azimuth index)`` of an orientation box ``[θa, θb, φa, φb]`` at which a
+position cell's outside test is also tried (each is a tool axis of the cone)."""
 CERTIFY_BEST = 16
 """Centres certified per round of phase 2 (the highest ``β`` first) for the lower bound ``L``."""
 """Relative pad on a cell's upper bound, covering the rounding of its few hundred operations."""
@@ -358,6 +382,18 @@ class CellReach:
     """``(N, 6)`` Lemma 2's ``Δw_i``: bound on ``|w_i − w0_i|`` over the cell."""
     s_range: FloatArray | None
     """``(N, 6, 2)`` the rail parameters' range over the cell (guideway), else None."""
+    v_lo: FloatArray | None = None
+    """``(N, 6)`` lower bound on the strut length ``‖v_i‖`` over the cell (fixed base joints:
+    ``‖max(|c'−b| − h, 0)‖ − ρ_i``; a rail: the fixed length ``l``)."""
+    wl_lo: FloatArray | None = None
+    """``(N, 6)`` lower bound on ``|w_i·l̂_i|`` over the cell (rails:
+    ``√(l² − min(d⊥,hi, l)²)/l``), else None."""
+
+    def take(self, m) -> CellReach:
+        def t(x):
+            return None if x is None else x[m]
+        return CellReach(self.inside[m], self.outside[m], self.dw[m], t(self.s_range),
+                         t(self.v_lo), t(self.wl_lo))
 
 
 def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho: FloatArray,
@@ -386,6 +422,8 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         v0 = A0 - B0
         r_in = hn + rho_i
         r_out = np.broadcast_to(hn, rho_i.shape)
+        v_lo = dmin - rho_i
+        wl_lo = None
     elif isinstance(design, Guideway):                             # sliders on rails
         L = design.rails
         nL = np.linalg.norm(L, axis=1)
@@ -424,6 +462,8 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         os_ = np.maximum(o_hi - s0, s0 - o_lo)
         r_in = hn + rho_i + np.maximum(ds, 0.0) * nL
         r_out = hn + np.maximum(os_, 0.0) * nL
+        v_lo = np.full(rho_i.shape, float(ell))
+        wl_lo = np.sqrt(np.maximum(ell**2 - np.minimum(d_hi, ell)**2, 0.0)) / ell
     else:
         raise InputError(f"design: cells are bounded for Gough-Stewart and guideway designs, "
                          f"not {type(design).__name__}")
@@ -444,7 +484,76 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         outside |= ((ang_b - spread_out > gamma + REACH_MARGIN)
                     | (ang_p - spread_out > gamma + REACH_MARGIN)).any(axis=1)
     dw = np.where(spread_in < np.pi, 2.0 * np.sin(0.5 * spread_in), 2.0) + ROW_PAD
-    return CellReach(inside & ~outside, outside, dw, s_range)
+    return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo)
+
+
+def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
+                   cr: CellReach, opts: WorkspaceOptions | None = None) -> NDArray[np.bool_]:
+    """Cells proved inside by the centred form of every constraint (Lemma 5 of
+    ``docs/continuous.md``): a constraint's value at the centre, plus ``Σ_k |∂_k g| ·
+    width_k`` (its exact derivative at the centre over the cell), plus half a bound on its
+    second derivative along every segment of the cell (Lemma 3). ``cr`` is
+    :func:`cell_reach` of the same cells (its strut bounds ``v_lo``, ``wl_lo``)."""
+    opts = opts or WorkspaceOptions()
+    n = c.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    R0 = orientation_centres(ob)
+    lg = legs(design, c, R0, jacobian=False)
+    na = np.linalg.norm(design.platform_joints, axis=1)
+    dth = 0.5 * (ob[:, 1] - ob[:, 0])
+    dph = 0.5 * (ob[:, 3] - ob[:, 2])
+    width = np.concatenate([h, dth[:, None], dph[:, None]], axis=1)
+    _, dw, dwh, dA = centre_derivatives(design, lg.w, lg.Ra, lg.q, R0,
+                                        0.5 * (ob[:, 2] + ob[:, 3]), loop=None)
+    assert cr.v_lo is not None
+    sb = segment_bounds(design, np.zeros(len(design.error_sources)), h, ob, cr.v_lo, cr.wl_lo)
+    rho = (dth + 2.0 * np.sin(0.5 * ob[:, 1]) * dph)[:, None]
+    om2 = (2.0 * dth * dph + dph**2 * np.sin(ob[:, 1]))[:, None]
+    r_i = np.linalg.norm(h, axis=1)[:, None] + rho * na
+    A2 = (om2 + rho**2) * na
+
+    def spread(d):                      # Σ_k |∂_k g| width_k, d (n, 5, 6)
+        return np.einsum("nki,nk->ni", np.abs(d), width)
+
+    tol = REACH_MARGIN * design.size
+    inside = sb.valid.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if isinstance(design, GoughStewart):
+            lo, hi = design.actuator_range()
+            lin = spread((dA * lg.w[:, None]).sum(axis=-1))            # q̇ = w·Ȧ
+            q_lo = lg.q - lin - 0.5 * A2                                # q̈ ≥ −‖Ä‖
+            q_hi = lg.q + lin + 0.5 * (A2 + r_i**2 / cr.v_lo)           # q̈ ≤ ‖Ä‖ + ‖Ȧ‖²/q
+            inside &= ((q_lo >= lo + tol) & (q_hi <= hi - tol)).all(axis=1)
+        elif isinstance(design, Guideway):
+            assert cr.wl_lo is not None
+            ell = float(design.strut_length)
+            nL = np.linalg.norm(design.rails, axis=1)
+            g_lo = nL * cr.wl_lo
+            root = cr.wl_lo >= np.sqrt(max(ell**2 - (ell - tol) ** 2, 0.0)) / ell
+            sdot = ((dA * lg.w[:, None]).sum(axis=-1)
+                    / np.einsum("nij,ij->ni", lg.w, design.rails)[:, None, :])
+            V1 = r_i * (1.0 + nL / g_lo)
+            s2 = (A2 + V1**2 / ell) / g_lo                              # |s̈|
+            half = spread(sdot) + 0.5 * s2
+            st = tol / nL
+            s0 = lg.actuators
+            inside &= (root & (s0 - half >= st) & (s0 + half <= 1 - st)).all(axis=1)
+        else:
+            raise InputError(f"design: cells are bounded for Gough-Stewart and guideway "
+                             f"designs, not {type(design).__name__}")
+        if opts.above_base:
+            z_lo = lg.A[..., 2] - spread(dA[..., 2]) - 0.5 * A2
+            inside &= (z_lo >= tol).all(axis=1)
+        if opts.joint_cones and design.joint_cone_deg is not None:
+            cos_g = np.cos(np.radians(design.joint_cone_deg) - REACH_MARGIN)
+            base_axes, plat_axes = design.joint_axis_vectors
+            cb = np.einsum("nij,ij->ni", lg.w, base_axes)               # w·u
+            cb_lo = cb - spread((dw * base_axes).sum(axis=-1)) - 0.5 * sb.W2
+            cp = np.einsum("nij,ij->ni", in_platform_frame(R0, lg.w), plat_axes)   # ŵ·u'
+            cp_lo = cp - spread((dwh * plat_axes).sum(axis=-1)) - 0.5 * sb.Wh2
+            inside &= ((cb_lo >= cos_g) & (cp_lo >= cos_g)).all(axis=1)
+    return inside & np.isfinite(lg.q).all(axis=1)
 
 
 # -- error bound of cells ------------------------------------------------------------------
@@ -489,21 +598,37 @@ class CellErrors:
     source acts on one strut), or the certified bound; ``inf`` where singular."""
     singular: NDArray[np.bool_]
     """The cell may contain a singular pose (the spectral test failed)."""
+    corner: FloatArray | None = None
+    """``(N, 5)`` the corner ``(p, θ, φ)`` of the cell where the centred form's linear part
+    peaks (NaN where it was not computed): a pose of the cell for the lower bound."""
+    corner_value: FloatArray | None = None
+    """``(N,)`` the linear part's value there (an estimate of the error at that corner)."""
+    centred: FloatArray | None = None
+    """``(N,)`` the centred form's bound alone (inf where it was not computed or failed);
+    ``upper`` is the smaller of it and the first bound."""
 
 
 def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatArray,
                 R0: FloatArray, rho: FloatArray, target: str = "position",
-                method: str = "auto", dw: FloatArray | None = None) -> CellErrors:
+                method: str = "auto", dw: FloatArray | None = None,
+                ob: FloatArray | None = None, centred_above: float = -np.inf) -> CellErrors:
     """Upper bound of the certified worst-case first-order error over whole cells (the
     Theorem of the module docstring); ``dw`` from :func:`cell_reach` when already known.
 
     Where a platform joint is shared (6-3), ``y = K x`` does not fill the box ``|y| ≤ T`` and
     the target's ``a`` also takes the certified bound at the centre
-    (:func:`hexcert.poses.certify_poses` with ``method``)."""
+    (:func:`hexcert.poses.certify_poses` with ``method``).
+
+    With the orientation boxes ``ob`` ``(N, 4)`` (then ``R0`` and ``rho`` must be theirs:
+    :func:`orientation_centres`, :func:`orientation_radius`), the bound is also taken in the
+    centred form (Theorem 2, :func:`centred_bound`) where the first bound exceeds
+    ``centred_above``, and the smaller of the two is returned."""
     rows = check_target(target)
-    other = slice(3, 6) if rows.start == 0 else slice(0, 3)
-    if dw is None:
-        dw = cell_reach(design, c, h, R0, rho).dw
+    tgt = 0 if rows.start == 0 else 1
+    cr = None
+    if dw is None or ob is not None:
+        cr = cell_reach(design, c, h, R0, rho)
+        dw = cr.dw
     lg = legs(design, c, R0)
     Jinv, _, singular = inverse_jacobian(lg.J)
     t_src = source_widths(design, tolerances)
@@ -516,42 +641,419 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     dT = dw * tw_b + dwh * tw_p
     shared = bool(merged_layout(design).shared)
     ok = ~singular & np.isfinite(T0).all(axis=1)
-    up = np.full(c.shape[0], np.inf)
-    centre = np.full(c.shape[0], np.inf)
+    n_all = c.shape[0]
+    up = np.full(n_all, np.inf)
+    centre = np.full(n_all, np.inf)
     sing = ~ok
-    if ok.any():
-        M, J = Jinv[ok], lg.J[ok]
-        E = M @ J
-        E[:, np.arange(6), np.arange(6)] -= 1.0
-        gamma = 8 * 6 * np.finfo(float).eps
-        e0 = (np.linalg.norm(E.reshape(E.shape[0], -1), axis=1)
-              + gamma * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(E.shape[0], -1), axis=1))
-        Mt, Mo = M[:, rows], M[:, other]
-        dwk, dmk, dTk, Tk = dw[ok], dm[ok], dT[ok], T0[ok]
-        a_t = box_norm(Mt, Tk + dTk)
-        c_t = box_norm(Mt, Tk)
-        if shared:
-            cert = certify_poses(design, c[ok], R0[ok], tolerances, target, method)
-            eps0 = solve_error(J, M, K0[ok], t_src, rows)
-            a_t = np.minimum(a_t, cert.upper + eps0 + box_norm(Mt, dTk))
-            c_t = np.minimum(c_t, cert.upper)
-        a_o = box_norm(Mo, Tk + dTk)
-        n_tw, n_tm = box_norm(Mt, dwk) + e0, box_norm(Mt, dmk) + e0
-        n_ow, n_om = box_norm(Mo, dwk) + e0, box_norm(Mo, dmk) + e0
-        # position rows pair with Δw (‖δr‖), orientation rows with Δm (‖δΩ‖)
-        if rows.start == 0:
-            n_tt, n_to, n_ot, n_oo = n_tw, n_tm, n_ow, n_om
+    if not ok.any():
+        return CellErrors(up, centre, sing)
+    idx = np.flatnonzero(ok)
+    M, J = Jinv[ok], lg.J[ok]
+    E = M @ J
+    E[:, np.arange(6), np.arange(6)] -= 1.0
+    gamma = 8 * 6 * np.finfo(float).eps
+    e0 = (np.linalg.norm(E.reshape(E.shape[0], -1), axis=1)
+          + gamma * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(E.shape[0], -1), axis=1))
+    Mr, MO = M[:, 0:3], M[:, 3:6]
+    dwk, dmk, dTk, Tk = dw[ok], dm[ok], dT[ok], T0[ok]
+    # N in the order (position, orientation): rows k, columns ‖δr‖ (Δw) and ‖δΩ‖ (Δm)
+    N = np.stack([np.stack([box_norm(Mr, dwk), box_norm(Mr, dmk)], -1),
+                  np.stack([box_norm(MO, dwk), box_norm(MO, dmk)], -1)], -2) + e0[:, None, None]
+    a_k = np.stack([box_norm(Mr, Tk + dTk), box_norm(MO, Tk + dTk)], -1)
+    c_t = box_norm(M[:, rows], Tk)
+    if shared:
+        cert = certify_poses(design, c[ok], R0[ok], tolerances, target, method)
+        eps0 = solve_error(J, M, K0[ok], t_src, rows)
+        a_k[:, tgt] = np.minimum(a_k[:, tgt], cert.upper + eps0 + box_norm(M[:, rows], dTk))
+        c_t = np.minimum(c_t, cert.upper)
+    centre[idx] = c_t
+    ct = None
+    if ob is not None and cr is not None:
+        assert cr.v_lo is not None
+        sb = segment_bounds(design, t_src, h[ok], ob[ok], cr.v_lo[ok],
+                            None if cr.wl_lo is None else cr.wl_lo[ok])
+        ct = _fill_geometry(centre_terms(design, M, lg.w[ok], lg.Ra[ok], lg.q[ok], R0[ok],
+                                         ob[ok], K0[ok], t_src), c[ok], h[ok], M)
+        # Lemma 4: D = Σ δ_k ∂_k J + D2, |D2 rows| ≤ ½ (W2, M2)
+        with np.errstate(invalid="ignore"):      # inf bounds where the strut bound fails
+            N2 = ct.N1 + 0.5 * np.stack(
+                [np.stack([box_norm(Mr, sb.W2), box_norm(Mr, sb.M2)], -1),
+                 np.stack([box_norm(MO, sb.W2), box_norm(MO, sb.M2)], -1)], -2) \
+                + e0[:, None, None]
+        N2 = np.where(sb.valid[:, None, None] & np.isfinite(N2), N2, np.inf)
+        N = np.minimum(N, N2)
+    det = (1.0 - N[:, 0, 0]) * (1.0 - N[:, 1, 1]) - N[:, 0, 1] * N[:, 1, 0]
+    good = (N[:, 0, 0] < 1.0) & (N[:, 1, 1] < 1.0) & (det > DET_MIN)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Ninv = np.stack([np.stack([1.0 - N[:, 1, 1], N[:, 0, 1]], -1),
+                         np.stack([N[:, 1, 0], 1.0 - N[:, 0, 0]], -1)], -2) / det[:, None, None]
+        F = np.einsum("nj,nj->n", Ninv[:, tgt], a_k) * (1.0 + SLOP_PAD)
+    up[idx[good]] = F[good]
+    sing[idx[~good]] = True
+    if ct is None:
+        return CellErrors(up, centre, sing)
+    corner = np.full((n_all, 5), np.nan)
+    corner[idx] = ct.x0
+    value = np.full(n_all, np.nan)
+    value[idx] = c_t
+    centred = np.full(n_all, np.inf)
+    run = good & (F > centred_above)
+    if run.any() and ob is not None:
+        g = idx[run]
+        cb = centred_bound(design, t_src, h[g], ob[g], ct.take(run), sb.take(run), M[run],
+                           K0[g], T0[g], dT[g], dw[g], dwh[g], Ninv[run], e0[run], rows)
+        up[g] = np.minimum(up[g], cb.upper)
+        centred[g] = cb.upper
+        corner[g] = cb.corner
+        value[g] = cb.value
+    return CellErrors(up, centre, sing, corner, value, centred)
+
+
+@dataclass(frozen=True)
+class CentredBound:
+    """The centred form of N cells (Theorem 2 of ``docs/continuous.md``)."""
+
+    upper: FloatArray
+    """``(N,)`` proved bound on ``β(P J⁻¹, T)`` over every pose of the cell (inf where the
+    remainder's hypotheses fail)."""
+    linear: FloatArray
+    """``(N,)`` the linear part: ``max ‖u_s + Σ_k δ_k g_s,k‖`` over signs and corners."""
+    remainder: FloatArray
+    """``(N,)`` ``½ Z''``: the bound on the second-order remainder."""
+    flips: FloatArray
+    """``(N,)`` the bound on the change of ``T`` from entries of ``K`` that may change sign."""
+    corner: FloatArray
+    """``(N, 5)`` the corner ``(p, θ, φ)`` where the linear part peaks."""
+    value: FloatArray
+    """``(N,)`` the linear part at that corner."""
+
+
+_CORNERS = np.array(list(product((1.0, -1.0), repeat=5)))
+"""The 32 corners of a box in the five coordinates ``(p_x, p_y, p_z, θ, φ)``, as signs."""
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a × b`` over the last axis, broadcast (faster than ``np.cross`` on small batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
+                       R0: FloatArray, phi: FloatArray, loop: bool | None = True):
+    """Derivatives at the centre in the five coordinates ``(p_x, p_y, p_z, θ, φ)``:
+    ``dJ`` ``(N, 5, 6, 6)`` and the linear part of the loop matrix ``dK`` ``(N, 5, 6, n)``.
+
+    ``∂A_i/∂p_k = e_k``, ``∂R/∂θ = [ω_θ]× R`` with ``ω_θ = Rz(φ) e_y``, ``∂R/∂φ = [ω_φ]× R``
+    with ``ω_φ = e_z − R e_z``; on a rail the slider follows,
+    ``ṡ = (w·Ȧ)/(w·L)``, ``v̇ = Ȧ − ṡ L``; ``ẇ = (I − w wᵀ) v̇ / q``,
+    ``ṁ = (ω × R a) × w + R a × ẇ``, ``ŵ̇ = Rᵀ(ẇ − ω × w)``; ``K`` is affine in ``(w, ŵ)``.
+    With ``loop=False``: ``dJ``, ``ẇ``, ``ŵ̇`` and ``Ȧ`` ``(N, 5, 6, 3)`` instead of ``dK``;
+    ``loop=None`` likewise, without ``dJ`` (empty)."""
+    N = w.shape[0]
+    om = np.zeros((N, 5, 3))
+    om[:, 3] = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
+    om[:, 4] = np.array([0.0, 0.0, 1.0]) - R0[:, :, 2]
+    rot = _cross(om[:, 3:, None, :], Ra[:, None, :, :])           # ω × R a (N, 2, 6, 3)
+    dA = np.zeros((N, 5, 6, 3))
+    for k in range(3):
+        dA[:, k, :, k] = 1.0
+    dA[:, 3:] = rot
+    wb = w[:, None]
+    if isinstance(design, Guideway):
+        L = design.rails
+        sdot = (dA * wb).sum(axis=-1) / np.einsum("nij,ij->ni", w, L)[:, None, :]
+        dv = dA - sdot[..., None] * L
+    else:
+        dv = dA
+    dw = (dv - wb * (dv * wb).sum(axis=-1)[..., None]) / q[:, None, :, None]
+    if loop is None:                    # the constraints' derivatives only (no ∂m, no ∂K)
+        dJ = np.empty((N, 5, 6, 0))
+    else:
+        dm = _cross(Ra[:, None], dw)
+        dm[:, 3:] += _cross(rot, wb)
+        dJ = np.concatenate([dw, dm], axis=-1)
+    x = dw.copy()
+    x[:, 3:] -= _cross(om[:, 3:, None, :], wb)
+    dwh = np.matmul(x.reshape(N, 30, 3), R0).reshape(N, 5, 6, 3)  # Rᵀ(ẇ − ω × w)
+    if not loop:
+        return dJ, dw, dwh, dA
+    flat = (N * 5, 6, 3)
+    K1, _ = _loop_matrix(design, dw.reshape(flat), dwh.reshape(flat))
+    K00, _ = _loop_matrix(design, np.zeros((1, 6, 3)), np.zeros((1, 6, 3)))
+    dK = (K1 - K00).reshape(N, 5, 6, -1)
+    return dJ, dK
+
+
+@dataclass(frozen=True)
+class SegmentBounds:
+    """Bounds, per cell and strut ``(N, 6)``, on the first and second derivatives along every
+    segment ``τ ↦ Π0 + τ δ`` (``τ ∈ [0, 1]``) from the centre to a pose of the cell (Lemma 3 of
+    ``docs/continuous.md``): ``‖ẇ_i‖ ≤ W1``, ``‖ẅ_i‖ ≤ W2``, ``‖ṁ_i‖ ≤ M1``, ``‖m̈_i‖ ≤ M2``,
+    ``‖ŵ̇_i‖ ≤ Wh1``, ``‖ŵ̈_i‖ ≤ Wh2``, and for any fixed signs ``σ`` the derivatives of
+    ``T̃_i = Σ_j σ_ij K_ij t_j``: ``|T̃̇_i| ≤ Y1``, ``|T̃̈_i| ≤ Y2``."""
+
+    W1: FloatArray
+    W2: FloatArray
+    M1: FloatArray
+    M2: FloatArray
+    Wh1: FloatArray
+    Wh2: FloatArray
+    Y1: FloatArray
+    Y2: FloatArray
+    valid: NDArray[np.bool_]
+    """``(N,)`` the lower bounds the derivation divides by are positive."""
+
+    def take(self, m) -> SegmentBounds:
+        return SegmentBounds(self.W1[m], self.W2[m], self.M1[m], self.M2[m], self.Wh1[m],
+                             self.Wh2[m], self.Y1[m], self.Y2[m], self.valid[m])
+
+
+def segment_bounds(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatArray,
+                   v_lo: FloatArray, wl_lo: FloatArray | None) -> SegmentBounds:
+    """Lemma 3: along a segment of the cell, ``‖ω‖ ≤ ρ = Δθ + 2 sin(θb/2) Δφ``,
+    ``‖ω̇‖ ≤ Ω2 = 2 Δθ Δφ + Δφ² sin θb``, ``‖Ȧ_i‖ ≤ r_i = ‖h‖ + ρ‖a_i‖``,
+    ``‖Ä_i‖ ≤ A2_i = (Ω2 + ρ²)‖a_i‖``. Fixed base joints (``q ≥ v_lo``):
+    ``W1 = r/v_lo``, ``W2 = A2/v_lo + 3 r²/v_lo²``. A rail (``‖v‖ = l``, ``|w·L| ≥ g = |L| wl_lo``):
+    ``‖v̇‖ ≤ V1 = r (1 + |L|/g)``, ``|s̈| ≤ (A2 + V1²/l)/g``, ``‖v̈‖ ≤ V2 = A2 + |s̈| |L|``,
+    ``W1 = V1/l``, ``W2 = V2/l``. Then ``M1 = (ρ + W1)‖a‖``, ``M2 = A2 + (2ρW1 + W2)‖a‖``,
+    ``Wh1 = W1 + ρ``, ``Wh2 = W2 + 2ρW1 + ρ² + Ω2``, ``Y1 = W1 τ_b + Wh1 τ_p``,
+    ``Y2 = W2 τ_b + Wh2 τ_p`` (``τ_b = ‖τ^b_i‖ + τ^s_i``, ``τ_p = ‖τ^p_i‖``)."""
+    na = np.linalg.norm(design.platform_joints, axis=1)
+    dth = 0.5 * (ob[:, 1] - ob[:, 0])
+    dph = 0.5 * (ob[:, 3] - ob[:, 2])
+    thb = ob[:, 1]
+    rho = (dth + 2.0 * np.sin(0.5 * thb) * dph)[:, None]
+    om2 = (2.0 * dth * dph + dph**2 * np.sin(thb))[:, None]
+    r_i = np.linalg.norm(h, axis=1)[:, None] + rho * na
+    A2 = (om2 + rho**2) * na
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if isinstance(design, Guideway):
+            ell = float(design.strut_length)
+            nL = np.linalg.norm(design.rails, axis=1)
+            if wl_lo is None:
+                raise InputError("segment_bounds: a rail design needs wl_lo (cell_reach)")
+            g_lo = nL * wl_lo
+            V1 = r_i * (1.0 + nL / g_lo)
+            s2 = (A2 + V1**2 / ell) / g_lo
+            W1, W2 = V1 / ell, (A2 + s2 * nL) / ell
+            valid = (g_lo > 0).all(axis=1)
         else:
-            n_tt, n_to, n_ot, n_oo = n_tm, n_tw, n_om, n_ow
-        det = (1.0 - n_tt) * (1.0 - n_oo) - n_to * n_ot
-        good = (n_tt < 1.0) & (n_oo < 1.0) & (det > DET_MIN)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            F = ((1.0 - n_oo) * a_t + n_to * a_o) / det * (1.0 + SLOP_PAD)
-        idx = np.flatnonzero(ok)
-        up[idx[good]] = F[good]
-        centre[idx] = c_t
-        sing[idx[~good]] = True
-    return CellErrors(up, centre, sing)
+            W1 = r_i / v_lo
+            W2 = A2 / v_lo + 3.0 * r_i**2 / v_lo**2
+            valid = (v_lo > 0).all(axis=1)
+    W1 = np.where(np.isfinite(W1) & (W1 >= 0), W1, np.inf)
+    W2 = np.where(np.isfinite(W2) & (W2 >= 0), W2, np.inf)
+    M1 = (rho + W1) * na
+    M2 = A2 + (2.0 * rho * W1 + W2) * na
+    Wh1 = W1 + rho
+    Wh2 = W2 + 2.0 * rho * W1 + rho**2 + om2
+    tw_b, tw_p = _strut_widths(design, t_src)
+    with np.errstate(invalid="ignore"):         # inf · 0 where a strut has no source
+        Y1 = np.where(tw_b > 0, W1 * tw_b, 0.0) + np.where(tw_p > 0, Wh1 * tw_p, 0.0)
+        Y2 = np.where(tw_b > 0, W2 * tw_b, 0.0) + np.where(tw_p > 0, Wh2 * tw_p, 0.0)
+    return SegmentBounds(W1, W2, M1, M2, Wh1, Wh2, Y1, Y2, valid)
+
+
+@dataclass(frozen=True)
+class CentreTerms:
+    """The centre's derivatives of N cells in the five coordinates ``(p_x, p_y, p_z, θ, φ)``."""
+
+    x0: FloatArray
+    """``(N, 5)`` the centre."""
+    width: FloatArray
+    """``(N, 5)`` the half-widths ``(h, Δθ, Δφ)``."""
+    dJ: FloatArray
+    """``(N, 5, 6, 6)`` ``∂_k J``."""
+    dTt: FloatArray
+    """``(N, 5, 6)`` ``∂_k T̃`` with the centre's signs ``σ = sign K0``."""
+    N1: FloatArray
+    """``(N, 2, 2)`` ``max_δ ‖P_k M D1(δ)_l‖_F`` over the 32 corners (``D1 = Σ δ_k ∂_k J``,
+    ``k, l`` position / orientation)."""
+
+    def take(self, m) -> CentreTerms:
+        return CentreTerms(self.x0[m], self.width[m], self.dJ[m], self.dTt[m], self.N1[m])
+
+
+def centre_terms(design: Design, M: FloatArray, w: FloatArray, Ra: FloatArray, q: FloatArray,
+                 R0: FloatArray, ob: FloatArray, K0: FloatArray, t_src: FloatArray,
+                 sub: int = 1024) -> CentreTerms:
+    """:func:`centre_derivatives` reduced to what the bounds use, a sub-chunk at a time."""
+    n = w.shape[0]
+    x0 = np.concatenate([np.zeros((n, 3)), 0.5 * (ob[:, [0]] + ob[:, [1]]),
+                         0.5 * (ob[:, [2]] + ob[:, [3]])], axis=1)
+    width = np.concatenate([np.zeros((n, 3)), 0.5 * (ob[:, [1]] - ob[:, [0]]),
+                            0.5 * (ob[:, [3]] - ob[:, [2]])], axis=1)
+    dJ = np.empty((n, 5, 6, 6))
+    dTt = np.empty((n, 5, 6))
+    N1 = np.empty((n, 2, 2))
+    sig_t = np.where(K0 < 0, -1.0, 1.0) * t_src                   # σ_ij t_j
+    Bb, Br, Bp = _coefficient_maps(design)
+    Sb = np.einsum("nij,ikj->nik", sig_t, Bb)                       # per strut and base axis
+    Sr = np.einsum("nij,ij->ni", sig_t, Br)
+    Sp = np.einsum("nij,ikj->nik", sig_t, Bp)
+    for s0 in range(0, n, sub):
+        sl = slice(s0, s0 + sub)
+        dJ[sl], dw, dwh, _ = centre_derivatives(design, w[sl], Ra[sl], q[sl], R0[sl],
+                                                x0[sl, 4], loop=False)
+        # ∂_k T̃_i = Σ_j σ_ij t_j ∂_k K_ij, K linear in (w, ŵ): ẇ·Sb + (ẇ·l̂) Sr − ŵ̇·Sp
+        dTt[sl] = (np.einsum("nkij,nij->nki", dw, Sb[sl])
+                   - np.einsum("nkij,nij->nki", dwh, Sp[sl]))
+        if isinstance(design, Guideway):
+            dTt[sl] += np.einsum("nkij,ij->nki", dw, design.unit_rails) * Sr[sl, None]
+    return CentreTerms(x0, width, dJ, dTt, N1)
+
+
+def _coefficient_maps(design: Design) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Which source enters which entry of ``K``: ``Bb`` ``(6, 3, n)`` 1 where source j is a
+    base-axis source on strut i along axis k (coefficient ``w_ik``), ``Br`` ``(6, n)`` a rail
+    source (``w_i·l̂_i``), ``Bp`` ``(6, 3, n)`` a platform-axis source (``−ŵ_ik``)."""
+    src = design.error_sources
+    Bb = np.zeros((6, 3, len(src)))
+    Br = np.zeros((6, len(src)))
+    Bp = np.zeros((6, 3, len(src)))
+    for j, s in enumerate(src):
+        rule = s.kind.rule.name
+        for i in s.struts:
+            if rule == "base-axis":
+                Bb[i, s.axis, j] = 1.0
+            elif rule == "platform-axis":
+                Bp[i, s.axis, j] = 1.0
+            elif rule == "rail":
+                Br[i, j] = 1.0
+    return Bb, Br, Bp
+
+
+def _fill_geometry(ct: CentreTerms, c: FloatArray, h: FloatArray, M: FloatArray,
+                   sub: int = 1024) -> CentreTerms:
+    """The position parts of ``x0`` and ``width``, and ``N1`` (Lemma 4)."""
+    ct.x0[:, :3] = c
+    ct.width[:, :3] = h
+    n = c.shape[0]
+    for s0 in range(0, n, sub):
+        sl = slice(s0, s0 + sub)
+        m = M[sl].shape[0]
+        MdJ = np.matmul(M[sl, None], ct.dJ[sl]).reshape(m, 5, 36)       # M ∂_k J
+        D = _CORNERS[None] * ct.width[sl, None, :]                       # (m, 32, 5)
+        C = np.matmul(D, MdJ).reshape(m, 32, 2, 3, 2, 3)                 # blocks k, l
+        ct.N1[sl] = np.sqrt((C * C).sum(axis=(3, 5))).max(axis=1)
+    return ct
+
+
+def centred_bound(design: Design, t_src: FloatArray, h: FloatArray, ob: FloatArray,
+                  ct: CentreTerms, sb: SegmentBounds, M: FloatArray, K0: FloatArray,
+                  T0: FloatArray, dT: FloatArray, dw: FloatArray, dwh: FloatArray,
+                  Ninv: FloatArray, e0: FloatArray, rows: slice,
+                  sub: int = 512) -> CentredBound:
+    """The centred form of the bound over N cells whose spectral test passed (Theorem 2 of
+    ``docs/continuous.md``).
+
+    For a sign vector ``s`` put ``y_s(Π) = s ∘ T̃(Π)``, ``T̃_i = Σ_j σ_ij K_ij(Π) t_j`` with the
+    centre's signs ``σ = sign K0``, and ``u_s(Π) = P J(Π)⁻¹ y_s(Π)``. Along the segment from
+    the centre to any pose of the cell (offsets ``δ`` in ``(p, θ, φ)``, ``|δ_k| ≤`` the
+    half-widths), ``u_s = u_s(0) + Σ_k δ_k ∂_k u_s(0) + R_s`` with ``‖R_s‖ ≤ ½ Z''``; the linear
+    part is convex in ``δ`` and peaks at one of the 32 corners. ``T − T̃ ≤ E`` (entries that
+    may change sign) adds ``Φ(E)``. ``Ninv`` ``(N, 2, 2)`` is ``(I − N)⁻¹`` in the order
+    (position, orientation); ``Φ(Q) = (I − N)⁻¹ [β(P_r M, Q), β(P_Ω M, Q)]`` bounds
+    ``(‖(J⁻¹p)_r‖, ‖(J⁻¹p)_Ω‖)`` for every ``|p| ≤ Q`` at every pose of the cell."""
+    n = h.shape[0]
+    Mr, MO = M[:, 0:3], M[:, 3:6]
+
+    def phi(Q):
+        """``Φ(Q)`` ``(n, 2)``: bounds on ``‖(J⁻¹p)_r‖``, ``‖(J⁻¹p)_Ω‖`` for ``|p| ≤ Q``."""
+        return np.einsum("nij,nj->ni", Ninv, np.stack([box_norm(Mr, Q), box_norm(MO, Q)], -1))
+
+    tgt = 0 if rows.start == 0 else 1
+    # --- second-order remainder (Lemma 3) ------------------------------------------------
+    W1, W2, M1, M2, Y1, Y2 = sb.W1, sb.W2, sb.M1, sb.M2, sb.Y1, sb.Y2
+    with np.errstate(invalid="ignore"):
+        Z = phi(T0 + dT)
+        Z1 = phi(Y1 + W1 * Z[:, 0:1] + M1 * Z[:, 1:2])
+        Z2 = phi(Y2 + W2 * Z[:, 0:1] + M2 * Z[:, 1:2]
+                 + 2.0 * (W1 * Z1[:, 0:1] + M1 * Z1[:, 1:2]))
+    rem = 0.5 * Z2[:, tgt]
+    # --- entries of K that may change sign over the cell ---------------------------------
+    kind, on = _entry_kinds(design)          # 0 length, 1 moves with w, 2 with ŵ; on strut i
+    Delta = np.where(kind == 1, dw[:, :, None], np.where(kind == 2, dwh[:, :, None], 0.0)) * on
+    E = np.einsum("nij,j->ni", 2.0 * np.maximum(Delta - np.abs(K0), 0.0), t_src)
+    flips = phi(E)[:, tgt]
+    # --- the linear part, exactly over the corners ----------------------------------------
+    width = ct.width
+    linear = np.empty(n)
+    corner = np.empty((n, 5))
+    mag = np.empty(n)
+    num = np.empty(n)
+    gam = 8 * 6 * np.finfo(float).eps
+    kappa = np.where(e0 < 0.5, e0 / (1.0 - e0), np.inf)
+    for s0 in range(0, n, sub):
+        sl = slice(s0, s0 + sub)
+        dJ, dTt = ct.dJ[sl], ct.dTt[sl]
+        m = dJ.shape[0]
+        ys = _SIGNS[None] * T0[sl, None, :]                              # (m, 32, 6)
+        z = np.matmul(ys, np.swapaxes(M[sl], 1, 2))                      # (m, 32, 6)
+        dJz = np.matmul(z, dJ.transpose(0, 3, 1, 2).reshape(m, 6, 30)).reshape(m, 32, 5, 6)
+        rhs = _SIGNS[None, :, None, :] * dTt[:, None] - dJz              # (m, 32, 5, 6)
+        zd = np.matmul(rhs.reshape(m, 160, 6), np.swapaxes(M[sl], 1, 2)).reshape(m, 32, 5, 6)
+        u, gk = z[..., rows], zd[..., rows]
+        D = _CORNERS[None] * width[sl, None, :]                          # (m, 32c, 5)
+        # signs that cannot peak are skipped: ‖u_s + G_s δ‖ ≤ ‖u_s‖ + Σ_k |δ_k| ‖g_s,k‖
+        un = np.sqrt((u * u).sum(axis=-1))                               # (m, 32)
+        gkn = np.sqrt((gk * gk).sum(axis=-1))                            # (m, 32, 5)
+        ub = un + np.einsum("nsk,nk->ns", gkn, width[sl])
+        order = np.argsort(-ub, axis=1)
+        top = order[:, :_TOP_SIGNS]
+        lin, cj = _corner_peak(np.take_along_axis(u, top[..., None], 1),
+                               np.take_along_axis(gk, top[..., None, None], 1), D)
+        rest = np.take_along_axis(ub, order[:, _TOP_SIGNS:_TOP_SIGNS + 1], 1)[:, 0]
+        redo = np.flatnonzero(rest > lin)
+        if redo.size:                                # the full 32 signs where needed
+            lin[redo], cj[redo] = _corner_peak(u[redo], gk[redo], D[redo])
+        linear[sl] = lin
+        corner[sl] = ct.x0[sl] + D[np.arange(m), cj]
+        # magnitudes: rounding pad, and the inverse's residual (κ = e0 / (1 − e0))
+        zn = np.sqrt((z * z).sum(axis=-1)).max(axis=1)                   # max_s ‖z̃_s‖
+        dJn = np.sqrt((dJ * dJ).sum(axis=(2, 3)))                        # ‖∂_k J‖_F (m, 5)
+        J1 = np.einsum("nk,nk->n", dJn, width[sl])
+        Mn = np.sqrt((M[sl] * M[sl]).sum(axis=(1, 2)))
+        # Σ_k |δ_k| ‖ż̃_s,k‖ ≤ ‖M‖_F Σ_k |δ_k| (‖∂_k T̃‖ + ‖∂_k J‖_F ‖z̃_s‖)
+        zdn = Mn * (np.einsum("nk,nk->n", np.sqrt((dTt * dTt).sum(axis=-1)), width[sl])
+                    + J1 * zn)
+        kap = kappa[sl] + gam
+        num[sl] = kap * (zn * (1.0 + (1.0 + kap) * Mn * J1) + zdn)
+        mag[sl] = un.max(axis=1) + np.einsum("nk,nk->n", gkn.max(axis=1), width[sl])
+    upper = linear + rem + flips + num
+    upper = upper + SLOP_PAD * (mag + rem + flips)
+    upper = np.where(sb.valid & np.isfinite(upper), upper, np.inf)
+    return CentredBound(upper, linear, rem, flips, corner, linear.copy())
+
+
+_TOP_SIGNS = 4
+"""Sign vectors of largest ``‖u_s‖ + Σ|δ_k|‖g_s,k‖`` whose corners are evaluated first; the
+other signs are evaluated too wherever that bound of the next one exceeds the peak found."""
+
+
+def _corner_peak(u: FloatArray, gk: FloatArray, D: FloatArray
+                 ) -> tuple[FloatArray, NDArray[np.int_]]:
+    """``max_{s, c} ‖u_s + Σ_k D_ck g_s,k‖`` and the corner ``c`` reaching it, for ``u``
+    ``(m, S, 3)``, ``gk`` ``(m, S, 5, 3)``, corners ``D`` ``(m, 32, 5)``."""
+    m, S = u.shape[:2]
+    G = np.swapaxes(gk, 2, 3).reshape(m, S * 3, 5)
+    V = np.matmul(G, np.swapaxes(D, 1, 2)).reshape(m, S, 3, -1) + u[..., None]
+    flat = np.sqrt((V * V).sum(axis=2)).reshape(m, -1)
+    j = np.argmax(flat, axis=1)
+    return flat[np.arange(m), j], j % D.shape[1]
+
+
+def _entry_kinds(design: Design) -> tuple[NDArray[np.int_], FloatArray]:
+    """Per error source: 0 (coefficient 1, strut length), 1 (moves with ``w``: base axes,
+    rails), 2 (moves with ``ŵ = Rᵀw``: platform axes); and ``(6, n)`` 1 where source j acts on
+    strut i (elsewhere ``K_ij`` is 0 at every pose)."""
+    code = {"length": 0, "base-axis": 1, "rail": 1, "platform-axis": 2}
+    src = design.error_sources
+    on = np.zeros((6, len(src)))
+    for j, s in enumerate(src):
+        on[list(s.struts), j] = 1.0
+    return np.array([code[s.kind.rule.name] for s in src]), on
 
 
 # -- branch and bound ----------------------------------------------------------------------
@@ -664,9 +1166,20 @@ def _reach_phase(design, cone, opts, wo, clock):
         for a in range(0, it_ob.shape[0], opts.chunk):
             sl = slice(a, a + opts.chunk)
             ob = it_ob[sl]
-            cr = cell_reach(design, c[it_cell[sl]], h[it_cell[sl]], orientation_centres(ob),
-                            orientation_radius(ob), wo)
-            inside[sl], outside[sl] = cr.inside, cr.outside
+            cc, hh = c[it_cell[sl]], h[it_cell[sl]]
+            cr = cell_reach(design, cc, hh, orientation_centres(ob), orientation_radius(ob), wo)
+            ins, out = cr.inside.copy(), cr.outside.copy()
+            und = np.flatnonzero(~ins & ~out)
+            if und.size:        # one more tool axis each: the corners of the orientation box
+                for ti, pj in OUTSIDE_CORNERS:
+                    Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
+                    out[und] |= cell_reach(design, cc[und], hh[und], Rc, np.zeros(und.size),
+                                           wo).outside
+                und = und[~out[und]]
+            if und.size:        # and the centred form of the constraints
+                sub = cr.take(und)
+                ins[und] = centred_inside(design, cc[und], hh[und], ob[und], sub, wo)
+            inside[sl], outside[sl] = ins, out
         clock.evaluated += it_ob.shape[0]
         cell_out = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(cell_out, it_cell, outside)
@@ -700,7 +1213,8 @@ def _reach_phase(design, cone, opts, wo, clock):
         # position splits: a cell that wants one is replaced by two children
         split = want_pos & live
         stay = live & ~split
-        axis = np.argmax(w_hi - w_lo, axis=1)
+        wid = w_hi - w_lo                   # the longest side, the first on (rounded) ties
+        axis = np.argmax(wid >= wid.max(axis=1, keepdims=True) * (1 - 1e-9), axis=1)
         (l1, h1), (l2, h2) = _halve(w_lo[split], w_hi[split], axis[split])
         n_split = int(split.sum())
         new_ids = n_cells + np.arange(2 * n_split)
@@ -731,6 +1245,45 @@ def _reach_phase(design, cone, opts, wo, clock):
     return LO[keep], HI[keep], ST[keep], budget_hit, min_h
 
 
+MAX_DEPTH = 60
+"""Deepest dyadic position cell of phase 2 (its path code, with a leading 1, fits an int64);
+below it only orientations are halved."""
+
+
+def dyadic_codes(lo: FloatArray, hi: FloatArray, reach: float
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int_], NDArray[np.int64]]:
+    """Path codes of dyadic cells of the cube ``[−reach, reach]³``.
+
+    Phase 1 halves the cube along its longest side, the first on ties, so the j-th cut of a
+    cell's history is along axis ``j mod 3``, and a cell of depth ``d`` is named by its ``d``
+    cuts: ``code = 1 b_0 b_1 … b_(d−1)`` in binary, ``b_j = 1`` for the upper half. A cell's
+    parent is ``code >> 1``, its ancestor at depth ``d'`` is ``code >> (d − d')``; two dyadic
+    cells are nested or have disjoint interiors. Returns ``code``, ``depth`` ``(n,)`` and the
+    integer coordinates ``(n, 3)`` (``lo = −reach + ix · width``)."""
+    side = 2.0 * reach
+    halvings = np.rint(np.log2(side / (hi - lo))).astype(int)           # (n, 3)
+    depth = halvings.sum(axis=1)
+    expect = np.stack([(depth - k + 2) // 3 for k in range(3)], axis=1)
+    if not np.array_equal(halvings, np.maximum(expect, 0)):
+        raise InputError("dyadic_codes: cells are not the phase-1 halvings of the cube")
+    ix = np.rint((lo + reach) / (hi - lo)).astype(np.int64)
+    code = np.ones(lo.shape[0], dtype=np.int64)
+    for j in range(int(depth.max(initial=0))):
+        axis = j % 3
+        live = j < depth
+        bit = (ix[:, axis] >> np.maximum(halvings[:, axis] - 1 - j // 3, 0)) & 1
+        code = np.where(live, code * 2 + bit, code)
+    return code, depth, ix
+
+
+def _member_of(x: NDArray[np.int64], sorted_codes: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """``x ∈ sorted_codes`` elementwise."""
+    if sorted_codes.size == 0:
+        return np.zeros(x.shape, dtype=bool)
+    i = np.minimum(np.searchsorted(sorted_codes, x), sorted_codes.size - 1)
+    return sorted_codes[i] == x
+
+
 def _set_status(status: list, ids: NDArray[np.int_], values: NDArray[np.int_]) -> None:
     """Write ``values`` at the global cell ``ids`` of the list of status blocks."""
     sizes = np.cumsum([0] + [s.size for s in status])
@@ -759,6 +1312,11 @@ class _Leaves:
     ob: FloatArray
     owner: NDArray[np.int_]
     upper: FloatArray
+    code: NDArray[np.int64]
+    """Dyadic path code of the position box (:func:`dyadic_codes`)."""
+    depth: NDArray[np.int_]
+    within: NDArray[np.bool_]
+    """The position box lies in one proved-inside cell (its poses are poses of ``W``)."""
     singular: NDArray[np.bool_] | None = None
 
     @property
@@ -768,15 +1326,16 @@ class _Leaves:
     def take(self, idx) -> _Leaves:
         sing = None if self.singular is None else self.singular[idx]
         return _Leaves(self.lo[idx], self.hi[idx], self.ob[idx], self.owner[idx],
-                       self.upper[idx], sing)
+                       self.upper[idx], self.code[idx], self.depth[idx], self.within[idx],
+                       sing)
 
     def join(self, other: _Leaves) -> _Leaves:
         def sg(x):
             return np.zeros(x.size, dtype=bool) if x.singular is None else x.singular
-        return _Leaves(np.concatenate([self.lo, other.lo]), np.concatenate([self.hi, other.hi]),
-                       np.concatenate([self.ob, other.ob]),
-                       np.concatenate([self.owner, other.owner]),
-                       np.concatenate([self.upper, other.upper]),
+        def cat(f):
+            return np.concatenate([getattr(self, f), getattr(other, f)])
+        return _Leaves(cat("lo"), cat("hi"), cat("ob"), cat("owner"), cat("upper"),
+                       cat("code"), cat("depth"), cat("within"),
                        np.concatenate([sg(self), sg(other)]))
 
     def halved(self, r_a: float) -> _Leaves:
@@ -787,29 +1346,45 @@ class _Leaves:
                               r_a * 0.5 * (ob[:, 1:2] - ob[:, 0:1]),
                               r_a * np.sin(0.5 * ob[:, 1:2]) * (ob[:, 3:4] - ob[:, 2:3])],
                              axis=1)
+        ext[self.depth >= MAX_DEPTH, :3] = -np.inf
         dim = np.argmax(ext, axis=1)
+        dim = np.where(dim < 3, self.depth % 3, dim)    # a position cut: the dyadic axis
         box_lo = np.concatenate([self.lo, ob[:, [0, 2]]], axis=1)
         box_hi = np.concatenate([self.hi, ob[:, [1, 3]]], axis=1)
         (l1, h1), (l2, h2) = _halve(box_lo, box_hi, dim)
         L_, H_ = np.concatenate([l1, l2]), np.concatenate([h1, h2])
         obs = np.stack([L_[:, 3], H_[:, 3], L_[:, 4], H_[:, 4]], axis=1)
-        return _Leaves(L_[:, :3], H_[:, :3], obs, np.concatenate([self.owner, self.owner]),
-                       np.concatenate([self.upper, self.upper]))
+        pos = dim < 3
+        code = np.concatenate([np.where(pos, 2 * self.code, self.code),
+                               np.where(pos, 2 * self.code + 1, self.code)])
+        depth = np.tile(self.depth + pos, 2)
+
+        def two(x):
+            return np.concatenate([x, x])
+        return _Leaves(L_[:, :3], H_[:, :3], obs, two(self.owner), two(self.upper), code,
+                       depth, two(self.within))
 
 
-def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts):
-    """``upper``, ``singular`` and the centre's value of every leaf, a chunk at a time."""
+def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float):
+    """``upper``, ``singular``, the centre's value of every leaf, and a pose of each leaf
+    (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else the
+    centre) with its estimated value, a chunk at a time. The centred form is computed where
+    the first bound exceeds ``thr`` (elsewhere the leaf retires without it)."""
     n = leaves.size
-    upper, centre = np.empty(n), np.empty(n)
+    upper, centre, value = np.empty(n), np.empty(n), np.full(n, np.nan)
+    corner = np.full((n, 5), np.nan)
     sing = np.zeros(n, dtype=bool)
     for a in range(0, n, opts.chunk):
         sl = slice(a, a + opts.chunk)
         ob = leaves.ob[sl]
         ce = cell_errors(design, tolerances, 0.5 * (leaves.lo[sl] + leaves.hi[sl]),
                          0.5 * (leaves.hi[sl] - leaves.lo[sl]), orientation_centres(ob),
-                         orientation_radius(ob), target, opts.method)
+                         orientation_radius(ob), target, opts.method, ob=ob,
+                         centred_above=thr)
         upper[sl], sing[sl], centre[sl] = ce.upper, ce.singular, ce.centre
-    return upper, sing, centre
+        if ce.corner is not None and ce.corner_value is not None:
+            corner[sl], value[sl] = ce.corner, ce.corner_value
+    return upper, sing, centre, corner, value
 
 
 def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.0,
@@ -870,6 +1445,23 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     n_src = len(labels)
     cell_upper = np.full(ST.size, np.nan)
     inside_ids = np.flatnonzero(ST == 1)
+    # phase 2 refines dyadic boxes that hold inside cells, from their ancestors at the
+    # shallowest depth; a box holding none is dropped, box_upper maps back to the cells
+    reach = design.reach()
+    I_code, I_depth, I_ix = dyadic_codes(LO[inside_ids], HI[inside_ids], reach)
+    d0 = int(I_depth.min()) if inside_ids.size else 0
+    anc = I_code >> (I_depth - d0)
+    m_code, member = np.unique(anc, return_inverse=True)
+    first = np.unique(member, return_index=True)[1]
+    n0 = np.array([max((d0 - k + 2) // 3, 0) for k in range(3)])
+    w0 = 2.0 * reach / 2.0**n0
+    m_ix = I_ix[first] >> (np.maximum(I_depth[first, None] - np.arange(3) + 2, 0) // 3 - n0)
+    m_lo = -reach + m_ix * w0
+    m_hi = m_lo + w0
+    I_sorted = np.unique(I_code)
+    A_sorted = np.unique(np.concatenate(
+        [I_code[I_depth - d0 >= t] >> t for t in range(int(I_depth.max(initial=0)) - d0 + 1)]))
+    box_upper = np.full(m_lo.shape[0], np.nan)
     r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
     best = (-np.inf, np.zeros(3), np.eye(3), np.zeros(n_src))
     U_done = -np.inf
@@ -878,20 +1470,26 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     if inside_ids.size:
         ob0 = initial_orientations(cone, opts.tilt_cells, opts.azimuth_cells)
         k = ob0.shape[0]
-        p_lo = np.repeat(LO[inside_ids], k, axis=0)
-        p_hi = np.repeat(HI[inside_ids], k, axis=0)
-        obs = np.tile(ob0, (inside_ids.size, 1))
-        owner = np.repeat(inside_ids, k)
+        p_lo = np.repeat(m_lo, k, axis=0)
+        p_hi = np.repeat(m_hi, k, axis=0)
+        obs = np.tile(ob0, (m_lo.shape[0], 1))
+        owner = np.repeat(np.arange(m_lo.shape[0]), k)
         # leaves of the refinement, each with its bound; the new ones are evaluated first
-        pool = _Leaves(p_lo, p_hi, obs, owner, np.full(owner.size, np.inf))
+        pool = _Leaves(p_lo, p_hi, obs, owner, np.full(owner.size, np.inf),
+                       np.repeat(m_code, k), np.full(owner.size, d0),
+                       np.repeat(_member_of(m_code, I_sorted), k))
         fresh = pool
         pool = pool.take(np.zeros(0, dtype=int))
         rnd = 0
         while fresh.size:
-            up, sing_, centre = _evaluate_leaves(design, tolerances, fresh, target, opts)
+            thr = best[0] / (1.0 - gap) if best[0] > 0 else -np.inf
+            up, sing_, centre, corner, cval = _evaluate_leaves(design, tolerances, fresh,
+                                                               target, opts, thr)
             # a child's bound: its parent's holds too
             fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
             clock.evaluated += fresh.size
+            centre = np.where(fresh.within, centre, np.nan)      # poses of W only
+            cval = np.where(fresh.within, cval, np.nan)
             cand = np.flatnonzero(np.isfinite(centre) & (centre > best[0]))
             if cand.size:       # the lower bound L: certify the centres of highest value
                 cand = cand[np.argsort(-centre[cand])[:CERTIFY_BEST]]
@@ -902,13 +1500,23 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                 if cert.lower[j] > best[0]:
                     best = (float(cert.lower[j]), cc[j].copy(), R0c[j].copy(),
                             cert.witness[j].copy())
+            cand = np.flatnonzero(np.isfinite(cval) & (cval > best[0]))
+            if cand.size:       # and the peak corners of the centred form (poses of the cell)
+                cand = cand[np.argsort(-cval[cand])[:CERTIFY_BEST]]
+                pc = corner[cand, :3]
+                Rc = tilt_azimuth(corner[cand, 3], corner[cand, 4], 0.0)
+                cert = certify_poses(design, pc, Rc, tolerances, target, opts.method)
+                j = int(np.argmax(cert.lower))
+                if cert.lower[j] > best[0]:
+                    best = (float(cert.lower[j]), pc[j].copy(), Rc[j].copy(),
+                            cert.witness[j].copy())
             pool = pool.join(fresh)
             rnd += 1
             thr = best[0] / (1.0 - gap) if best[0] > 0 else 0.0
             done = pool.upper <= thr
             if done.any():
                 U_done = max(U_done, float(pool.upper[done].max()))
-                np.fmax.at(cell_upper, pool.owner[done], pool.upper[done])
+                np.fmax.at(box_upper, pool.owner[done], pool.upper[done])
                 pool = pool.take(np.flatnonzero(~done))
             singular_cells = int(pool.singular.sum()) if pool.singular is not None else 0
             if progress is not None:
@@ -925,10 +1533,14 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             order = np.argsort(-pool.upper, kind="stable")
             pick, rest = order[:room], order[room:]
             fresh = pool.take(pick).halved(r_a)
+            inner = fresh.within | _member_of(fresh.code, I_sorted)
+            fresh = replace(fresh, within=inner)
+            fresh = fresh.take(np.flatnonzero(inner | _member_of(fresh.code, A_sorted)))
             pool = pool.take(rest)
         if pool.size:                       # the budget is spent: the leaves' bounds hold
             U_done = max(U_done, float(pool.upper.max()))
-            np.fmax.at(cell_upper, pool.owner, pool.upper)
+            np.fmax.at(box_upper, pool.owner, pool.upper)
+        cell_upper[inside_ids] = box_upper[member]
     U = U_done if inside_ids.size else float("nan")
     if budget_a or budget_b:
         status = "budget"

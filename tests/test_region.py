@@ -175,12 +175,14 @@ def test_cell_upper_bound_holds_at_every_sampled_pose(maps, name, target):
     rng = np.random.default_rng(7)
     c, h, ob = random_cells(rng, d, points, 40, 0.01)
     ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob),
-                        target)
+                        target, ob=ob)
     finite = np.flatnonzero(np.isfinite(ce.upper))
     assert finite.size > 10
+    assert ce.centred is not None and np.isfinite(ce.centred).sum() > 10
     for k in finite:
         sampled = _sampled_max(d, c[k], h[k], ob[k], rng, 300, target)
         assert np.nanmax(sampled) <= ce.upper[k]
+        assert np.nanmax(sampled) <= ce.centred[k]       # the centred form on its own
         assert ce.centre[k] <= ce.upper[k]
 
 
@@ -190,7 +192,13 @@ def test_a_search_cannot_break_the_cell_bound(maps):
     d, points = maps["jelenkovic2004-table1"]
     rng = np.random.default_rng(8)
     c, h, ob = random_cells(rng, d, points, 6, 0.004)
-    ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    ob[:, 1] = np.minimum(ob[:, 0] + 0.02, CONE)
+    ob[:, 3] = ob[:, 2] + 0.05
+    ce = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob),
+                        ob=ob)
+    assert ce.centred is not None
+    first = rg.cell_errors(d, TOL, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    assert (ce.centred < first.upper).sum() >= 4      # the centred form is the one tested
     for k in np.flatnonzero(np.isfinite(ce.upper)):
         lo = np.concatenate([c[k] - h[k], ob[k, [0, 2]]])
         hi = np.concatenate([c[k] + h[k], ob[k, [1, 3]]])
@@ -225,7 +233,7 @@ def test_a_cell_containing_a_singularity_has_no_finite_bound():
             c = (p + off * hw)[None]
             ob = np.array([[0.0, 0.01, 0.0, 2 * np.pi]])
             ce = rg.cell_errors(d, TOL, c, np.full((1, 3), hw), rg.orientation_centres(ob),
-                                rg.orientation_radius(ob))
+                                rg.orientation_radius(ob), ob=ob)
             assert ce.singular[0] and ce.upper[0] == np.inf
 
 
@@ -239,7 +247,7 @@ def test_cells_near_a_singularity_bound_the_growing_error():
         c = p + np.array([dist, 0.0, 0.0])
         h = np.full(3, dist / 20)
         ce = rg.cell_errors(d, TOL, c[None], h[None], rg.orientation_centres(ob[None]),
-                            rg.orientation_radius(ob[None]))
+                            rg.orientation_radius(ob[None]), ob=ob[None])
         if np.isfinite(ce.upper[0]):
             assert _sampled_max(d, c, h, ob, rng, 200).max() <= ce.upper[0]
 
@@ -425,3 +433,219 @@ def test_the_study_quick_run_writes_its_results(tmp_path):
     text = (tmp_path / "results.md").read_text(encoding="utf-8")
     assert "Produced by `python studies/continuous_workspace/run.py --quick`" in text
     assert "Where the grid misses the maximum" in text
+
+
+# -- the centred form (Theorem 2) ------------------------------------------------------------
+
+def _params_pose(d, x):
+    """Poses at points ``x`` ``(m, 5)`` of the cell coordinates ``(p, θ, φ)``."""
+    return x[:, :3], tilt_azimuth(x[:, 3], x[:, 4], 0.0)
+
+
+def _rows_along(d, x, K_sign, t_src):
+    """``w``, ``m = R a × w``, ``ŵ = Rᵀ w``, ``T̃ = Σ σ K t`` at points ``x`` ``(m, 5)``."""
+    from hexcert.errors import _loop_matrix
+    from hexcert.geometry import in_platform_frame
+    p, R = _params_pose(d, x)
+    lg = legs(d, p, R)
+    wh = in_platform_frame(R, lg.w)
+    K, _ = _loop_matrix(d, lg.w, wh)
+    return lg.w, lg.J[..., 3:], wh, np.einsum("nij,ij,j->ni", K, K_sign, t_src)
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_centre_derivatives_match_finite_differences(maps, name):
+    """``∂_k J`` and ``∂_k K`` at the centre against central differences in ``(p, θ, φ)``."""
+    from hexcert.errors import _loop_matrix
+    from hexcert.geometry import in_platform_frame
+    d, pts = maps[name]
+    rng = np.random.default_rng(11)
+    n = 20
+    x0 = np.concatenate([pts[rng.integers(0, len(pts), n)],
+                         rng.uniform(0.05, CONE, (n, 1)), rng.uniform(0, 2 * np.pi, (n, 1))], 1)
+    p, R = _params_pose(d, x0)
+    lg = legs(d, p, R)
+    dJ, dK = rg.centre_derivatives(d, lg.w, lg.Ra, lg.q, R, x0[:, 4])
+    eps = 1e-6 * np.array([d.size] * 3 + [1.0, 1.0])
+    for k in range(5):
+        e = np.zeros(5)
+        e[k] = eps[k]
+        out = []
+        for sgn in (1, -1):
+            pp, RR = _params_pose(d, x0 + sgn * e)
+            lk = legs(d, pp, RR)
+            K, _ = _loop_matrix(d, lk.w, in_platform_frame(RR, lk.w))
+            out.append((lk.J, K))
+        fdJ = (out[0][0] - out[1][0]) / (2 * eps[k])
+        fdK = (out[0][1] - out[1][1]) / (2 * eps[k])
+        scale = 1.0 + np.abs(fdJ).max()
+        assert np.abs(dJ[:, k] - fdJ).max() <= 1e-5 * scale, k
+        assert np.abs(dK[:, k] - fdK).max() <= 1e-5 * (1.0 + np.abs(fdK).max()), k
+
+
+def _inside_cells(d, pts, rng, n, size):
+    """Random cells about workspace points, half-widths ``size``·design size, orientation
+    boxes anywhere in the cone, kept where the strut bounds the lemma divides by are positive."""
+    c, h, ob = random_cells(rng, d, pts, n, size, jitter=0.0)
+    ob[:, 1] = np.minimum(ob[:, 0] + 0.1 * rng.uniform(0.01, 1, n), CONE)
+    ob[:, 3] = ob[:, 2] + 0.3 * rng.uniform(0.01, 1, n)
+    cr = rg.cell_reach(d, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    keep = (cr.v_lo > 0).all(axis=1)
+    if cr.wl_lo is not None:
+        keep &= (cr.wl_lo > 0).all(axis=1)
+    return c[keep], h[keep], ob[keep], cr
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_segment_derivative_bounds_hold_by_finite_differences(maps, name):
+    """Lemma 3: along random segments from the centre to random poses of random cells, the
+    first and second derivatives of ``w``, ``m``, ``ŵ`` and ``T̃`` (central differences) stay
+    below their bounds; the bounds are not vacuous (the first ones within 30× the largest
+    seen)."""
+    from hexcert.errors import source_widths
+    d, pts = maps[name]
+    rng = np.random.default_rng(12)
+    t_src = source_widths(d, TOL)
+    c, h, ob, _ = _inside_cells(d, pts, rng, 120, 0.03)
+    cr = rg.cell_reach(d, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob))
+    sb = rg.segment_bounds(d, t_src, h, ob, cr.v_lo, cr.wl_lo)
+    assert sb.valid.all()
+    x0 = np.concatenate([c, 0.5 * (ob[:, [0]] + ob[:, [1]]), 0.5 * (ob[:, [2]] + ob[:, [3]])], 1)
+    width = np.concatenate([h, 0.5 * (ob[:, [1]] - ob[:, [0]]), 0.5 * (ob[:, [3]] - ob[:, [2]])],
+                           1)
+    from hexcert.errors import _loop_matrix
+    from hexcert.geometry import in_platform_frame
+    p, R = _params_pose(d, x0)
+    lg = legs(d, p, R)
+    K0, _ = _loop_matrix(d, lg.w, in_platform_frame(R, lg.w))
+    first_seen = np.zeros(4)
+    eps = 1e-4
+    for _trial in range(4):
+        u = rng.uniform(-1, 1, width.shape)
+        u[:, :] = np.where(rng.random(width.shape) < 0.5, np.sign(u), u)   # corners too
+        delta = u * width
+        tau = rng.uniform(eps, 1 - eps)
+        rows_m, rows_0, rows_p = [], [], []
+        for i in range(x0.shape[0]):
+            sig = np.where(K0[i] < 0, -1.0, 1.0)
+            out = [_rows_along(d, (x0[i] + (tau + dt) * delta[i])[None], sig, t_src)
+                   for dt in (-eps, 0.0, eps)]
+            rows_m.append(out[0])
+            rows_0.append(out[1])
+            rows_p.append(out[2])
+        for q, (B1, B2) in enumerate([(sb.W1, sb.W2), (sb.M1, sb.M2), (sb.Wh1, sb.Wh2),
+                                      (sb.Y1, sb.Y2)]):
+            fm = np.concatenate([r[q] for r in rows_m])
+            f0 = np.concatenate([r[q] for r in rows_0])
+            fp = np.concatenate([r[q] for r in rows_p])
+            d1 = (fp - fm) / (2 * eps)
+            d2 = (fp - 2 * f0 + fm) / eps**2
+            n1 = np.abs(d1) if d1.ndim == 2 else np.linalg.norm(d1, axis=-1)
+            n2 = np.abs(d2) if d2.ndim == 2 else np.linalg.norm(d2, axis=-1)
+            assert (n1 <= B1 * (1 + 1e-6) + 1e-9).all(), q
+            assert (n2 <= B2 * (1 + 1e-3) + 1e-5 * (1 + B2)).all(), q
+            first_seen[q] = max(first_seen[q], float((n1 / B1).max()))
+    assert first_seen.min() > 1 / 30, first_seen
+
+
+def _box_corners_poses(c, h, ob):
+    """The 32 corners of one cell in ``(p, θ, φ)`` as poses."""
+    s = np.array(np.meshgrid(*[[-1, 1]] * 5)).reshape(5, -1).T
+    x = np.concatenate([c, [0.5 * (ob[0] + ob[1]), 0.5 * (ob[2] + ob[3])]]) + s * np.concatenate(
+        [h, [0.5 * (ob[1] - ob[0]), 0.5 * (ob[3] - ob[2])]])
+    return x[:, :3], tilt_azimuth(x[:, 3], x[:, 4], 0.0)
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_centred_inside_cells_are_reachable_at_every_sampled_pose(maps, name):
+    """Lemma 5: every cell the centred form proves inside is reachable at 100 random poses
+    and at its 32 corners; the form proves cells the first test cannot (it is not vacuous)."""
+    d, points = maps[name]
+    rng = np.random.default_rng(13)
+    c, h, ob = random_cells(rng, d, points, 3000, 0.02)
+    R0, rho = rg.orientation_centres(ob), rg.orientation_radius(ob)
+    cr = rg.cell_reach(d, c, h, R0, rho)
+    ins = rg.centred_inside(d, c, h, ob, cr)
+    assert not (ins & cr.outside).any()
+    idx = np.flatnonzero(ins)
+    assert idx.size > 30 and (ins & ~cr.inside).sum() > 10
+    for k in idx[:200]:
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 100)
+        pc, Rc = _box_corners_poses(c[k], h[k], ob[k])
+        assert reachable(d, np.concatenate([p, pc]), np.concatenate([R, Rc])).all(), k
+
+
+def test_centred_inside_refuses_cells_across_the_boundary(maps):
+    """Cells with an unreachable sampled pose are never proved inside (the converse check,
+    on cells straddling the workspace's boundary)."""
+    d, points = maps["jelenkovic2004-table1"]
+    rng = np.random.default_rng(14)
+    c, h, ob = random_cells(rng, d, points, 3000, 0.05, jitter=0.2)
+    R0, rho = rg.orientation_centres(ob), rg.orientation_radius(ob)
+    ins = rg.centred_inside(d, c, h, ob, rg.cell_reach(d, c, h, R0, rho))
+    bad = 0
+    for k in range(400):
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 60)
+        if not reachable(d, p, R).all():
+            bad += 1
+            assert not ins[k]
+    assert bad > 20
+
+
+def test_dyadic_codes_name_nested_cells(quick_region):
+    """Phase 1's cells as dyadic path codes: the box rebuilt from a code is the cell, a parent
+    code's box holds its children, and two codes of one depth never overlap."""
+    d, r = quick_region
+    t = r.cells
+    lo = t[["x_lo", "y_lo", "z_lo"]].to_numpy()
+    hi = t[["x_hi", "y_hi", "z_hi"]].to_numpy()
+    code, depth, ix = rg.dyadic_codes(lo, hi, d.reach())
+    assert np.unique(code).size == code.size          # the cells tile: distinct codes
+    reach = d.reach()
+
+    def box(c, dd):
+        x = np.array([-reach] * 3)
+        w = np.array([2 * reach] * 3)
+        for j in range(dd):
+            bit = (c >> (dd - 1 - j)) & 1
+            w[j % 3] /= 2
+            x[j % 3] += bit * w[j % 3]
+        return x, x + w
+
+    rng = np.random.default_rng(15)
+    for i in rng.choice(code.size, 200):
+        b_lo, b_hi = box(int(code[i]), int(depth[i]))
+        assert np.allclose(b_lo, lo[i]) and np.allclose(b_hi, hi[i])
+        if depth[i] > 0:                               # the parent holds the cell
+            p_lo, p_hi = box(int(code[i]) >> 1, int(depth[i]) - 1)
+            assert (p_lo <= lo[i] + 1e-12).all() and (hi[i] <= p_hi + 1e-12).all()
+    vol = np.prod(hi - lo, axis=1)
+    assert vol.sum() == pytest.approx((2 * reach) ** 3)
+
+
+def test_the_6_3_workspace_holds_a_singular_pose():
+    """Why the 6-3 design's U stays unbounded: a position cell that is proved inside for a
+    small box of tool axes about (15°, 22.5°) has poses, at that one tool axis, where det J
+    has both signs, so by continuity along the segment between them (in the box) J is singular
+    at a pose of the proved workspace: the worst-case first-order error has no finite maximum
+    there, and no finite U can hold."""
+    d = hc.designs.load("wang-xu-6-3")
+    lo, hi = np.array([0.0, -3.9375, 0.5625]), np.array([0.5625, -3.375, 1.125])
+    th, ph = np.radians(15.0), np.radians(22.5)
+    ob = np.array([[th - 0.01, th + 0.01, ph - 0.01, ph + 0.01]])
+    cr = rg.cell_reach(d, (0.5 * (lo + hi))[None], (0.5 * (hi - lo))[None],
+                       rg.orientation_centres(ob), rg.orientation_radius(ob))
+    assert cr.inside[0]
+    rng = np.random.default_rng(16)
+    P = rng.uniform(lo, hi, (500, 3))
+    R = np.broadcast_to(tilt_azimuth(th, ph, 0.0), (500, 3, 3)).copy()
+    det = np.linalg.det(d.jacobian(P, R))
+    i, j = int(np.argmax(det)), int(np.argmin(det))
+    assert det[i] > 1e-3 and det[j] < -1e-3
+    # the certified error grows without bound towards the sign change on the segment
+    t = np.linspace(0, 1, 2001)[:, None]
+    seg = P[j] + t * (P[i] - P[j])
+    dseg = np.linalg.det(d.jacobian(seg, np.broadcast_to(R[0], (t.size, 3, 3)).copy()))
+    k = int(np.flatnonzero(np.diff(np.sign(dseg)))[0])
+    near = hc.certify_poses(d, seg[k:k + 2], R[:2], TOL).upper
+    assert np.nanmax(near) > 100 * hc.certify_poses(d, P[[i]], R[:1], TOL).upper[0]
