@@ -157,9 +157,12 @@ spacing³) lies in the proved `[V_inside, V_outside]`.
 
 The grid maximum is a lower bound only for the grid's nodes and sampled tool axes; between the
 nodes nothing is certified. The continuous certificate's `U` covers every pose of the proved
-cells, so the grid's shortfall is bounded by `U − grid max`; with the first-order cell bound of
-`hexcert.region` (a Lipschitz-type bound, linear in the cell size; `docs/continuous.md`), the
-gap closes slowly, and the budgets here stop well before 1 %.
+cells, so the grid's shortfall is bounded by `U − grid max`. A cell's bound in `hexcert.region`
+is the smaller of a first-order (Lipschitz-type) bound and a centred, second-order form whose
+slack falls about four times per halving of the cell (`docs/continuous.md`); with the 150 s
+budgets of this study Table 1 comes within 5 % (the 300 s benchmark,
+`studies/performance/region.md`, within 1.5 %), and the 6-3 design's proved workspace holds a
+singular pose, so no finite maximum exists there.
 
 {figure}
 """
