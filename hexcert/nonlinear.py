@@ -1367,6 +1367,20 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
         along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0], k_own, rest)
         box = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0]) \
             + np.linalg.norm(rest, axis=1)
+
+        def rebound(k, along_too=None):
+            """Both bounds again at the poses ``k`` from their ``rest`` and ``b`` (the bound along
+            the worst direction only where ``along_too``, all of ``k`` by default)."""
+            if k.size == 0:
+                return
+            a = k if along_too is None else k[along_too]
+            if a.size:
+                sub = StrutSpace(ss.tau[a], ss.NJ[a], ss.PNJ[a], ss.U[a], ss.Z, ss.S[a])
+                along[a] = along_bound(Fr[a], Jinv[a][:, rows], sub, own, _take(forms, a),
+                                       lg.q[a], pad[a, 0], k_own[a], rest[a])
+            box[k] = with_second_order(U1[k], b[k][:, rows], G[k][:, rows], pm.t) \
+                * (1 + pad[k, 0]) + np.linalg.norm(rest[k], axis=1)
+
         # where the existence test fails, its rest is not negligible or the box combination
         # is the smaller bound, again with the eigenvalue splits of the six rows as well (a
         # smaller b, a smaller box δ)
@@ -1388,14 +1402,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
             enc = Enclosure(*(_put(getattr(enc, f), redo, getattr(again, f))
                               for f in ("proved", "delta", "rest", "contraction")))
             rest[redo] = again.rest[:, rows] * (1 + pad[redo])
-            if newly.size:
-                sub = StrutSpace(ss.tau[newly], ss.NJ[newly], ss.PNJ[newly], ss.U[newly],
-                                 ss.Z, ss.S[newly])
-                along[newly] = along_bound(Fr[newly], Jinv[newly][:, rows], sub, own,
-                                           _take(forms, newly), lg.q[newly], pad[newly, 0],
-                                           k_own[newly], rest[newly])
-            box[redo] = with_second_order(U1[redo], b[redo][:, rows], G[redo][:, rows], pm.t) \
-                * (1 + pad[redo, 0]) + np.linalg.norm(rest[redo], axis=1)
+            rebound(redo, along_too=np.isin(redo, newly))
         # where the test still fails, the sharper existence test (§4a), with the smaller b; the
         # bounds again where it proves
         failed = np.flatnonzero(~enc.proved & ok)
@@ -1403,16 +1410,8 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
             enc = enclose_sharp(enc, failed, b, Jinv, G, gamma, ss, Ez, Ed, rho, lg.q, lg.w,
                                 lg.Ra, R, pm, pad)
             newly = failed[enc.proved[failed]]
-            if newly.size:
-                rest[newly] = enc.rest[newly][:, rows] * (1 + pad[newly])
-                sub = StrutSpace(ss.tau[newly], ss.NJ[newly], ss.PNJ[newly], ss.U[newly],
-                                 ss.Z, ss.S[newly])
-                along[newly] = along_bound(Fr[newly], Jinv[newly][:, rows], sub, own,
-                                           _take(forms, newly), lg.q[newly], pad[newly, 0],
-                                           k_own[newly], rest[newly])
-                box[newly] = with_second_order(U1[newly], b[newly][:, rows], G[newly][:, rows],
-                                               pm.t) * (1 + pad[newly, 0]) \
-                    + np.linalg.norm(rest[newly], axis=1)
+            rest[newly] = enc.rest[newly][:, rows] * (1 + pad[newly])
+            rebound(newly)
         # near the mark, the sharper test's rest as well: both enclosures hold the continued
         # assembly (unique in the larger box), so the smaller of their rests bounds its ε
         near = np.flatnonzero(enc.proved & ok & (np.minimum(box, along) > SHARP_REST_RATIO * U1))
@@ -1421,17 +1420,9 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
             sharp = enclose_sharp(blank, near, b, Jinv, G, gamma, ss, Ez, Ed, rho, lg.q, lg.w,
                                   lg.Ra, R, pm, pad)
             took = near[sharp.proved[near]]
-            if took.size:
-                enc.rest[took] = np.minimum(enc.rest[took], sharp.rest[took])
-                rest[took] = np.minimum(rest[took], sharp.rest[took][:, rows] * (1 + pad[took]))
-                sub = StrutSpace(ss.tau[took], ss.NJ[took], ss.PNJ[took], ss.U[took], ss.Z,
-                                 ss.S[took])
-                along[took] = along_bound(Fr[took], Jinv[took][:, rows], sub, own,
-                                          _take(forms, took), lg.q[took], pad[took, 0],
-                                          k_own[took], rest[took])
-                box[took] = with_second_order(U1[took], b[took][:, rows], G[took][:, rows],
-                                              pm.t) * (1 + pad[took, 0]) \
-                    + np.linalg.norm(rest[took], axis=1)
+            enc.rest[took] = np.minimum(enc.rest[took], sharp.rest[took])
+            rest[took] = np.minimum(rest[took], sharp.rest[took][:, rows] * (1 + pad[took]))
+            rebound(took)
         # never below U₁ (raising a bound keeps it one): max ‖G z + h‖ ≥ max ‖G z‖ (h is even,
         # ‖G z + h‖² + ‖-G z + h‖² ≥ 2 ‖G z‖²), so this costs at most U₁'s own slack
         excess = np.maximum(np.minimum(box, along) - U1, 0.0)
