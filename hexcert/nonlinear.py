@@ -557,7 +557,7 @@ def enclose_sharp(enc: Enclosure, todo: NDArray[np.int_], b: FloatArray, Jinv: F
         return (linear_sup(C[k], widths, v) * (1 + p[k])
                 + p[k] * np.einsum("njl,nl->nj", entrywise, v))
 
-    sub = StrutSpace(ss.tau[todo], ss.NJ[todo], ss.PNJ[todo], ss.U[todo], ss.Z, ss.S[todo])
+    sub = ss.at(todo)
     Jt, gt, St = Jinv[todo], gamma[todo], ss.S[todo]
     sigma = tail_weights(Jt, St)
 
@@ -644,6 +644,11 @@ class StrutSpace:
     Z: FloatArray
     S: FloatArray
     """``(N, 6, 3, 3)`` the rotation forms ``S_i`` (:func:`_rotation_forms`)."""
+
+    def at(self, idx: NDArray[np.int_]) -> StrutSpace:
+        """The strut space at the poses ``idx`` (``Z``, the same at every pose, kept)."""
+        return StrutSpace(self.tau[idx], self.NJ[idx], self.PNJ[idx], self.U[idx], self.Z,
+                          self.S[idx])
 
 
 def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, Ra: FloatArray,
@@ -1375,8 +1380,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
                 return
             a = k if along_too is None else k[along_too]
             if a.size:
-                sub = StrutSpace(ss.tau[a], ss.NJ[a], ss.PNJ[a], ss.U[a], ss.Z, ss.S[a])
-                along[a] = along_bound(Fr[a], Jinv[a][:, rows], sub, own, _take(forms, a),
+                along[a] = along_bound(Fr[a], Jinv[a][:, rows], ss.at(a), own, _take(forms, a),
                                        lg.q[a], pad[a, 0], k_own[a], rest[a])
             box[k] = with_second_order(U1[k], b[k][:, rows], G[k][:, rows], pm.t) \
                 * (1 + pad[k, 0]) + np.linalg.norm(rest[k], axis=1)
@@ -1390,8 +1394,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None)
             b_e = quadratic_parts(-Jinv[redo], _take(forms, redo), lg.q[redo], ss.Z,
                                   eigen=True).b * (1 + pad[redo])
             b[redo] = np.minimum(b[redo], b_e)
-            sub = StrutSpace(ss.tau[redo], ss.NJ[redo], ss.PNJ[redo], ss.U[redo], ss.Z,
-                             ss.S[redo])
+            sub = ss.at(redo)
             again = enclose(b[redo], Jinv[redo], gamma[redo], sub, Ez[redo], Ed[redo],
                             rho[redo], lg.q[redo], pm.part_radii)
             # the bound along the worst direction again where the first test failed (its rest
