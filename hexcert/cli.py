@@ -390,9 +390,6 @@ def _check_continuous(args) -> None:
         raise BadInput(f"--rel-gap: expected a relative gap in (0, 1), got {args.rel_gap:g}")
     if args.spin_policy != "zero":
         raise BadInput("--continuous: regions support --spin-policy zero only")
-    if getattr(args, "model", "first-order") != "first-order":
-        raise BadInput("--continuous: regions are certified for the first-order model only "
-                       "(--model nonlinear is not available for them yet)")
 
 
 def _certify_region(design, tol: Tolerances, args, timings: dict):
@@ -402,7 +399,8 @@ def _certify_region(design, tol: Tolerances, args, timings: dict):
     opts = RegionOptions(max_cells=args.max_cells, max_seconds=args.region_seconds,
                          volume_gap=args.volume_gap)
     t0 = time.perf_counter()
-    r = certify_region(design, tol, args.cone_deg, args.target, rel_gap=args.rel_gap,
+    r = certify_region(design, tol, args.cone_deg, args.target,
+                       getattr(args, "model", "first-order"), rel_gap=args.rel_gap,
                        options=opts, workspace_options=_ws_options(args))
     timings["region"] = time.perf_counter() - t0
     return r

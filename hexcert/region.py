@@ -168,8 +168,9 @@ from .errors import (
 from .exceptions import InputError
 from .geometry import in_platform_frame
 from .kinematics import legs
+from .nonlinear import PartsMap
 from .poses import certify_poses
-from .rotations import tilt_azimuth
+from .rotations import skew, tilt_azimuth
 from .sources import merged_layout
 from .workspace import WorkspaceOptions
 
@@ -179,7 +180,8 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 REGION_MODELS = ("first-order", "nonlinear")
-"""Models :func:`certify_region` knows; ``"nonlinear"`` is not available for regions yet."""
+"""Models :func:`certify_region` knows: the first-order model, or the real robot
+(Theorem 3, :func:`cell_closure`)."""
 STATUSES = ("inside", "outside", "undecided")
 """Status of a position cell."""
 REACH_MARGIN = 1e-9
@@ -268,7 +270,8 @@ class RegionCertificate:
     """Cells (position × orientation) evaluated, both phases."""
     seconds: float
     singular_cells: int
-    """Cells of phase 2 that may contain a singularity (upper ``inf``) when it stopped."""
+    """Cells of phase 2 that may contain a singularity (upper ``inf``) when it stopped; for
+    the real robot (``model="nonlinear"``) also those without the closure's proof."""
     timings: dict = field(default_factory=dict)
 
     @property
@@ -323,8 +326,9 @@ class RegionCertificate:
     def statement(self, unit: str = "", factor: float = 1.0) -> str:
         """The global statement in words (values times ``factor``, in ``unit``)."""
         u = f" {unit}" if unit else ""
+        who = " of the real robot" if self.model == "nonlinear" else ""
         head = (f"anywhere in the proved workspace, at every tool axis of the "
-                f"{self.cone_deg:g}° cone: {self.target} error ≤ {self.upper * factor:.4g}{u} "
+                f"{self.cone_deg:g}° cone: {self.target} error{who} ≤ {self.upper * factor:.4g}{u} "
                 f"(reached: {self.lower * factor:.4g}{u}, gap {100 * self.gap:.2g} %)")
         if self.status == "budget":
             head += "; partial: the cell budget was spent before the requested gap"
@@ -606,12 +610,16 @@ class CellErrors:
     centred: FloatArray | None = None
     """``(N,)`` the centred form's bound alone (inf where it was not computed or failed);
     ``upper`` is the smaller of it and the first bound."""
+    closure: tuple[NDArray[np.int_], CellClosure] | None = None
+    """With ``model="nonlinear"``: the cells (indices) where Theorem 1 held and the real
+    robot's closure there (:func:`cell_closure`)."""
 
 
 def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatArray,
                 R0: FloatArray, rho: FloatArray, target: str = "position",
                 method: str = "auto", dw: FloatArray | None = None,
-                ob: FloatArray | None = None, centred_above: float = -np.inf) -> CellErrors:
+                ob: FloatArray | None = None, centred_above: float = -np.inf,
+                model: str = "first-order") -> CellErrors:
     """Upper bound of the certified worst-case first-order error over whole cells (the
     Theorem of the module docstring); ``dw`` from :func:`cell_reach` when already known.
 
@@ -622,11 +630,16 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     With the orientation boxes ``ob`` ``(N, 4)`` (then ``R0`` and ``rho`` must be theirs:
     :func:`orientation_centres`, :func:`orientation_radius`), the bound is also taken in the
     centred form (Theorem 2, :func:`centred_bound`) where the first bound exceeds
-    ``centred_above``, and the smaller of the two is returned."""
+    ``centred_above``, and the smaller of the two is returned.
+
+    With ``model="nonlinear"`` the bound holds for the real robot (Theorem 3,
+    :func:`cell_closure`): the first-order bound plus the closure's excess, or the
+    enclosure itself where smaller; a cell without the closure's proof gets ``inf`` and is
+    flagged in ``singular`` (refined like a cell that may hold a singularity)."""
     rows = check_target(target)
     tgt = 0 if rows.start == 0 else 1
     cr = None
-    if dw is None or ob is not None:
+    if dw is None or ob is not None or model == "nonlinear":
         cr = cell_reach(design, c, h, R0, rho)
         dw = cr.dw
     lg = legs(design, c, R0)
@@ -690,8 +703,27 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
         F = np.einsum("nj,nj->n", Ninv[:, tgt], a_k) * (1.0 + SLOP_PAD)
     up[idx[good]] = F[good]
     sing[idx[~good]] = True
+
+    closure: list[tuple[NDArray[np.int_], CellClosure]] = []
+
+    def real_robot() -> None:
+        """Theorem 3 on the cells of ``up``'s first-order bound (model nonlinear)."""
+        if model != "nonlinear" or not good.any():
+            return
+        assert cr is not None and cr.v_lo is not None
+        g = idx[good]
+        Mg, Ng, Ig, ag = M[good], N[good], Ninv[good], a_k[good]
+        Ubar = strut_reach(Mg, Ng, Ig, ag, (Tk + dTk)[good], lg.Ra[g], na, rho[g])
+        cc = cell_closure(Mg, Ng, Ig, ag, Ubar, na, PartsMap.of(design, t_src).part_radii,
+                          cr.v_lo[g])
+        with np.errstate(invalid="ignore"):
+            up[g] = np.where(cc.proved, (up[g] + cc.excess[:, tgt]) * (1.0 + SLOP_PAD), np.inf)
+        sing[g[~cc.proved]] = True
+        closure.append((g, cc))
+
     if ct is None:
-        return CellErrors(up, centre, sing)
+        real_robot()
+        return CellErrors(up, centre, sing, closure=closure[0] if closure else None)
     corner = np.full((n_all, 5), np.nan)
     corner[idx] = ct.x0
     value = np.full(n_all, np.nan)
@@ -706,7 +738,150 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
         centred[g] = cb.upper
         corner[g] = cb.corner
         value[g] = cb.value
-    return CellErrors(up, centre, sing, corner, value, centred)
+    real_robot()
+    return CellErrors(up, centre, sing, corner, value, centred,
+                      closure[0] if closure else None)
+
+
+CLOSURE_ITERATIONS = 12
+"""Most steps of the fixed-point iteration of :func:`cell_closure` (it settles in 2–4 at
+small tolerances)."""
+
+CLOSURE_WIDEN = 1.01
+"""The settled enclosure is widened by this factor before the test (as in
+:func:`hexcert.nonlinear.enclose`): the image of a box a little above the fixed point lies
+inside it where the map contracts."""
+
+
+@dataclass(frozen=True)
+class CellClosure:
+    """The real robot's closure over N cells (Theorem 3 of ``docs/continuous.md``)."""
+
+    proved: NDArray[np.bool_]
+    """``(N,)`` the test holds: at every pose of the cell and every ``z`` of the box the
+    perturbed robot has exactly one assembly with ``y − y¹`` in the block ball ``excess``
+    about the first-order error ``y¹ = J(Π)⁻¹ K(Π) z``, the one continued from the nominal
+    pose along ``s z``, ``s ∈ [0, 1]``, and its Jacobian is regular there."""
+    excess: FloatArray
+    """``(N, 2)`` bounds on ``‖δr − δr¹‖``, ``‖ω − δΩ¹‖``: the real robot against the
+    first-order model at the same pose and ``z`` (inf where not proved)."""
+    contraction: FloatArray
+    """``(N,)`` the spectral radius of the derivative's block bound (``< 1`` where proved)."""
+    Ubar: FloatArray
+    """``(N, 6)`` the bounds on ``‖u_i¹‖`` it used (:func:`strut_reach`)."""
+    F_w: FloatArray
+    """``(N,)`` the bound on ``‖δΩ¹‖`` it used."""
+
+
+def strut_reach(M: FloatArray, Nb: FloatArray, Ninv: FloatArray, a: FloatArray,
+                T: FloatArray, Ra0: FloatArray, na: FloatArray, rho: FloatArray) -> FloatArray:
+    """``Ū`` ``(N, 6)``: ``‖u_i¹‖ = ‖δr¹ + δΩ¹ × R a_i‖ ≤ Ū_i`` over the cell and the box
+    (Theorem 3): with ``N_i = [I, −[R0 a_i]×]`` at the centre and ``F = (I − N)⁻¹ a``,
+    ``y¹ = M K z − (M D + E0) y¹`` gives
+    ``‖N_i y¹‖ ≤ β(N_i M, T) + (N F)_r + ‖a_i‖ (N F)_Ω``, and ``R a_i`` is within
+    ``ρ_R ‖a_i‖`` of ``R0 a_i`` (Lemma 1): ``+ ρ_R ‖a_i‖ F_Ω``. ``T`` ``(N, 6)`` bounds
+    ``|K(Π) z|`` (``T0 + ΔT``), ``Ra0`` ``(N, 6, 3)`` the centre's ``R0 a_i``."""
+    n = M.shape[0]
+    NM = M[:, None, 0:3] - np.matmul(skew(Ra0), M[:, None, 3:6])          # (N, 6, 3, 6)
+    first = box_norm(NM.reshape(n * 6, 3, 6), np.repeat(T, 6, axis=0)).reshape(n, 6)
+    F = np.einsum("nkl,nl->nk", Ninv, a)
+    NF = np.einsum("nkl,nl->nk", Nb, F)
+    return (first + NF[:, :1] + na * (NF[:, 1:] + rho[:, None] * F[:, 1:])) * (1.0 + SLOP_PAD)
+
+
+@dataclass(frozen=True)
+class ClosureTerms:
+    """Strut by strut, the bounds of Theorem 3 on ``Y_z(ε)`` (arrays ``(N, 6)``)."""
+
+    phi: FloatArray
+    """``φ̄_i ≥ |Φ_i(y, z)|``."""
+    ubar: FloatArray
+    """``ū_i ≥ ‖u_i‖``."""
+    theta: FloatArray
+    """``(N, 1)`` ``θ ≥ ‖ω‖``."""
+    d_r: FloatArray
+    """``|∂Φ_i/∂δr ξ_r| ≤ d_r ‖ξ_r‖``."""
+    d_w: FloatArray
+    """``|∂Φ_i/∂ω ξ_Ω| ≤ d_w ‖ξ_Ω‖``."""
+
+
+def closure_terms(eps: FloatArray, Ubar: FloatArray, F_w: FloatArray, na: FloatArray,
+                  radii: tuple[FloatArray, FloatArray, FloatArray],
+                  v_lo: FloatArray) -> ClosureTerms:
+    """:class:`ClosureTerms` for the block radii ``eps`` ``(N, 2)`` about ``y¹``, the strut
+    bounds ``Ubar`` (:func:`strut_reach`) and ``F_w`` ``(N,)`` ``≥ ‖δΩ¹‖`` (see
+    :func:`cell_closure` for each inequality)."""
+    abar, bbar, qbar = radii
+    th = F_w[:, None] + eps[:, 1:]
+    em1 = np.expm1(th)
+    ubar = (Ubar + eps[:, :1] + na * eps[:, 1:] + (em1 - th) * na + em1 * abar + abar + bbar)
+    phi = (em1 - th) * na + em1 * abar + np.maximum(ubar**2, qbar**2) / (2.0 * v_lo)
+    d_r = ubar / v_lo
+    d_w = em1 * na + np.exp(th) * abar + np.exp(th) * ubar * (na + abar) / v_lo
+    return ClosureTerms(phi, ubar, th, d_r, d_w)
+
+
+def cell_closure(M: FloatArray, Nb: FloatArray, Ninv: FloatArray, a: FloatArray,
+                 Ubar: FloatArray, na: FloatArray,
+                 radii: tuple[FloatArray, FloatArray, FloatArray],
+                 v_lo: FloatArray) -> CellClosure:
+    """Theorem 3: the real robot over whole cells, from the pieces of Theorem 1.
+
+    ``M`` ``(N, 6, 6)`` the centre's computed ``J0⁻¹``, ``Nb`` ``(N, 2, 2)`` the block bound
+    ``N`` of ``M (J(Π) − J0) + E0`` and ``Ninv = (I − N)⁻¹``, ``a`` ``(N, 2)`` bounds on
+    ``‖P_k M K(Π) z‖`` over the cell and the box, ``Ubar`` ``(N, 6)`` bounds on ``‖u_i¹‖``
+    (:func:`strut_reach`), ``na`` ``(6,)`` ``‖a_i‖``, ``radii`` the bounds ``(ā, b̄, q̄)`` on
+    ``‖α_i‖``, ``‖β_i‖``, ``|δq_i|`` over the box
+    (:attr:`hexcert.nonlinear.PartsMap.part_radii`), ``v_lo`` ``(N, 6)`` lower bounds on the
+    nominal strut lengths over the cell.
+
+    The closure is ``J(Π) y = K(Π) z − Φ(y, z)`` exactly (:mod:`hexcert.nonlinear`). On the
+    block ball ``Y_z(ε) = {‖(y − y¹)_r‖ ≤ ε_r, ‖(y − y¹)_Ω‖ ≤ ε_Ω}`` about the first-order
+    error ``y¹``, with ``θ = F_Ω + ε_Ω ≥ ‖ω‖`` and
+    ``ū_i = Ū_i + ε_r + ‖a_i‖ ε_Ω + c₂(θ) ‖a_i‖ + (e^θ − 1) ā_i + ā_i + b̄_i ≥ ‖u_i‖``:
+
+        |Φ_i| ≤ φ̄_i = c₂(θ) ‖a_i‖ + (e^θ − 1) ā_i + max(ū_i², q̄_i²) / (2 q_i),
+        |∂Φ_i/∂y ξ| ≤ (ū_i / q_i) ‖ξ_r‖
+                      + ((e^θ − 1) ‖a_i‖ + e^θ ā_i + e^θ ū_i (‖a_i‖ + ā_i) / q_i) ‖ξ_Ω‖,
+
+    ``q_i ≥ v_lo``. The map ``T(y) = y¹ − J(Π)⁻¹ Φ(y, z)`` takes ``Y_z(ε)`` into
+    ``Y_z(ε')``, ``ε' = (I − N)⁻¹ n(ε)``, ``n_k = β(P_k M, φ̄)``. The iteration from 0,
+    widened by :data:`CLOSURE_WIDEN`, is tested for ``ε' < ε`` (Brouwer: a fixed point inside
+    ``Y_z``) and for the spectral radius of ``(I − N)⁻¹ Λ`` below 1, ``Λ_kl = β(P_k M, D_l)``
+    (a contraction in a weighted block norm: one fixed point in ``Y_z``; for ``s z`` the ball
+    moves with ``s y¹`` and the same ``ε`` holds, so the fixed point is continuous in ``s``,
+    0 at ``s = 0``: the continued assembly). Every result carries :data:`SLOP_PAD`."""
+    blocks = (M[:, 0:3], M[:, 3:6])
+    pad = 1.0 + SLOP_PAD
+    F_w = np.einsum("nl,nl->n", Ninv[:, 1], a) * pad
+
+    def image(eps):
+        ct = closure_terms(eps, Ubar, F_w, na, radii, v_lo)
+        n = np.stack([box_norm(B, ct.phi) for B in blocks], axis=-1) * pad
+        return np.einsum("nkl,nl->nk", Ninv, n) * pad
+
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        eps = np.zeros((M.shape[0], 2))
+        for _ in range(CLOSURE_ITERATIONS):
+            new = image(eps)
+            settled = np.all(np.abs(new - eps) <= 1e-6 * np.abs(new), axis=1)
+            eps = new
+            if settled.all() or not np.isfinite(eps).any():
+                break
+        eps = eps * CLOSURE_WIDEN
+        img = image(eps)
+        inside = np.all((img < eps) | (img == 0), axis=1)     # 0: no tolerance, Φ ≡ 0
+        ct = closure_terms(eps, Ubar, F_w, na, radii, v_lo)
+        lam = np.stack([np.stack([box_norm(B, ct.d_r), box_norm(B, ct.d_w)], -1)
+                        for B in blocks], axis=-2) * pad
+        C = Ninv @ lam * pad
+        half = 0.5 * (C[:, 0, 0] + C[:, 1, 1])
+        disc = np.sqrt(0.25 * (C[:, 0, 0] - C[:, 1, 1])**2 + C[:, 0, 1] * C[:, 1, 0])
+        radius = (half + disc) * pad
+        proved = (inside & (radius < 1.0) & np.isfinite(eps).all(axis=1)
+                  & (v_lo > 0).all(axis=1) & np.isfinite(C).all(axis=(1, 2)))
+    return CellClosure(proved, np.where(proved[:, None], eps, np.inf),
+                       np.where(np.isfinite(radius), radius, np.inf), Ubar, F_w)
 
 
 @dataclass(frozen=True)
@@ -1068,9 +1243,6 @@ def _check(design, tolerances, cone_deg, target, model, rel_gap, options, worksp
         raise InputError(f"cone_deg: expected an angle below 90 degrees, got {cone}")
     check_target(target)
     check_option(model, "model", REGION_MODELS)
-    if model == "nonlinear":
-        raise InputError("model: 'nonlinear' is not available for regions yet; certify_region "
-                         "bounds the first-order model (model='first-order')")
     gap = as_scalar(rel_gap, "rel_gap")
     if not 0 < gap < 1:
         raise InputError(f"rel_gap: expected a relative gap in (0, 1), got {gap}")
@@ -1365,7 +1537,8 @@ class _Leaves:
                        depth, two(self.within))
 
 
-def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float):
+def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float,
+                     model: str = "first-order"):
     """``upper``, ``singular``, the centre's value of every leaf, and a pose of each leaf
     (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else the
     centre) with its estimated value, a chunk at a time. The centred form is computed where
@@ -1380,7 +1553,7 @@ def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: flo
         ce = cell_errors(design, tolerances, 0.5 * (leaves.lo[sl] + leaves.hi[sl]),
                          0.5 * (leaves.hi[sl] - leaves.lo[sl]), orientation_centres(ob),
                          orientation_radius(ob), target, opts.method, ob=ob,
-                         centred_above=thr)
+                         centred_above=thr, model=model)
         upper[sl], sing[sl], centre[sl] = ce.upper, ce.singular, ce.centre
         if ce.corner is not None and ce.corner_value is not None:
             corner[sl], value[sl] = ce.corner, ce.corner_value
@@ -1404,8 +1577,12 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         Half-angle of the cone of tool axes, degrees, in [0, 90); spin 0 at every axis.
     target : {"position", "orientation"}
         ``δr`` (length units) or ``δΩ`` (radians).
-    model : {"first-order"}
-        ``"nonlinear"`` is not available for regions yet (``ValueError``).
+    model : {"first-order", "nonlinear"}
+        The first-order model, or the real robot (Theorem 3: every cell's bound adds the
+        closure's proved excess over first order, ``lower`` is a true error of the continued
+        assembly; a cell without the closure's proof is refined like a possibly singular one).
+        The excess does not shrink with the cells, so the gap reachable for the real robot
+        is about the excess's share of ``U`` (a few per cent at the paper's tolerances).
     rel_gap : float
         Requested ``(U − L) / U``, in (0, 1).
     options : RegionOptions, optional
@@ -1426,7 +1603,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     ------
     ValueError
         ``rel_gap`` not in (0, 1), ``cone_deg`` not in [0, 90), a misspelt target or model,
-        ``model="nonlinear"``, unsupported workspace options, a bad option.
+        unsupported workspace options, a bad option.
     TypeError
         ``design``, ``tolerances`` or ``options`` of the wrong type.
     """
@@ -1484,7 +1661,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         while fresh.size:
             thr = best[0] / (1.0 - gap) if best[0] > 0 else -np.inf
             up, sing_, centre, corner, cval = _evaluate_leaves(design, tolerances, fresh,
-                                                               target, opts, thr)
+                                                               target, opts, thr, model)
             # a child's bound: its parent's holds too
             fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
             clock.evaluated += fresh.size
@@ -1495,7 +1672,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                 cand = cand[np.argsort(-centre[cand])[:CERTIFY_BEST]]
                 R0c = orientation_centres(fresh.ob[cand])
                 cc = 0.5 * (fresh.lo[cand] + fresh.hi[cand])
-                cert = certify_poses(design, cc, R0c, tolerances, target, opts.method)
+                cert = certify_poses(design, cc, R0c, tolerances, target, opts.method,
+                                     model=model)
                 j = int(np.argmax(cert.lower))
                 if cert.lower[j] > best[0]:
                     best = (float(cert.lower[j]), cc[j].copy(), R0c[j].copy(),
@@ -1505,7 +1683,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                 cand = cand[np.argsort(-cval[cand])[:CERTIFY_BEST]]
                 pc = corner[cand, :3]
                 Rc = tilt_azimuth(corner[cand, 3], corner[cand, 4], 0.0)
-                cert = certify_poses(design, pc, Rc, tolerances, target, opts.method)
+                cert = certify_poses(design, pc, Rc, tolerances, target, opts.method,
+                                     model=model)
                 j = int(np.argmax(cert.lower))
                 if cert.lower[j] > best[0]:
                     best = (float(cert.lower[j]), pc[j].copy(), Rc[j].copy(),

@@ -712,16 +712,21 @@ def test_rotation_constants():
         assert np.linalg.norm(g1) <= nl._expm1(th) * nv * (1 + 1e-5) + 1e-9
 
 
-def test_continuous_regions_refuse_the_nonlinear_model(capsys, tmp_path):
+def test_continuous_regions_for_the_real_robot_from_the_cli(capsys, tmp_path):
+    """``--continuous --model nonlinear``: the statement is the real robot's, above the
+    first-order one of the same cells."""
     from hexcert.cli import main
 
-    code = main(["certify", "jelenkovic2004-table1", "--spacing", "8", "--continuous",
-                 "--model", "nonlinear", "--out", str(tmp_path / "x.csv")])
-    err = capsys.readouterr().err
-    assert code == 2 and "--continuous" in err and len(err.strip().splitlines()) == 1
-    with pytest.raises(ValueError, match="model"):
-        hc.certify_region(hc.designs.load("jelenkovic2004-table1"), hc.Tolerances.uniform(0.01),
-                          model="nonlinear")
+    common = ["certify", "jelenkovic2004-table1", "--spacing", "8", "--continuous",
+              "--rel-gap", "0.5", "--volume-gap", "3", "--max-cells", "100000", "--quiet"]
+    code = main(common + ["--model", "nonlinear", "--out", str(tmp_path / "x.csv")])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "position error of the real robot ≤" in text
+    r = hc.certify_region(hc.designs.load("jelenkovic2004-table1"),
+                          hc.Tolerances.uniform(0.01), rel_gap=0.5, model="nonlinear",
+                          options=hc.RegionOptions(volume_gap=3.0, max_cells=100_000))
+    assert r.model == "nonlinear" and r.lower <= r.upper < np.inf
 
 
 def test_nonlinear_map_on_two_processes_and_resume_identity(designs, tmp_path):

@@ -350,8 +350,6 @@ def test_cone_out_of_range_is_refused(cone):
 
 def test_models_and_targets_are_checked():
     d = hc.designs.load("wang-xu-6-3")
-    with pytest.raises(ValueError, match="not available for regions"):
-        hc.certify_region(d, TOL, 20, model="nonlinear")
     with pytest.raises(ValueError, match="model"):
         hc.certify_region(d, TOL, 20, model="second-order")
     with pytest.raises(ValueError, match="target"):
