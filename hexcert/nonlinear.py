@@ -1224,6 +1224,67 @@ def continued_errors(design: Design, p: FloatArray, R: FloatArray, x: FloatArray
     return np.where(good, np.linalg.norm(y[:, TARGETS[target].rows], axis=1), np.nan)
 
 
+@dataclass(frozen=True)
+class ContinuationLimit:
+    """How far the assembly continued from the nominal pose follows ``s x``, ``s ∈ [0, 1]``
+    (arrays ``(N,)``): :func:`continuation_limit`."""
+
+    reached: FloatArray
+    """The largest ``s`` reached (1 where the whole path is followed)."""
+    sigma_min: FloatArray
+    """The smallest singular value of the perturbed robot's Jacobian met on the way."""
+    sigma_nominal: FloatArray
+    """The same at the nominal pose (``s = 0``)."""
+
+    @property
+    def meets_singularity(self) -> NDArray[np.bool_]:
+        """The path stops short of ``x`` where the Jacobian becomes singular (a fold: its
+        smallest singular value falls below 10⁻³ of the nominal one, and the assembly ends)."""
+        return (self.reached < 1.0) & (self.sigma_min < 1e-3 * self.sigma_nominal)
+
+
+def continuation_limit(design: Design, p: FloatArray, R: FloatArray, x: FloatArray,
+                       steps: int = 40, min_step: float = 1e-9) -> ContinuationLimit:
+    """Follow the perturbed robot's assembly along ``s x`` (``x`` ``(N, n)`` points of the
+    original sources, one a pose) from the nominal pose, ``steps`` equal steps, each halved
+    where Newton fails or jumps (a move above 5 % of the design's size) until it is below
+    ``min_step``: where the path ends before ``s = 1`` with the Jacobian's smallest singular
+    value going to 0, the perturbed robot passes through a singularity on the way and the
+    continued assembly does not exist at ``x`` — no sound certificate can bound its error
+    there (``"nonlinear-unbounded"`` is the right answer)."""
+    pm = PartsMap.of(design, np.abs(x).max(axis=0))
+    lg = legs(design, p, R)
+    z = pm.merge(x)
+    N = p.shape[0]
+    s = np.zeros(N)
+    ds = np.full(N, 1.0 / steps)
+    y = np.zeros((N, 6))
+    sig0 = np.linalg.svd(lg.J, compute_uv=False)[:, -1]
+    sig = sig0.copy()
+    live = np.ones(N, dtype=bool)
+    for _ in range(100 * steps):
+        k = np.flatnonzero(live)
+        if not k.size:
+            break
+        nxt = np.minimum(s[k] + ds[k], 1.0)
+        tp = true_errors(design, p[k], R[k], lg.B[k], lg.q[k], pm, nxt[:, None] * z[k],
+                         y0=y[k])
+        ok = tp.converged & (np.abs(np.nan_to_num(tp.y - y[k], nan=np.inf)).max(axis=1)
+                             <= 0.05 * design.size)
+        fin = np.isfinite(tp.Jinv).all(axis=(1, 2))
+        ok &= fin
+        with np.errstate(divide="ignore"):
+            sv = 1.0 / np.linalg.norm(np.where(fin[:, None, None], tp.Jinv, 0.0), ord=2,
+                                      axis=(1, 2))
+        good, bad = k[ok], k[~ok]
+        s[good], y[good] = nxt[ok], tp.y[ok]
+        sig[good] = np.minimum(sig[good], sv[ok])
+        ds[bad] /= 2
+        live[good[s[good] >= 1.0]] = False
+        live[bad[ds[bad] < min_step]] = False
+    return ContinuationLimit(s, sig, sig0)
+
+
 def _solve_batch(A: FloatArray, b: FloatArray) -> FloatArray:
     """``A⁻¹ b`` batched; NaN for the systems that are singular or not finite."""
     out = np.full(b.shape, np.nan)

@@ -955,3 +955,27 @@ def test_joint_sup_with_the_enclosure_term(designs):
             D[300:] *= rng.uniform(0, 1, (100, 6))
             A = np.einsum("jlm,km->kjl", C[i], Z) + c * np.einsum("jla,ka->kjl", T[i], D)
             assert (np.abs(A) @ v[i] <= sup[i] * (1 + 1e-12)).all()
+
+
+def test_at_a_hundredth_of_the_size_the_witness_carries_the_robot_through_a_singularity():
+    """Table 1 at t/size = 1e-2, p = (-16, 0, 60), tool axis tilted 20° at azimuth 45°: the
+    first-order witness, followed from the nominal pose, meets a fold of the perturbed robot
+    at 41 % of the way (its Jacobian's smallest singular value falls from 0.63 to 0): the
+    continued assembly does not exist there, so ``nonlinear-unbounded`` is the only sound
+    answer. At the paper's tolerance the same corner is followed to the end."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    p = np.array([[-16.0, 0.0, 60.0]])
+    R = tilt_azimuth(np.radians([20.0]), np.radians([45.0]), 0.0)
+    big = hc.Tolerances.uniform(0.01 * d.size)
+    x = hc.certify_poses(d, p, R, big).witness
+    lims = [nl.continuation_limit(d, p, R, sign * x) for sign in (1.0, -1.0)]
+    fold = [lim for lim in lims if lim.meets_singularity[0]]
+    assert len(fold) == 1
+    assert 0.3 < fold[0].reached[0] < 0.5
+    assert fold[0].sigma_min[0] < 1e-3 * fold[0].sigma_nominal[0]
+    cert = hc.certify_poses(d, p, R, big, model="nonlinear")
+    assert cert.upper[0] == np.inf and cert.status[0] == "nonlinear-unbounded"
+    small = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01)).witness
+    for sign in (1.0, -1.0):
+        lim = nl.continuation_limit(d, p, R, sign * small)
+        assert lim.reached[0] == 1.0 and not lim.meets_singularity[0]

@@ -9,7 +9,9 @@ interval ``[L, U]`` of :func:`hexcert.certify_region` over every pose of the pro
 cells and its volume bracket ``[V_inside, V_outside]``, under a wall-clock budget. Says where
 the grid misses the maximum: ``L`` is reached at a proved pose of the workspace, so a grid
 maximum below ``L`` misses the continuous maximum by at least ``L − grid max`` (and by at most
-``U − grid max``). Writes ``results.md`` and ``cells.png`` (the cells of Table 1 at x = 0).
+``U − grid max``). Then the same for the real robot (``model="nonlinear"``, Theorem 3 of
+``docs/continuous.md``) under half the budget, against the first-order ``U``. Writes
+``results.md`` and ``cells.png`` (the cells of Table 1 at x = 0).
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ def main() -> None:
     args = parse_args(__doc__.splitlines()[0], Path(__file__).resolve().parent)
     spacings = SPACINGS[:2] if args.quick else SPACINGS
     seconds = 10.0 if args.quick else 150.0
-    grid_rows, region_rows, misses = [], [], []
+    grid_rows, region_rows, misses, real_rows = [], [], [], []
     figure = ""
     for name in DESIGNS:
         d = hc.designs.load(name)
@@ -104,6 +106,17 @@ def main() -> None:
                             f"{r.cells_evaluated:,}", f"{t_reg:.0f} s",
                             ", ".join(f"{v:.3g}" for v in r.worst_position),
                             f"{np.degrees(np.arccos(np.clip(r.worst_rotation[2, 2], -1, 1))):.1f}°"])
+        t0 = time.perf_counter()
+        half = hc.RegionOptions(volume_gap=0.15, max_seconds=seconds / 2, max_cells=10**9)
+        rn = hc.certify_region(d, TOL, cone_deg=20.0, rel_gap=0.01, options=half,
+                               model="nonlinear")
+        t_nl = time.perf_counter() - t0
+        print(f"{name} real robot: {rn.status} [{rn.lower:.6g}, {rn.upper:.6g}] "
+              f"({t_nl:.1f} s)", file=sys.stderr, flush=True)
+        real_rows.append([name, rn.status, f"{rn.lower:.5g}", f"{rn.upper:.5g}",
+                          f"{100 * rn.gap:.3g} %",
+                          f"{rn.upper / r.upper:.4f}" if np.isfinite(rn.upper / r.upper)
+                          else "-", f"{rn.lower / r.lower:.4f}", f"{t_nl:.0f} s"])
         finest = levels[-1][2]
         if np.isfinite(r.lower) and finest < r.lower:
             misses.append(f"- **{name}**: the finest grid's maximum {finest:.5g} is below the "
@@ -148,6 +161,15 @@ spacing³) lies in the proved `[V_inside, V_outside]`.
 
 {md_table(["design", "status", "L", "U", "(U−L)/U", "V_inside", "V_outside",
            "(V_out−V_in)/V_in", "cells", "time", "worst pose", "tilt"], region_rows)}
+
+## The real robot
+
+The same certificate for the real robot (`model="nonlinear"`): every cell's bound adds the
+proved excess of the exact closure over first order (Theorem 3 of `docs/continuous.md`), and
+`L` is a true error of the assembly continued from the nominal pose. Budget {seconds / 2:.0f} s;
+"U / U₁" and "L / L₁" against the first-order row above (its larger budget).
+
+{md_table(["design", "status", "L", "U", "(U−L)/U", "U / U₁", "L / L₁", "time"], real_rows)}
 
 ## Where the grid misses the maximum
 

@@ -104,6 +104,32 @@ def soundness(s, n_poses):
     return rows
 
 
+def singular_paths(s, n_poses, corners=20):
+    """Rows: design, t/size, the share of poses where the continuation of some tried corner (the
+    position target's first-order witness, its opposite and ``corners`` random corners) meets a
+    singularity of the perturbed robot (:func:`hexcert.nonlinear.continuation_limit`): there no
+    sound certificate has a finite bound, so ``1 −`` that share is the most any can prove.
+    Beside it, the share the certificate proves (position target) at the same poses."""
+    rows = []
+    for name in DESIGNS:
+        d = hc.designs.load(name)
+        p, R = map_poses(d, n_poses, s.rng)
+        for f in SOUNDNESS_FRACTIONS:
+            tol = hc.Tolerances.uniform(f * d.size)
+            ts = source_widths(d, tol)
+            pc = hc.certify_poses(d, p, R, tol, model="nonlinear")
+            w = hc.certify_poses(d, p, R, tol).witness
+            tries = [w, -w] + [s.rng.choice([-1.0, 1.0], w.shape) * ts for _ in range(corners)]
+            meets = np.zeros(len(p), dtype=bool)
+            for x in tries:
+                meets |= nl.continuation_limit(d, p, R, x, steps=20).meets_singularity
+            rows.append({"design": name, "t/size": f, "poses": len(p),
+                         "singular": float(meets.mean()),
+                         "proved": float(np.isfinite(pc.upper).mean()),
+                         "both": int((meets & np.isfinite(pc.upper)).sum())})
+    return rows
+
+
 def stop_fraction(rows, design, target, level=0.5):
     """The smallest t/size of the sweep at which fewer than ``level`` of the poses are proved."""
     for r in rows:

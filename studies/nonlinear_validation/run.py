@@ -248,6 +248,24 @@ def certificate_section(s: Setup) -> list[str]:
                             r["proved"], f(r["found/upper max"], ".4f"), r["violations"],
                             f(r["lower vs truth"], ".1e")] for r in sound]))
     lines.append("")
+    sing = cert.singular_paths(s, n_sound)
+    lines += ["### Where no sound certificate can exist", "",
+              f"The same {n_sound} poses a design: the share where the perturbation, followed "
+              "from the nominal pose (`hexcert.nonlinear.continuation_limit`: 20 steps, each "
+              "halved where Newton fails, down to 1e-9), carries the robot into a singularity "
+              "before the corner — its Jacobian's smallest singular value falls below 10⁻³ of "
+              "the nominal one and the assembly ends — for one of 22 corners tried (the "
+              "first-order witness, its opposite, 20 random). There the continued assembly "
+              "does not exist at that corner: `nonlinear-unbounded` is the only sound answer, "
+              "so *at most provable* = 1 − *singular path* is an upper limit for any "
+              "certificate (more corners can only lower it). *both*: poses proved although a "
+              "singular path was found (must be 0).", ""]
+    lines.append(md_table(["design", "t/size", "poses", "singular path", "at most provable",
+                           "proved", "both"],
+                          [[r["design"], f"{r['t/size']:.1e}", r["poses"],
+                            f"{r['singular']:.2f}", f"{1 - r['singular']:.2f}",
+                            f"{r['proved']:.2f}", r["both"]] for r in sing]))
+    lines.append("")
     lines += certificate_figure(s, rows)
     return lines
 
