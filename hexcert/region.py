@@ -181,7 +181,7 @@ FloatArray = NDArray[np.float64]
 
 REGION_MODELS = ("first-order", "nonlinear")
 """Models :func:`certify_region` knows: the first-order model, or the real robot
-(Theorem 3, :func:`cell_closure`)."""
+(Theorem R, :func:`cell_closure`)."""
 STATUSES = ("inside", "outside", "undecided")
 """Status of a position cell."""
 REACH_MARGIN = 1e-9
@@ -632,7 +632,7 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     centred form (Theorem 2, :func:`centred_bound`) where the first bound exceeds
     ``centred_above``, and the smaller of the two is returned.
 
-    With ``model="nonlinear"`` the bound holds for the real robot (Theorem 3,
+    With ``model="nonlinear"`` the bound holds for the real robot (Theorem R,
     :func:`cell_closure`): the first-order bound plus the closure's excess, or the
     enclosure itself where smaller; a cell without the closure's proof gets ``inf`` and is
     flagged in ``singular`` (refined like a cell that may hold a singularity)."""
@@ -707,7 +707,7 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     closure: list[tuple[NDArray[np.int_], CellClosure]] = []
 
     def real_robot() -> None:
-        """Theorem 3 on the cells of ``up``'s first-order bound (model nonlinear)."""
+        """Theorem R on the cells of ``up``'s first-order bound (model nonlinear)."""
         if model != "nonlinear" or not good.any():
             return
         assert cr is not None and cr.v_lo is not None
@@ -755,7 +755,7 @@ inside it where the map contracts."""
 
 @dataclass(frozen=True)
 class CellClosure:
-    """The real robot's closure over N cells (Theorem 3 of ``docs/continuous.md``)."""
+    """The real robot's closure over N cells (Theorem R of ``docs/continuous.md``)."""
 
     proved: NDArray[np.bool_]
     """``(N,)`` the test holds: at every pose of the cell and every ``z`` of the box the
@@ -776,7 +776,7 @@ class CellClosure:
 def strut_reach(M: FloatArray, Nb: FloatArray, Ninv: FloatArray, a: FloatArray,
                 T: FloatArray, Ra0: FloatArray, na: FloatArray, rho: FloatArray) -> FloatArray:
     """``Ū`` ``(N, 6)``: ``‖u_i¹‖ = ‖δr¹ + δΩ¹ × R a_i‖ ≤ Ū_i`` over the cell and the box
-    (Theorem 3): with ``N_i = [I, −[R0 a_i]×]`` at the centre and ``F = (I − N)⁻¹ a``,
+    (Theorem R): with ``N_i = [I, −[R0 a_i]×]`` at the centre and ``F = (I − N)⁻¹ a``,
     ``y¹ = M K z − (M D + E0) y¹`` gives
     ``‖N_i y¹‖ ≤ β(N_i M, T) + (N F)_r + ‖a_i‖ (N F)_Ω``, and ``R a_i`` is within
     ``ρ_R ‖a_i‖`` of ``R0 a_i`` (Lemma 1): ``+ ρ_R ‖a_i‖ F_Ω``. ``T`` ``(N, 6)`` bounds
@@ -791,7 +791,7 @@ def strut_reach(M: FloatArray, Nb: FloatArray, Ninv: FloatArray, a: FloatArray,
 
 @dataclass(frozen=True)
 class ClosureTerms:
-    """Strut by strut, the bounds of Theorem 3 on ``Y_z(ε)`` (arrays ``(N, 6)``)."""
+    """Strut by strut, the bounds of Theorem R on ``Y_z(ε)`` (arrays ``(N, 6)``)."""
 
     phi: FloatArray
     """``φ̄_i ≥ |Φ_i(y, z)|``."""
@@ -825,7 +825,7 @@ def cell_closure(M: FloatArray, Nb: FloatArray, Ninv: FloatArray, a: FloatArray,
                  Ubar: FloatArray, na: FloatArray,
                  radii: tuple[FloatArray, FloatArray, FloatArray],
                  v_lo: FloatArray) -> CellClosure:
-    """Theorem 3: the real robot over whole cells, from the pieces of Theorem 1.
+    """Theorem R: the real robot over whole cells, from the pieces of Theorem 1.
 
     ``M`` ``(N, 6, 6)`` the centre's computed ``J0⁻¹``, ``Nb`` ``(N, 2, 2)`` the block bound
     ``N`` of ``M (J(Π) − J0) + E0`` and ``Ninv = (I − N)⁻¹``, ``a`` ``(N, 2)`` bounds on
@@ -1578,7 +1578,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     target : {"position", "orientation"}
         ``δr`` (length units) or ``δΩ`` (radians).
     model : {"first-order", "nonlinear"}
-        The first-order model, or the real robot (Theorem 3: every cell's bound adds the
+        The first-order model, or the real robot (Theorem R: every cell's bound adds the
         closure's proved excess over first order, ``lower`` is a true error of the continued
         assembly; a cell without the closure's proof is refined like a possibly singular one).
         The excess does not shrink with the cells, so the gap reachable for the real robot

@@ -1,4 +1,4 @@
-"""The real robot over whole cells (Theorem 3 of docs/continuous.md): each inequality of
+"""The real robot over whole cells (Theorem R of docs/continuous.md): each inequality of
 :func:`hexcert.region.cell_closure` against the exact closure at sampled poses, corners and
 points of the enclosure, and the region's statement against true errors."""
 

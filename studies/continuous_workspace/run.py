@@ -9,7 +9,7 @@ interval ``[L, U]`` of :func:`hexcert.certify_region` over every pose of the pro
 cells and its volume bracket ``[V_inside, V_outside]``, under a wall-clock budget. Says where
 the grid misses the maximum: ``L`` is reached at a proved pose of the workspace, so a grid
 maximum below ``L`` misses the continuous maximum by at least ``L − grid max`` (and by at most
-``U − grid max``). Then the same for the real robot (``model="nonlinear"``, Theorem 3 of
+``U − grid max``). Then the same for the real robot (``model="nonlinear"``, Theorem R of
 ``docs/continuous.md``) under half the budget, against the first-order ``U``. Writes
 ``results.md`` and ``cells.png`` (the cells of Table 1 at x = 0).
 """
@@ -165,7 +165,7 @@ spacing³) lies in the proved `[V_inside, V_outside]`.
 ## The real robot
 
 The same certificate for the real robot (`model="nonlinear"`): every cell's bound adds the
-proved excess of the exact closure over first order (Theorem 3 of `docs/continuous.md`), and
+proved excess of the exact closure over first order (Theorem R of `docs/continuous.md`), and
 `L` is a true error of the assembly continued from the nominal pose. Budget {seconds / 2:.0f} s;
 "U / U₁" and "L / L₁" against the first-order row above (its larger budget).
 
