@@ -633,9 +633,9 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     ``centred_above``, and the smaller of the two is returned.
 
     With ``model="nonlinear"`` the bound holds for the real robot (Theorem R,
-    :func:`cell_closure`): the first-order bound plus the closure's excess, or the
-    enclosure itself where smaller; a cell without the closure's proof gets ``inf`` and is
-    flagged in ``singular`` (refined like a cell that may hold a singularity)."""
+    :func:`cell_closure`): the first-order bound plus the closure's proved excess; a cell
+    without the closure's proof gets ``inf`` and is flagged in ``singular`` (refined like a
+    cell that may hold a singularity)."""
     rows = check_target(target)
     tgt = 0 if rows.start == 0 else 1
     cr = None
