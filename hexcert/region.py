@@ -638,6 +638,9 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
     cell that may hold a singularity)."""
     rows = check_target(target)
     tgt = 0 if rows.start == 0 else 1
+    if ob is not None and not (np.asarray(ob)[:, :2] <= 0.5 * np.pi).all():
+        raise InputError("ob: orientation boxes must have tilts in [0, 90°] (Lemma 3 bounds "
+                         "the axis' turning rate there)")
     cr = None
     if dw is None or ob is not None or model == "nonlinear":
         cr = cell_reach(design, c, h, R0, rho)
@@ -1658,6 +1661,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         fresh = pool
         pool = pool.take(np.zeros(0, dtype=int))
         rnd = 0
+        L_polished = -np.inf
         while fresh.size:
             thr = best[0] / (1.0 - gap) if best[0] > 0 else -np.inf
             up, sing_, centre, corner, cval = _evaluate_leaves(design, tolerances, fresh,
@@ -1689,6 +1693,10 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                 if cert.lower[j] > best[0]:
                     best = (float(cert.lower[j]), pc[j].copy(), Rc[j].copy(),
                             cert.witness[j].copy())
+            if best[0] > L_polished:    # climb from a new worst pose: a higher L retires more
+                best = polish_lower(design, tolerances, target, opts.method, model, best,
+                                    LO[inside_ids], HI[inside_ids], cone, rounds=8)
+                L_polished = best[0]
             pool = pool.join(fresh)
             rnd += 1
             thr = best[0] / (1.0 - gap) if best[0] > 0 else 0.0
@@ -1720,6 +1728,9 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
             U_done = max(U_done, float(pool.upper.max()))
             np.fmax.at(box_upper, pool.owner, pool.upper)
         cell_upper[inside_ids] = box_upper[member]
+    if inside_ids.size and np.isfinite(best[0]):   # climb from the worst pose found
+        best = polish_lower(design, tolerances, target, opts.method, model, best,
+                            LO[inside_ids], HI[inside_ids], cone)
     U = U_done if inside_ids.size else float("nan")
     if budget_a or budget_b:
         status = "budget"
@@ -1741,6 +1752,44 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         target=target, model=model, cone_deg=float(np.degrees(cone)),
         cells_evaluated=clock.evaluated, seconds=seconds, singular_cells=singular_cells,
         timings={"reach": t_reach, "error": seconds - t_reach})
+
+
+POLISH_ROUNDS = 40
+"""Most rounds of :func:`polish_lower`'s pattern search."""
+
+
+def polish_lower(design: Design, tolerances: Tolerances, target: str, method: str, model: str,
+                 best: tuple, lo: FloatArray, hi: FloatArray, cone: float,
+                 rounds: int = POLISH_ROUNDS) -> tuple:
+    """``L`` raised by a pattern search from the worst pose found: each of ``rounds`` tries the ten
+    moves ``± step`` of position ``(x, y, z)`` and tool axis ``(θ, φ)`` (``R(θ, φ)`` of the
+    module docstring), keeps the best that raises the certified lower bound, halves the steps
+    when none does. A pose counts only inside a proved-inside cell (``lo``, ``hi``) with
+    ``θ`` in the cone, so the result stays a reachable pose of the workspace with its witness.
+    ``best`` is ``(L, p, R, witness)``; returns the same, raised or not."""
+    value, p, R, witness = best
+    axis = R[:, 2]
+    x = np.array([*p, np.arccos(np.clip(axis[2], -1.0, 1.0)), np.arctan2(axis[1], axis[0])])
+    size = float(np.min(hi - lo)) if lo.size else 0.0
+    step = np.array([size, size, size, np.radians(1.0), np.radians(2.0)])
+    moves = np.concatenate([np.diag(np.ones(5)), -np.diag(np.ones(5))])
+    for _ in range(rounds):
+        cand = x + moves * step
+        cand[:, 3] = np.clip(cand[:, 3], 0.0, cone)
+        inside = ((cand[:, None, :3] >= lo[None]) & (cand[:, None, :3] <= hi[None])).all(2).any(1)
+        if inside.any():
+            c = cand[inside]
+            Rc = tilt_azimuth(c[:, 3], c[:, 4], 0.0)
+            cert = certify_poses(design, c[:, :3], Rc, tolerances, target, method, model=model)
+            j = int(np.argmax(cert.lower))
+            if cert.lower[j] > value:
+                value, x = float(cert.lower[j]), c[j]
+                p, R, witness = c[j, :3].copy(), Rc[j].copy(), cert.witness[j].copy()
+                continue
+        step = step / 2
+        if step[0] < 1e-4 * size and step[3] < 1e-6:
+            break
+    return value, p, R, witness
 
 
 def _status_index(ST: NDArray[np.int_]) -> NDArray[np.int_]:
