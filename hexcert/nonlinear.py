@@ -1259,8 +1259,8 @@ def continuation_limit(design: Design, p: FloatArray, R: FloatArray, x: FloatArr
     s = np.zeros(N)
     ds = np.full(N, 1.0 / steps)
     y = np.zeros((N, 6))
-    sig0 = np.linalg.svd(lg.J, compute_uv=False)[:, -1]
-    sig = sig0.copy()
+    sig0: FloatArray = np.asarray(np.linalg.svd(lg.J, compute_uv=False)[:, -1], float)
+    sig: FloatArray = sig0.copy()
     live = np.ones(N, dtype=bool)
     for _ in range(100 * steps):
         k = np.flatnonzero(live)
@@ -1269,8 +1269,8 @@ def continuation_limit(design: Design, p: FloatArray, R: FloatArray, x: FloatArr
         nxt = np.minimum(s[k] + ds[k], 1.0)
         tp = true_errors(design, p[k], R[k], lg.B[k], lg.q[k], pm, nxt[:, None] * z[k],
                          y0=y[k])
-        ok = tp.converged & (np.abs(np.nan_to_num(tp.y - y[k], nan=np.inf)).max(axis=1)
-                             <= 0.05 * design.size)
+        ok: NDArray[np.bool_] = tp.converged & (
+            np.abs(np.nan_to_num(tp.y - y[k], nan=np.inf)).max(axis=1) <= 0.05 * design.size)
         fin = np.isfinite(tp.Jinv).all(axis=(1, 2))
         ok &= fin
         with np.errstate(divide="ignore"):
