@@ -1271,7 +1271,7 @@ def continuation_limit(design: Design, p: FloatArray, R: FloatArray, x: FloatArr
                          y0=y[k])
         ok: NDArray[np.bool_] = tp.converged & (
             np.abs(np.nan_to_num(tp.y - y[k], nan=np.inf)).max(axis=1) <= 0.05 * design.size)
-        fin: NDArray[np.bool_] = np.isfinite(tp.Jinv).all(axis=(1, 2))
+        fin = np.asarray(np.isfinite(tp.Jinv).all(axis=(1, 2)), dtype=bool)
         ok &= fin
         with np.errstate(divide="ignore"):
             sv = 1.0 / np.linalg.norm(np.where(fin[:, None, None], tp.Jinv, 0.0), ord=2,
