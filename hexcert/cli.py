@@ -403,8 +403,13 @@ def _certify_region(design, tol: Tolerances, args, timings: dict):
                          volume_gap=args.volume_gap)
     t0 = time.perf_counter()
     r = certify_region(design, tol, args.cone_deg, args.target, rel_gap=args.rel_gap,
-                       options=opts, workspace_options=_ws_options(args))
+                       options=opts, workspace_options=_ws_options(args), jobs=args.jobs,
+                       scheduler=args.scheduler,
+                       dask_options=DaskOptions(args.scheduler_timeout, args.worker_timeout))
     timings["region"] = time.perf_counter() - t0
+    timings["region_backend"] = (f"scheduler {args.scheduler}" if args.scheduler else
+                                 f"{args.jobs} worker processes" if args.jobs > 1 else
+                                 "in this process")
     return r
 
 
@@ -425,7 +430,7 @@ def _print_region(r, design, ctx, timings: dict, table) -> None:
         grid_max = float(table["upper"].max())
         print(f"  grid maximum {disp(grid_max)} {disp.unit} vs continuous "
               f"[{disp(r.lower)}, {disp(r.upper)}] {disp.unit}; {r.cells_evaluated:,} cells in "
-              f"{timings['region']:.1f} s ({r.status})")
+              f"{timings['region']:.1f} s ({r.status}; {timings['region_backend']})")
 
 
 def provenance(args, design, tol: Tolerances) -> dict:

@@ -165,11 +165,12 @@ from .errors import (
     solve_error,
     source_widths,
 )
-from .exceptions import InputError
+from .exceptions import ClusterLostError, InputError
 from .geometry import in_platform_frame
 from .kinematics import legs
 from .poses import certify_poses
 from .rotations import tilt_azimuth
+from .runs import DaskOptions, LocalPool, close_client, dask_client, run_chunks
 from .sources import merged_layout
 from .workspace import WorkspaceOptions
 
@@ -219,7 +220,12 @@ class RegionOptions:
     azimuth_cells: int = 8
     """Orientation cells around the azimuth at the start."""
     chunk: int = 32_768
-    """Cells evaluated at once (memory: about 10 kB each in phase 2)."""
+    """Leaves of phase 2 refined in one round (its largest round: twice as many cells)."""
+    task_cells: int = 4096
+    """Cells of one task: a round's cells are cut into pieces of this size, evaluated one by
+    one in this process or spread over the workers (``jobs``, ``scheduler``); the same pieces
+    on every backend, so the bounds do not depend on it (memory: about 10 kB a cell in
+    phase 2)."""
     method: str = "auto"
     """Method of the certificates at the cells' centres (:data:`hexcert.bounds.core.METHODS`)."""
     max_seconds: float | None = None
@@ -1077,7 +1083,7 @@ def _check(design, tolerances, cone_deg, target, model, rel_gap, options, worksp
     opts = options or RegionOptions()
     check_instance(opts, "options", RegionOptions)
     check_option(opts.method, "options.method", METHODS)
-    for name in ("max_cells", "tilt_cells", "azimuth_cells", "chunk"):
+    for name in ("max_cells", "tilt_cells", "azimuth_cells", "chunk", "task_cells"):
         v = getattr(opts, name)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InputError(f"options.{name}: expected a positive integer, got {v!r}")
@@ -1136,8 +1142,90 @@ class _Clock:
         return max(int(share * self.opts.max_cells) - self.evaluated, 0)
 
 
-def _reach_phase(design, cone, opts, wo, clock):
+def reach_items(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
+                wo: WorkspaceOptions | None = None) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Phase 1's tests of cells (position boxes ``c ± h`` ``(N, 3)``, orientation boxes ``ob``
+    ``(N, 4)``): ``(inside, outside)``. :func:`cell_reach`; where it decides nothing, the
+    outside test at the corner tool axes :data:`OUTSIDE_CORNERS`; then :func:`centred_inside`."""
+    cr = cell_reach(design, c, h, orientation_centres(ob), orientation_radius(ob), wo)
+    ins, out = cr.inside.copy(), cr.outside.copy()
+    und = np.flatnonzero(~ins & ~out)
+    if und.size:        # one more tool axis each: the corners of the orientation box
+        for ti, pj in OUTSIDE_CORNERS:
+            Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
+            out[und] |= cell_reach(design, c[und], h[und], Rc, np.zeros(und.size), wo).outside
+        und = und[~out[und]]
+    if und.size:        # and the centred form of the constraints
+        ins[und] = centred_inside(design, c[und], h[und], ob[und], cr.take(und), wo)
+    return ins, out
+
+
+def _reach_task(design, tolerances, target, method, wo, c, h, ob):
+    """A task of phase 1 on any backend: :func:`reach_items` of one piece of cells."""
+    return reach_items(design, c, h, ob, wo)
+
+
+def _error_task(design, tolerances, target, method, wo, lo, hi, ob, thr):
+    """A task of phase 2 on any backend: the bounds of one piece of leaves (position boxes
+    ``[lo, hi]``, orientation boxes ``ob``), the centred form where the first exceeds ``thr``."""
+    ce = cell_errors(design, tolerances, 0.5 * (lo + hi), 0.5 * (hi - lo),
+                     orientation_centres(ob), orientation_radius(ob), target, method, ob=ob,
+                     centred_above=thr)
+    n = lo.shape[0]
+    corner = ce.corner if ce.corner is not None else np.full((n, 5), np.nan)
+    value = ce.corner_value if ce.corner_value is not None else np.full(n, np.nan)
+    return ce.upper, ce.singular, ce.centre, corner, value
+
+
+class _Backend:
+    """Where the pieces of a round are evaluated (:func:`hexcert.runs.run_chunks`): this
+    process, a local pool of ``jobs`` processes, or a Dask scheduler. Every backend evaluates
+    the same pieces (:attr:`RegionOptions.task_cells` cells each) with the same function, so
+    the bounds do not depend on it. The workers receive ``shared`` (the design, the
+    tolerances, the target, the method and the workspace options) once (a pool) or with every
+    piece (Dask)."""
+
+    def __init__(self, shared: tuple, jobs: int = 1, scheduler: Any = None,
+                 dask_options: DaskOptions | None = None):
+        self.shared, self.jobs, self.scheduler = shared, jobs, scheduler
+        self.dask_options = dask_options or DaskOptions()
+        self.pool: LocalPool | None = None
+        self.client: Any = None
+        if scheduler is not None:
+            self.client = dask_client(scheduler, self.dask_options)
+        elif jobs > 1:
+            self.pool = LocalPool(jobs, shared)
+
+    def map(self, task, pieces: list, phase: str):
+        """``(k, task(*shared, *pieces[k]))`` for every piece, in the order of ``k``."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        out: list = [None] * len(pieces)
+        try:
+            for k, res in run_chunks(task, range(len(pieces)), pieces.__getitem__,
+                                     scheduler=self.client, shared=self.shared,
+                                     pool=self.pool, dask_options=self.dask_options):
+                out[k] = res
+        except BrokenProcessPool as exc:
+            raise ClusterLostError(
+                f"a worker process of the local pool (jobs={self.jobs}) ended abruptly in "
+                f"the {phase} phase of certify_region (killed, or out of memory); no region "
+                "is certified: rerun") from exc
+        except ClusterLostError as exc:
+            raise ClusterLostError(f"{exc}, in the {phase} phase of certify_region; no "
+                                   "region is certified: rerun") from exc
+        return enumerate(out)
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+        if self.client is not None and self.client is not self.scheduler:
+            close_client(self.client, self.dask_options)
+
+
+def _reach_phase(design, cone, opts, wo, clock, backend: _Backend):
     """Phase 1: position cells with statuses (0 undecided, 1 inside, 2 outside)."""
+    step = opts.task_cells
     reach = design.reach()
     r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
     min_h = opts.min_cell if opts.min_cell is not None else reach * 2.0**-12
@@ -1163,23 +1251,10 @@ def _reach_phase(design, cone, opts, wo, clock):
         h = 0.5 * (w_hi - w_lo)
         inside = np.zeros(it_ob.shape[0], dtype=bool)
         outside = np.zeros(it_ob.shape[0], dtype=bool)
-        for a in range(0, it_ob.shape[0], opts.chunk):
-            sl = slice(a, a + opts.chunk)
-            ob = it_ob[sl]
-            cc, hh = c[it_cell[sl]], h[it_cell[sl]]
-            cr = cell_reach(design, cc, hh, orientation_centres(ob), orientation_radius(ob), wo)
-            ins, out = cr.inside.copy(), cr.outside.copy()
-            und = np.flatnonzero(~ins & ~out)
-            if und.size:        # one more tool axis each: the corners of the orientation box
-                for ti, pj in OUTSIDE_CORNERS:
-                    Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
-                    out[und] |= cell_reach(design, cc[und], hh[und], Rc, np.zeros(und.size),
-                                           wo).outside
-                und = und[~out[und]]
-            if und.size:        # and the centred form of the constraints
-                sub = cr.take(und)
-                ins[und] = centred_inside(design, cc[und], hh[und], ob[und], sub, wo)
-            inside[sl], outside[sl] = ins, out
+        pieces = [(c[it_cell[a:a + step]], h[it_cell[a:a + step]], it_ob[a:a + step])
+                  for a in range(0, it_ob.shape[0], step)]
+        for k, (ins, out) in backend.map(_reach_task, pieces, "reachability"):
+            inside[k * step:(k + 1) * step], outside[k * step:(k + 1) * step] = ins, out
         clock.evaluated += it_ob.shape[0]
         cell_out = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(cell_out, it_cell, outside)
@@ -1365,25 +1440,21 @@ class _Leaves:
                        depth, two(self.within))
 
 
-def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float):
+def _evaluate_leaves(backend: _Backend, leaves: _Leaves, opts, thr: float):
     """``upper``, ``singular``, the centre's value of every leaf, and a pose of each leaf
-    (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else the
-    centre) with its estimated value, a chunk at a time. The centred form is computed where
-    the first bound exceeds ``thr`` (elsewhere the leaf retires without it)."""
+    (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else NaN)
+    with its estimated value, a piece at a time on the backend. The centred form is computed
+    where the first bound exceeds ``thr`` (elsewhere the leaf retires without it)."""
     n = leaves.size
     upper, centre, value = np.empty(n), np.empty(n), np.full(n, np.nan)
     corner = np.full((n, 5), np.nan)
     sing = np.zeros(n, dtype=bool)
-    for a in range(0, n, opts.chunk):
-        sl = slice(a, a + opts.chunk)
-        ob = leaves.ob[sl]
-        ce = cell_errors(design, tolerances, 0.5 * (leaves.lo[sl] + leaves.hi[sl]),
-                         0.5 * (leaves.hi[sl] - leaves.lo[sl]), orientation_centres(ob),
-                         orientation_radius(ob), target, opts.method, ob=ob,
-                         centred_above=thr)
-        upper[sl], sing[sl], centre[sl] = ce.upper, ce.singular, ce.centre
-        if ce.corner is not None and ce.corner_value is not None:
-            corner[sl], value[sl] = ce.corner, ce.corner_value
+    step = opts.task_cells
+    pieces = [(leaves.lo[a:a + step], leaves.hi[a:a + step], leaves.ob[a:a + step], thr)
+              for a in range(0, n, step)]
+    for k, (up, sg, ce, co, va) in backend.map(_error_task, pieces, "error"):
+        sl = slice(k * step, (k + 1) * step)
+        upper[sl], sing[sl], centre[sl], corner[sl], value[sl] = up, sg, ce, co, va
     return upper, sing, centre, corner, value
 
 
@@ -1391,7 +1462,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                    target: str = "position", model: str = "first-order",
                    rel_gap: float = 0.01, options: RegionOptions | None = None,
                    workspace_options: WorkspaceOptions | None = None,
-                   progress: Any = None) -> RegionCertificate:
+                   progress: Any = None, jobs: int = 1, scheduler: Any = None,
+                   dask_options: DaskOptions | None = None) -> RegionCertificate:
     """The certified worst-case error over every pose of the continuous workspace.
 
     Parameters
@@ -1415,6 +1487,15 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         or conditioning limits.
     progress : callable, optional
         Called as ``progress(phase, round, message)`` after every round.
+    jobs : int
+        Local worker processes that evaluate the pieces of every round (1: this process), as
+        the grid map's ``jobs``.
+    scheduler : str or distributed.Client, optional
+        A Dask ``distributed`` scheduler that evaluates them instead.
+    dask_options : DaskOptions, optional
+        With ``scheduler``: how long to wait for it and for a worker
+        (:class:`hexcert.runs.DaskOptions`); a cluster that loses its workers fails the run
+        (:class:`hexcert.exceptions.ClusterLostError`), as a local worker that dies does.
 
     Returns
     -------
@@ -1426,14 +1507,31 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     ------
     ValueError
         ``rel_gap`` not in (0, 1), ``cone_deg`` not in [0, 90), a misspelt target or model,
-        ``model="nonlinear"``, unsupported workspace options, a bad option.
+        ``model="nonlinear"``, unsupported workspace options, a bad option, ``jobs`` not a
+        positive integer, a scheduler that cannot be used
+        (:class:`hexcert.exceptions.SchedulerError`).
+    ClusterLostError
+        A worker (local or Dask) ended, or the cluster lost its workers, during a round.
     TypeError
         ``design``, ``tolerances`` or ``options`` of the wrong type.
     """
     cone, gap, opts, wo = _check(design, tolerances, cone_deg, target, model, rel_gap, options,
                                  workspace_options)
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise InputError(f"jobs: expected a positive integer, got {jobs!r}")
+    backend = _Backend((design, tolerances, target, opts.method, wo), int(jobs), scheduler,
+                       dask_options)
+    try:
+        return _certify_region(design, tolerances, cone, target, model, gap, opts, wo,
+                               progress, backend)
+    finally:
+        backend.close()
+
+
+def _certify_region(design, tolerances, cone, target, model, gap, opts, wo, progress,
+                    backend: _Backend) -> RegionCertificate:
     clock = _Clock(opts)
-    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock)
+    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock, backend)
     t_reach = time.perf_counter() - clock.t0
     if progress is not None:
         progress("reach", 0, f"{int((ST == 1).sum())} inside cells")
@@ -1483,8 +1581,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         rnd = 0
         while fresh.size:
             thr = best[0] / (1.0 - gap) if best[0] > 0 else -np.inf
-            up, sing_, centre, corner, cval = _evaluate_leaves(design, tolerances, fresh,
-                                                               target, opts, thr)
+            up, sing_, centre, corner, cval = _evaluate_leaves(backend, fresh, opts, thr)
             # a child's bound: its parent's holds too
             fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
             clock.evaluated += fresh.size

@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import pandas as pd
 
@@ -26,6 +26,7 @@ from .exceptions import ClusterLostError, InputError, SchedulerError
 from .store import pid_alive
 
 ChunkTask = Callable[..., pd.DataFrame]
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -55,10 +56,15 @@ class DaskOptions:
                                  f"got {v!r}")
 
 
-def run_chunks(task: ChunkTask, todo: Sequence[int], args: Callable[[int], tuple], jobs: int = 1,
-               scheduler: Any = None, shared: tuple = (), pool: LocalPool | None = None,
-               dask_options: DaskOptions | None = None) -> Iterator[tuple[int, pd.DataFrame]]:
+def run_chunks(task: Callable[..., T], todo: Sequence[int], args: Callable[[int], tuple],
+               jobs: int = 1, scheduler: Any = None, shared: tuple = (),
+               pool: LocalPool | None = None,
+               dask_options: DaskOptions | None = None) -> Iterator[tuple[int, T]]:
     """Yield ``(k, task(*shared, *args(k)))`` for every chunk ``k`` of ``todo`` as it finishes.
+
+    ``task`` is a module-level function (a pool or a cluster finds it by name) returning any
+    picklable value: a table's rows (:func:`hexcert.tables.certify_workspace`) or the bounds
+    of a batch of cells (:func:`hexcert.region.certify_region`).
 
     ``scheduler``: a Dask ``distributed`` scheduler address or ``Client``; else ``jobs`` local
     processes (1: this process). ``shared``: arguments common to every chunk (the design, the
@@ -345,7 +351,7 @@ def _watch_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _call_shared(task: ChunkTask, args: tuple) -> pd.DataFrame:
+def _call_shared(task: Callable[..., T], args: tuple) -> T:
     return task(*_SHARED, *args)
 
 
@@ -366,8 +372,8 @@ class LocalPool:
                                             initargs=(shared, os.getpid()))
         self._warm = [self.executor.submit(_ready) for _ in range(jobs)]
 
-    def run(self, task: ChunkTask, todo: Sequence[int], args: Callable[[int], tuple]
-            ) -> Iterator[tuple[int, pd.DataFrame]]:
+    def run(self, task: Callable[..., T], todo: Sequence[int], args: Callable[[int], tuple]
+            ) -> Iterator[tuple[int, T]]:
         """Yield ``(k, task(*shared, *args(k)))`` as the chunks finish."""
         from concurrent.futures import as_completed
 

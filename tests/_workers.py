@@ -31,3 +31,8 @@ def interrupt_on_call(n):
         return REAL_CHUNK(*args)
 
     return chunk, calls
+
+
+def dying_region_task(*args):
+    """A task of :func:`hexcert.region.certify_region` that kills its worker process."""
+    os._exit(1)
