@@ -167,7 +167,7 @@ def _check_writable(path: Path, suffixes) -> None:
 
 def _ws_options(args) -> WorkspaceOptions:
     return WorkspaceOptions(rings=args.rings, azimuths=args.azimuths, spin_policy=args.spin_policy,
-                            max_poses=args.max_poses)
+                            max_poses=args.max_poses, max_cond=getattr(args, "max_cond", None))
 
 
 def _number(kind: str):
@@ -795,6 +795,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="tool axes per ring (a count; default 8)")
         p.add_argument("--spin-policy", choices=SPIN_POLICIES, default="zero",
                        help="how the spin about the tool axis is chosen (default zero)")
+        p.add_argument("--max-cond", type=_number("positive"), default=None, metavar="C",
+                       help="only poses whose Jacobian's condition number cond(J) is at most C "
+                       "count as the workspace (default: no limit); with --continuous it is "
+                       "proved over every inside cell")
         p.add_argument("--max-poses", type=_count(1), default=MAX_POSES,
                        help="refuse a workspace estimated to have more poses (points × "
                        f"orientations, a count) than this (default {MAX_POSES:,})")

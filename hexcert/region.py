@@ -47,6 +47,14 @@ Each constraint is bounded over ``S_i`` by a *range*: an interval that holds eve
   to a base axis ``u`` lies in ``∠(v0, u) ± δ``. A platform axis ``R u'`` is within ``ρ_R`` of
   ``R0 u'``: the platform angle lies in ``∠(v0, R0 u') ± (δ + ρ_R)``.
 
+- Conditioning (only with ``WorkspaceOptions.max_cond``; **Lemma 6**): rows of ``J − J0``
+  are at most ``(Δw_i, Δm_i)`` (Lemma 2 below), so ``‖J − J0‖₂ ≤ δ = (Σ dw² + dm²)^½`` and by
+  Weyl's inequality ``(σ₁ − δ)/(σ₆ + δ) ≤ cond(J) ≤ (σ₁ + δ)/(σ₆ − δ)`` (``σ_k`` of the
+  centre's ``J0``, :func:`cond_bounds`); in the centred form ``δ = min(Σ_k width_k ‖∂_k J‖₂,
+  max_corners ‖Σ_k δ_k ∂_k J‖_F) + ½ (Σ W2² + M2²)^½`` (:func:`centred_cond`). Inside needs
+  the upper bound ``≤ max_cond``; at one tool axis a lower bound above it makes a position
+  cell outside.
+
 A cell is **inside** when every range of every strut meets its constraint. A position cell is
 **outside** when one orientation of the cone violates a constraint at every position of the
 box: the ranges are computed with ``ρ_R = 0`` at the centre orientation ``R0`` of some
@@ -276,6 +284,10 @@ class RegionCertificate:
     singular_cells: int
     """Cells of phase 2 that may contain a singularity (upper ``inf``) when it stopped."""
     timings: dict = field(default_factory=dict)
+    max_cond: float | None = None
+    """The conditioning constraint in force (``WorkspaceOptions.max_cond``): only poses whose
+    ``cond(J)`` is proved at most this count as inside, and ``upper`` holds over them; None:
+    no such constraint (the default)."""
 
     @property
     def gap(self) -> float:
@@ -317,6 +329,7 @@ class RegionCertificate:
                 "volume_inside": self.volume_inside, "volume_outside": self.volume_outside,
                 "volume_gap": fl(self.volume_gap), "cells_evaluated": self.cells_evaluated,
                 "seconds": self.seconds, "singular_cells": self.singular_cells,
+                "max_cond": self.max_cond,
                 "worst_position": [float(v) for v in self.worst_position],
                 "worst_tilt_deg": tilt,
                 "counts": {k: int(v) for k, v in
@@ -332,6 +345,9 @@ class RegionCertificate:
         head = (f"anywhere in the proved workspace, at every tool axis of the "
                 f"{self.cone_deg:g}° cone: {self.target} error ≤ {self.upper * factor:.4g}{u} "
                 f"(reached: {self.lower * factor:.4g}{u}, gap {100 * self.gap:.2g} %)")
+        if self.max_cond is not None:
+            head += (f"; the workspace is restricted to poses with cond(J) ≤ {self.max_cond:g} "
+                     "(max_cond)")
         if self.status == "budget":
             head += "; partial: the cell budget was spent before the requested gap"
         return head
@@ -394,12 +410,15 @@ class CellReach:
     wl_lo: FloatArray | None = None
     """``(N, 6)`` lower bound on ``|w_i·l̂_i|`` over the cell (rails:
     ``√(l² − min(d⊥,hi, l)²)/l``), else None."""
+    cond_hi: FloatArray | None = None
+    """``(N,)`` with ``max_cond``: upper bound on ``cond(J)`` over every pose of the cell
+    (:func:`cond_bounds`; inf where it cannot be bounded), else None."""
 
     def take(self, m) -> CellReach:
         def t(x):
             return None if x is None else x[m]
         return CellReach(self.inside[m], self.outside[m], self.dw[m], t(self.s_range),
-                         t(self.v_lo), t(self.wl_lo))
+                         t(self.v_lo), t(self.wl_lo), t(self.cond_hi))
 
 
 def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho: FloatArray,
@@ -490,7 +509,54 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         outside |= ((ang_b - spread_out > gamma + REACH_MARGIN)
                     | (ang_p - spread_out > gamma + REACH_MARGIN)).any(axis=1)
     dw = np.where(spread_in < np.pi, 2.0 * np.sin(0.5 * spread_in), 2.0) + ROW_PAD
-    return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo)
+    cond_hi = None
+    if opts.max_cond is not None:
+        # rows of J at the centre: w0 = v0/‖v0‖, m0 = R0 a × w0 (R0 a = A0 − c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w0 = v0 / nv[..., None]
+        J0 = np.concatenate([w0, np.cross(A0 - c[:, None, :], w0)], axis=-1)
+        dm = rho_i + na * dw + ROW_PAD * (1.0 + na)
+        spread_out = _spread(r_out, nv)
+        dw_out = np.where(spread_out < np.pi, 2.0 * np.sin(0.5 * spread_out), 2.0) + ROW_PAD
+        dm_out = na * dw_out + ROW_PAD * (1.0 + na)
+        cond_hi, _ = cond_bounds(J0, dw, dm)
+        _, cond_lo = cond_bounds(J0, dw_out, dm_out)
+        inside &= cond_hi <= opts.max_cond
+        outside |= cond_lo > opts.max_cond
+    return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo, cond_hi)
+
+
+COND_PAD = 1e-12
+"""Pad on the singular values of the centre's ``J0`` (relative to ``‖J0‖_F``), covering the
+SVD's backward error (of order ``36 u ‖J0‖``) with a wide margin."""
+
+
+def cond_bounds(J0: FloatArray, dw: FloatArray, dm: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Bounds ``(cond_hi, cond_lo)`` ``(N,)`` on ``cond(J) = σ₁/σ₆`` over every ``J`` whose
+    rows differ from the centre's ``J0`` ``(N, 6, 6)`` by at most ``dw`` ``(N, 6)`` in their
+    first three entries and ``dm`` in their last three (Lemma 2, and Lemma 6 of
+    ``docs/continuous.md``).
+
+    ``‖J − J0‖₂ ≤ ‖J − J0‖_F ≤ δ = (Σ_i dw_i² + dm_i²)^½``, and by Weyl's inequality for
+    singular values ``|σ_k(J) − σ_k(J0)| ≤ δ``, so ``(σ₁ − δ)/(σ₆ + δ) ≤ cond(J) ≤
+    (σ₁ + δ)/(σ₆ − δ)`` (the upper one where ``σ₆ > δ``, else inf). The computed singular
+    values of ``J0`` are taken ± :data:`COND_PAD` ``‖J0‖_F``; NaN rows (no strut direction)
+    give ``(inf, 0)``."""
+    ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(dw).all(axis=1) & \
+        np.isfinite(dm).all(axis=1)
+    hi = np.full(J0.shape[0], np.inf)
+    lo = np.zeros(J0.shape[0])
+    if ok.any():
+        sv = np.linalg.svd(J0[ok], compute_uv=False)
+        pad = COND_PAD * np.sqrt((J0[ok] ** 2).sum(axis=(1, 2)))
+        delta = np.sqrt((dw[ok] ** 2 + dm[ok] ** 2).sum(axis=1)) + pad
+        s1, s6 = sv[:, 0], sv[:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(s6 > delta, (s1 + delta) / (s6 - delta), np.inf) * (1 + 1e-12)
+            down = np.maximum(s1 - delta, 0.0) / (s6 + delta) * (1 - 1e-12)
+        hi[ok], lo[ok] = up, down
+    return hi, lo
 
 
 def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
@@ -559,7 +625,53 @@ def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
             cp = np.einsum("nij,ij->ni", in_platform_frame(R0, lg.w), plat_axes)   # ŵ·u'
             cp_lo = cp - spread((dwh * plat_axes).sum(axis=-1)) - 0.5 * sb.Wh2
             inside &= ((cb_lo >= cos_g) & (cp_lo >= cos_g)).all(axis=1)
-    return inside & np.isfinite(lg.q).all(axis=1)
+    inside &= np.isfinite(lg.q).all(axis=1)
+    if opts.max_cond is not None:       # cond(J) over the cell: Lemma 6, or its centred form
+        if cr.cond_hi is None:
+            raise InputError("centred_inside: with max_cond, cr must come from cell_reach "
+                             "with the same workspace options")
+        ok = cr.cond_hi <= opts.max_cond
+        try_ = np.flatnonzero(inside & ~ok)
+        if try_.size:
+            cc_hi = centred_cond(design, lg.w[try_], lg.Ra[try_], lg.q[try_], R0[try_],
+                                 ob[try_], width[try_], sb.W2[try_], sb.M2[try_])
+            ok[try_] = cc_hi <= opts.max_cond
+        inside &= ok
+    return inside
+
+
+def centred_cond(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
+                 R0: FloatArray, ob: FloatArray, width: FloatArray, W2: FloatArray,
+                 M2: FloatArray) -> FloatArray:
+    """Upper bound ``(N,)`` on ``cond(J)`` over cells from the centre's exact derivative (the
+    centred form of Lemma 6, ``docs/continuous.md``): ``J(Π) = J0 + D1(δ) + D2`` along the
+    segment from the centre (Lemma 4), ``D1(δ) = Σ_k δ_k ∂_k J``, rows of ``D2`` at most
+    ``½ (W2_i, M2_i)`` (Lemma 3), so ``‖J − J0‖₂ ≤ min(Σ_k width_k ‖∂_k J‖₂,
+    max_corners ‖D1‖_F) + ½ (Σ_i W2_i² + M2_i²)^½`` (a norm of a linear function of ``δ`` is
+    convex: its maximum over the box is at a corner), and Weyl's inequality as in
+    :func:`cond_bounds`. ``w``, ``Ra``, ``q`` ``(N, 6, ...)`` at the centres ``R0``; ``width``
+    ``(N, 5)`` the half-widths in ``(p, θ, φ)``."""
+    n = w.shape[0]
+    dJ, _, _, _ = centre_derivatives(design, w, Ra, q, R0, 0.5 * (ob[:, 2] + ob[:, 3]),
+                                     loop=False)
+    spec = np.linalg.norm(dJ.reshape(n * 5, 6, 6), ord=2, axis=(1, 2)).reshape(n, 5)
+    tri = np.einsum("nk,nk->n", spec, width)
+    D = _CORNERS[None] * width[:, None, :]                              # (n, 32, 5)
+    D1 = np.matmul(D, dJ.reshape(n, 5, 36))                             # (n, 32, 36)
+    frob = np.sqrt((D1 * D1).sum(axis=-1)).max(axis=1)
+    with np.errstate(invalid="ignore"):
+        d2 = 0.5 * np.sqrt((W2**2 + M2**2).sum(axis=1))
+    delta = (np.minimum(tri, frob) + d2) * (1 + 1e-9) + 8 * ROW_PAD
+    J0 = np.concatenate([w, _cross(Ra, w)], axis=-1)
+    hi = np.full(n, np.inf)
+    ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(delta)
+    if ok.any():
+        sv = np.linalg.svd(J0[ok], compute_uv=False)
+        d = delta[ok] + COND_PAD * np.sqrt((J0[ok] ** 2).sum(axis=(1, 2)))
+        s1, s6 = sv[:, 0], sv[:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hi[ok] = np.where(s6 > d, (s1 + d) / (s6 - d), np.inf) * (1 + 1e-12)
+    return hi
 
 
 # -- error bound of cells ------------------------------------------------------------------
@@ -1100,9 +1212,14 @@ def _check(design, tolerances, cone_deg, target, model, rel_gap, options, worksp
     if wo.spin_policy != "zero":
         raise InputError("workspace_options.spin_policy: regions support 'zero' only (spin 0 at "
                          f"every tool axis), got {wo.spin_policy!r}")
-    if wo.strut_diameter is not None or wo.max_cond is not None:
-        raise InputError("workspace_options: strut collisions and max_cond have no cell bound "
-                         "yet; leave strut_diameter and max_cond at None")
+    if wo.strut_diameter is not None:
+        raise InputError("workspace_options.strut_diameter: strut collisions have no cell "
+                         "bound yet; leave it at None")
+    if wo.max_cond is not None:
+        as_scalar(wo.max_cond, "workspace_options.max_cond", positive=True)
+        if not wo.max_cond >= 1:
+            raise InputError("workspace_options.max_cond: expected a condition number of at "
+                             f"least 1, got {wo.max_cond}")
     return np.radians(cone), gap, replace(opts, volume_gap=vg), wo
 
 
@@ -1223,9 +1340,10 @@ class _Backend:
             close_client(self.client, self.dask_options)
 
 
-def _reach_phase(design, cone, opts, wo, clock, backend: _Backend):
+def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None):
     """Phase 1: position cells with statuses (0 undecided, 1 inside, 2 outside)."""
     step = opts.task_cells
+    rnd = 0
     reach = design.reach()
     r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
     min_h = opts.min_cell if opts.min_cell is not None else reach * 2.0**-12
@@ -1265,6 +1383,11 @@ def _reach_phase(design, cone, opts, wo, clock, backend: _Backend):
         _set_status(status, w_id, new_status)
         # volume bracket so far
         v_in, v_out = _volumes(lo, hi, status, total)
+        rnd += 1
+        if progress is not None:
+            progress("reach", rnd, f"{w_id.size} position cells, {it_ob.shape[0]} cells "
+                     f"evaluated, half-width {h.max(initial=0):.4g}, V_inside {v_in:.6g}, "
+                     f"V_outside {v_out:.6g}, {time.perf_counter() - clock.t0:.1f} s")
         if v_in > 0 and (v_out - v_in) / v_in <= opts.volume_gap:
             break
         # refine the undecided cells
@@ -1531,7 +1654,7 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
 def _certify_region(design, tolerances, cone, target, model, gap, opts, wo, progress,
                     backend: _Backend) -> RegionCertificate:
     clock = _Clock(opts)
-    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock, backend)
+    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock, backend, progress)
     t_reach = time.perf_counter() - clock.t0
     if progress is not None:
         progress("reach", 0, f"{int((ST == 1).sum())} inside cells")
@@ -1658,7 +1781,8 @@ def _certify_region(design, tolerances, cone, target, model, gap, opts, wo, prog
         volume_inside=v_in, volume_outside=v_out, cells=cells, status=status, rel_gap=gap,
         target=target, model=model, cone_deg=float(np.degrees(cone)),
         cells_evaluated=clock.evaluated, seconds=seconds, singular_cells=singular_cells,
-        timings={"reach": t_reach, "error": seconds - t_reach})
+        timings={"reach": t_reach, "error": seconds - t_reach},
+        max_cond=None if wo.max_cond is None else float(wo.max_cond))
 
 
 def _status_index(ST: NDArray[np.int_]) -> NDArray[np.int_]:

@@ -354,7 +354,8 @@ def _region_values(ctx: ReportContext) -> dict | None:
             "seconds": f"{r['seconds']:.1f}",
             "worst": ", ".join(num(v) for v in r["worst_position"]),
             "tilt": f"{r['worst_tilt_deg']:.1f}",
-            "counts": ", ".join(f"{k} {v:,}" for k, v in r["counts"].items())}
+            "counts": ", ".join(f"{k} {v:,}" for k, v in r["counts"].items()),
+            "max_cond": None if r.get("max_cond") is None else f"{r['max_cond']:g}"}
 
 
 REGION_COLOURS = {"inside": "#3b8c4a", "undecided": "#e0b040", "outside": "#d9d9d9"}

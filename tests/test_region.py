@@ -649,3 +649,171 @@ def test_the_6_3_workspace_holds_a_singular_pose():
     k = int(np.flatnonzero(np.diff(np.sign(dseg)))[0])
     near = hc.certify_poses(d, seg[k:k + 2], R[:2], TOL).upper
     assert np.nanmax(near) > 100 * hc.certify_poses(d, P[[i]], R[:1], TOL).upper[0]
+
+
+# -- the conditioning constraint (max_cond, Lemma 6) --------------------------------------------
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_cond_bounds_hold_at_every_sampled_pose(maps, name):
+    """Lemma 6: cond(J) at 200 poses of each cell is at most the cell's bound, and at one tool
+    axis (ρ = 0) at least the lower bound; the bounds are not vacuous."""
+    from hexcert.workspace import WorkspaceOptions
+
+    d, pts = maps[name]
+    rng = np.random.default_rng(41)
+    c, h, ob = random_cells(rng, d, pts, 80, 0.002)
+    h = np.minimum(h, rng.uniform(0, 0.002, (80, 1)) * d.size)           # small cells
+    ob[:, 1] = np.minimum(ob[:, 0] + rng.uniform(0, 0.004, 80), CONE)    # small tool-axis boxes
+    ob[:, 3] = ob[:, 2] + rng.uniform(0, 0.01, 80)
+    wo = WorkspaceOptions(max_cond=1e9)
+    cr = rg.cell_reach(d, c, h, rg.orientation_centres(ob), rg.orientation_radius(ob), wo)
+    na = np.linalg.norm(d.platform_joints, axis=1)
+    ratios = []
+    checked = 0
+    for k in range(c.shape[0]):
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 200)
+        J = d.jacobian(p, R)
+        ok = np.isfinite(J).all(axis=(1, 2))
+        if not ok.any():
+            continue
+        cond = np.linalg.cond(J[ok])
+        assert cond.max() <= cr.cond_hi[k]
+        if np.isfinite(cr.cond_hi[k]):
+            ratios.append(cr.cond_hi[k] / cond.max())
+        # one tool axis: the centre's, ρ = 0
+        R0 = rg.orientation_centres(ob[k:k + 1])
+        c0 = rg.cell_reach(d, c[k:k + 1], h[k:k + 1], R0, np.zeros(1), wo)
+        J0 = d.jacobian(c[k:k + 1], R0)
+        if not np.isfinite(J0).all():
+            continue
+        _, lo = rg.cond_bounds(J0, c0.dw, na * c0.dw + rg.ROW_PAD * (1.0 + na))
+        Jp = d.jacobian(p, np.broadcast_to(R0[0], R.shape).copy())
+        okp = np.isfinite(Jp).all(axis=(1, 2))
+        assert np.linalg.cond(Jp[okp]).min() >= lo[0]
+        checked += 1
+    assert checked >= 20 and len(ratios) >= 20
+    assert np.median(ratios) < 3.0          # not vacuous
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_centred_cond_bound_holds_at_every_sampled_pose(maps, name):
+    """The centred form of Lemma 6 (centre's derivative, second-order remainder) holds at 200
+    poses of each cell, and is sharper than Lemma 6's first form on most cells."""
+    from hexcert.workspace import WorkspaceOptions
+
+    d, pts = maps[name]
+    rng = np.random.default_rng(47)
+    n = 60
+    c, h, ob = random_cells(rng, d, pts, n, 0.002)
+    h = np.minimum(h, rng.uniform(0, 0.003, (n, 1)) * d.size)
+    ob[:, 1] = np.minimum(ob[:, 0] + rng.uniform(0, 0.01, n), CONE)
+    ob[:, 3] = ob[:, 2] + rng.uniform(0, 0.03, n)
+    R0 = rg.orientation_centres(ob)
+    cr = rg.cell_reach(d, c, h, R0, rg.orientation_radius(ob), WorkspaceOptions(max_cond=1e9))
+    lg = legs(d, c, R0, jacobian=False)
+    width = np.concatenate([h, 0.5 * (ob[:, 1:2] - ob[:, 0:1]), 0.5 * (ob[:, 3:4] - ob[:, 2:3])],
+                           axis=1)
+    sb = rg.segment_bounds(d, np.zeros(len(d.error_sources)), h, ob, cr.v_lo, cr.wl_lo)
+    hi = rg.centred_cond(d, lg.w, lg.Ra, lg.q, R0, ob, width, sb.W2, sb.M2)
+    checked = 0
+    for k in range(n):
+        p, R = sample_poses(rng, c[k], h[k], ob[k], 200)
+        J = d.jacobian(p, R)
+        ok = np.isfinite(J).all(axis=(1, 2))
+        if ok.any():
+            assert np.linalg.cond(J[ok]).max() <= hi[k]
+            checked += np.isfinite(hi[k])
+    assert checked >= 20
+    fin = np.isfinite(hi) & np.isfinite(cr.cond_hi)
+    assert np.mean(hi[fin] <= cr.cond_hi[fin]) > 0.5
+
+
+def test_max_cond_restricts_the_region_and_says_so(quick_region):
+    """The limit is stated, and the grid's volume with the same limit is in the bracket."""
+    from hexcert.workspace import WorkspaceOptions
+
+    d = hc.designs.load("wang-xu-6-3")
+    wo = WorkspaceOptions(max_cond=100.0)
+    opts = hc.RegionOptions(volume_gap=3.0, min_cell=0.1, max_cells=40_000)
+    r = hc.certify_region(d, TOL, cone_deg=2, rel_gap=0.5, options=opts, workspace_options=wo)
+    assert r.max_cond == 100.0 and "cond(J) ≤ 100" in r.statement()
+    assert r.summary()["max_cond"] == 100.0
+    plain = quick_region[1]                 # off by default, and then not mentioned
+    assert plain.max_cond is None and "cond(J)" not in plain.statement()
+    grid = hc.workspace(d, 0.2, 2.0, wo)
+    assert r.volume_inside <= grid.volume <= r.volume_outside
+
+
+def test_a_cell_about_a_singular_pose_is_outside_with_max_cond():
+    """A small box about a singular pose of the 6-3 design (det J changes sign there, at one
+    tool axis) is proved outside by Lemma 6's lower bound, and cond(J) exceeds the limit at
+    every sampled position of it at that tool axis."""
+    from hexcert.workspace import WorkspaceOptions
+
+    d = hc.designs.load("wang-xu-6-3")
+    R = tilt_azimuth(np.radians(15.0), np.radians(22.5), 0.0)
+    a, b = np.array([0.0, -3.9375, 0.5625]), np.array([0.5625, -3.375, 1.125])
+    t = np.linspace(0, 1, 4001)[:, None]
+    seg = a + t * (b - a)
+    det = np.linalg.det(d.jacobian(seg, np.broadcast_to(R, (t.size, 3, 3)).copy()))
+    k = int(np.flatnonzero(np.diff(np.sign(det)))[0])
+    c = 0.5 * (seg[k] + seg[k + 1])
+    h = np.full(3, 2e-4)
+    wo = WorkspaceOptions(max_cond=100.0)
+    cr = rg.cell_reach(d, c[None], h[None], R[None], np.zeros(1), wo)
+    assert cr.outside[0] and not cr.inside[0]
+    rng = np.random.default_rng(53)
+    p = c + rng.uniform(-1, 1, (500, 3)) * h
+    assert np.linalg.cond(d.jacobian(p, np.broadcast_to(R, (500, 3, 3)).copy())).min() > 100
+    # without the limit the same cell is not outside
+    assert not rg.cell_reach(d, c[None], h[None], R[None], np.zeros(1)).outside[0]
+
+
+@pytest.mark.slow
+def test_max_cond_gives_the_6_3_design_a_finite_bound():
+    """With max_cond the 6-3 design's proved workspace holds no singular pose: U is finite,
+    every sampled pose of its inside cells is reachable with cond(J) ≤ max_cond and a certified
+    worst case at most U, and the fine grid's volume with the same limit is in the bracket."""
+    from hexcert.workspace import WorkspaceOptions
+
+    d = hc.designs.load("wang-xu-6-3")
+    wo = WorkspaceOptions(max_cond=100.0)
+    opts = hc.RegionOptions(volume_gap=3.0, min_cell=0.1, max_cells=700_000)
+    r = hc.certify_region(d, TOL, cone_deg=2, rel_gap=0.5, options=opts, workspace_options=wo)
+    assert np.isfinite(r.upper) and r.lower <= r.upper and r.volume_inside > 0
+    inside = r.cells[r.cells.status == "inside"]
+    rng = np.random.default_rng(43)
+    k = rng.integers(0, len(inside), 3000)
+    p = rng.uniform(inside[["x_lo", "y_lo", "z_lo"]].to_numpy()[k],
+                    inside[["x_hi", "y_hi", "z_hi"]].to_numpy()[k])
+    cone = np.radians(2.0)
+    cos_t = rng.uniform(np.cos(cone), 1.0, k.size)
+    R = tilt_azimuth(np.arccos(cos_t), rng.uniform(0, 2 * np.pi, k.size), 0.0)
+    assert reachable(d, p, R).all()
+    assert np.linalg.cond(d.jacobian(p, R)).max() <= 100.0
+    up = hc.certify_poses(d, p, R, TOL).upper
+    assert up.max() <= r.upper and (up <= inside["upper"].to_numpy()[k]).all()
+    grid = hc.workspace(d, 0.12, 2.0, wo)
+    assert r.volume_inside <= grid.volume <= r.volume_outside
+
+
+def test_max_cond_is_checked():
+    from hexcert.workspace import WorkspaceOptions
+
+    d = hc.designs.load("wang-xu-6-3")
+    with pytest.raises(ValueError, match="max_cond"):
+        hc.certify_region(d, TOL, workspace_options=WorkspaceOptions(max_cond=0.5))
+    with pytest.raises(ValueError, match="strut_diameter"):
+        hc.certify_region(d, TOL, workspace_options=WorkspaceOptions(strut_diameter=0.1))
+
+
+def test_cli_max_cond_is_stated_under_the_continuous_statement(tmp_path, capsys):
+    from hexcert.cli import main
+
+    code = main(["certify", "wang-xu-6-3", "--tolerance", "0.01", "--spacing", "0.5",
+                 "--cone-deg", "2", "--out", str(tmp_path / "r.csv"), "--continuous",
+                 "--rel-gap", "0.9", "--volume-gap", "3", "--max-cells", "40000", "--quiet",
+                 "--max-cond", "100"])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "restricted to poses with cond(J) ≤ 100 (max_cond)" in text
