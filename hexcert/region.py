@@ -129,7 +129,9 @@ with its orientation cells still undecided. Each round evaluates those cells; a 
 with an outside orientation cell is outside; one with none left undecided is inside;
 otherwise the undecided orientation cells are halved where the orientation's share
 ``ρ_R·max‖a_i‖`` exceeds the position's ``‖h‖``, and the position cell is halved along its
-longest side otherwise, its children inheriting only what is still undecided. It stops when
+longest side otherwise, its children inheriting only what is still undecided; a cell whose
+centre pose fails at one of its tool axes (:func:`centre_fails`) cannot be inside and is only
+halved in position (the order of refinement, not a test). It stops when
 ``(V_outside − V_inside)/V_inside ≤ volume_gap`` or the cells reach ``min_cell``.
 A position cell is also proved outside at the corners ``(θb, φa)``, ``(θb, φb)`` of its
 orientation boxes, and inside by Lemma 5. *Phase 2 (error)*: dyadic boxes holding inside cells
@@ -240,6 +242,11 @@ class RegionOptions:
     """Optional wall-clock budget; like ``max_cells``, spending it gives a partial result."""
     reach_share: float = 0.5
     """Share of both budgets that phase 1 (reachability) may use; phase 2 has the rest."""
+    crossing_split: bool = True
+    """Phase 1 halves only the position box of a cell whose centre pose fails a constraint at
+    one of its tool axes (it cannot be inside; only a smaller box can separate its parts),
+    never its orientation boxes (the order of refinement only: every bound holds either
+    way)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -1277,9 +1284,24 @@ def reach_items(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
     return ins, out
 
 
+def centre_fails(design: Design, c: FloatArray, ob: FloatArray,
+                 wo: WorkspaceOptions | None = None) -> NDArray[np.bool_]:
+    """``(N,)`` the centre pose of the cell (position ``c``, the orientation box's centre)
+    violates a constraint (:func:`cell_reach` of a point: exact at that pose, with the margin
+    :data:`REACH_MARGIN` on the outside's side), so no cell holding it can be inside."""
+    z = np.zeros(c.shape[0])
+    return cell_reach(design, c, np.zeros_like(c), orientation_centres(ob), z, wo).outside
+
+
 def _reach_task(design, tolerances, target, method, wo, c, h, ob):
-    """A task of phase 1 on any backend: :func:`reach_items` of one piece of cells."""
-    return reach_items(design, c, h, ob, wo)
+    """A task of phase 1 on any backend: :func:`reach_items` of one piece of cells, and
+    :func:`centre_fails` where they are undecided (False elsewhere)."""
+    ins, out = reach_items(design, c, h, ob, wo)
+    fails = np.zeros(ins.shape, dtype=bool)
+    und = np.flatnonzero(~ins & ~out)
+    if und.size:
+        fails[und] = centre_fails(design, c[und], ob[und], wo)
+    return ins, out, fails
 
 
 def _error_task(design, tolerances, target, method, wo, lo, hi, ob, thr):
@@ -1369,10 +1391,12 @@ def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None
         h = 0.5 * (w_hi - w_lo)
         inside = np.zeros(it_ob.shape[0], dtype=bool)
         outside = np.zeros(it_ob.shape[0], dtype=bool)
+        fails = np.zeros(it_ob.shape[0], dtype=bool)
         pieces = [(c[it_cell[a:a + step]], h[it_cell[a:a + step]], it_ob[a:a + step])
                   for a in range(0, it_ob.shape[0], step)]
-        for k, (ins, out) in backend.map(_reach_task, pieces, "reachability"):
-            inside[k * step:(k + 1) * step], outside[k * step:(k + 1) * step] = ins, out
+        for k, (ins, out, fl) in backend.map(_reach_task, pieces, "reachability"):
+            sl = slice(k * step, (k + 1) * step)
+            inside[sl], outside[sl], fails[sl] = ins, out, fl
         clock.evaluated += it_ob.shape[0]
         cell_out = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(cell_out, it_cell, outside)
@@ -1390,7 +1414,10 @@ def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None
                      f"V_outside {v_out:.6g}, {time.perf_counter() - clock.t0:.1f} s")
         if v_in > 0 and (v_out - v_in) / v_in <= opts.volume_gap:
             break
-        # refine the undecided cells
+        # refine the undecided cells; a cell whose centre fails at a tool axis cannot be
+        # inside, and only halving its position box can separate its parts
+        crossing = np.zeros(w_id.size, dtype=bool)
+        np.logical_or.at(crossing, it_cell, fails)
         keep = new_status == 0
         it_keep = pend & keep[it_cell]
         it_cell, it_ob = it_cell[it_keep], it_ob[it_keep]
@@ -1398,6 +1425,8 @@ def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None
         rho_share = orientation_radius(it_ob) * r_a
         small = h.max(axis=1) <= min_h
         want_orient = rho_share > hn[it_cell]
+        if opts.crossing_split:
+            want_orient &= ~crossing[it_cell]
         want_pos = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(want_pos, it_cell, ~want_orient & ~small[it_cell])
         # frozen items: position cell at min size and orientation share already small

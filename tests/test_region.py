@@ -817,3 +817,31 @@ def test_cli_max_cond_is_stated_under_the_continuous_statement(tmp_path, capsys)
     text = capsys.readouterr().out
     assert code == 0
     assert "restricted to poses with cond(J) ≤ 100 (max_cond)" in text
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_centre_fails_is_the_constraint_check_at_the_centre_pose(maps, name):
+    """The refinement rule of phase 1 (a cell whose centre pose fails is only halved in
+    position) reads the constraints at the centre pose exactly."""
+    d, pts = maps[name]
+    rng = np.random.default_rng(59)
+    c, _, ob = random_cells(rng, d, pts, 400, 0.01, jitter=0.15)
+    fails = rg.centre_fails(d, c, ob)
+    ok = reachable(d, c, rg.orientation_centres(ob))
+    assert fails.any() and (~fails).any()
+    assert (fails == ~ok).mean() > 0.99 and not (fails & ok).any()
+
+
+def test_both_refinement_orders_give_a_sound_bracket():
+    """crossing_split changes the order of refinement only: both brackets hold the fine grid's
+    volume, and the default proves as much with fewer cells."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    grid = hc.workspace(d, 2.0, 20.0)
+    res = {}
+    for flag in (True, False):
+        opts = hc.RegionOptions(volume_gap=3.0, min_cell=4.0, max_cells=3_000_000,
+                                reach_share=1.0, crossing_split=flag)
+        r = hc.certify_region(d, TOL, cone_deg=20, rel_gap=0.9, options=opts)
+        assert r.volume_inside <= grid.volume <= r.volume_outside
+        res[flag] = r
+    assert res[True].cells_evaluated < res[False].cells_evaluated
