@@ -33,6 +33,9 @@ import hexcert as hc  # noqa: E402
 TOL = hc.Tolerances.uniform(0.01)
 BUDGETS = {"jelenkovic2004-table1": 300.0, "jelenkovic2004-table3": 600.0, "wang-xu-6-3": 600.0}
 GRID = {"jelenkovic2004-table1": 2.0, "jelenkovic2004-table3": 2.0, "wang-xu-6-3": 0.2}
+MAX_COND = {"wang-xu-6-3": 100.0}
+"""Conditioning limits (``WorkspaceOptions.max_cond``) of the designs whose workspace holds a
+singular pose: without one their U is unbounded (``--no-max-cond`` runs them without)."""
 SPEEDUP_CELLS = 1_000_000
 """Cell budget of the ``--speedup`` runs (both phases; half each)."""
 HEADER = ["design", "jobs", "status", "L", "U", "(U−L)/U", "V_inside", "V_outside",
@@ -40,22 +43,30 @@ HEADER = ["design", "jobs", "status", "L", "U", "(U−L)/U", "V_inside", "V_outs
           "grid map time", "time ratio"]
 
 
-def run(name: str, scale: float, jobs: int) -> list:
+def run(name: str, scale: float, jobs: int, max_cond: float | None) -> list:
     d = hc.designs.load(name)
+    wo = hc.WorkspaceOptions(max_cond=max_cond)
     t0 = time.perf_counter()
     table = hc.certify_workspace(d, TOL, spacing=GRID[name], cone_deg=20.0, quiet=True,
-                                 jobs=jobs)
+                                 jobs=jobs, workspace_options=wo)
     t_grid = time.perf_counter() - t0
     opts = hc.RegionOptions(volume_gap=0.15, max_seconds=BUDGETS[name] * scale,
                             max_cells=10**9)
     t0 = time.perf_counter()
-    r = hc.certify_region(d, TOL, cone_deg=20.0, rel_gap=0.01, options=opts, jobs=jobs)
+    r = hc.certify_region(d, TOL, cone_deg=20.0, rel_gap=0.01, options=opts, jobs=jobs,
+                          workspace_options=wo)
     t_reg = time.perf_counter() - t0
-    return [name, str(jobs), r.status, f"{r.lower:.5g}", f"{r.upper:.5g}", f"{100 * r.gap:.3g} %",
+    label = name if max_cond is None else f"{name}, max_cond {max_cond:g}"
+    return [label, str(jobs), r.status, f"{r.lower:.5g}", f"{r.upper:.5g}", f"{100 * r.gap:.3g} %",
             f"{r.volume_inside:.5g}", f"{r.volume_outside:.5g}", f"{r.volume_gap:.3g}",
             f"{r.cells_evaluated:,}", f"{r.timings['reach']:.0f} + {r.timings['error']:.0f} s",
             f"{table['upper'].max():.5g}", f"{table.attrs['volume']:.5g}",
             f"{t_grid:.1f} s (spacing {GRID[name]:g})", f"{t_reg / t_grid:.0f}×"]
+
+
+def _row(row: list) -> list:
+    """A row of the table; rows of the run before ``jobs`` was a column ran in one process."""
+    return row if len(row) == len(HEADER) else [row[0], "1 (earlier run)", *row[1:]]
 
 
 def speedup(repeat: int) -> dict:
@@ -94,6 +105,8 @@ def main() -> None:
     ap.add_argument("--design", action="append", choices=list(BUDGETS),
                     help="rerun only these designs (default: all)")
     ap.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2)")
+    ap.add_argument("--no-max-cond", action="store_true",
+                    help="run the designs of MAX_COND without their conditioning limit")
     ap.add_argument("--speedup", action="store_true",
                     help="only the jobs=2 / jobs=1 ratio on Table 1 (fixed cell budget)")
     ap.add_argument("--repeat", type=int, default=3, help="--speedup: runs of each (default 3)")
@@ -108,8 +121,10 @@ def main() -> None:
         store.write_text(json.dumps(rows, indent=1))
     else:
         for name in args.design or list(BUDGETS):
-            rows[name] = run(name, scale, args.jobs)
-            print(rows[name], file=sys.stderr, flush=True)
+            mc = None if args.no_max_cond else MAX_COND.get(name)
+            key = name if mc is None else f"{name}, max_cond {mc:g}"
+            rows[key] = run(name, scale, args.jobs, mc)
+            print(rows[key], file=sys.stderr, flush=True)
             store.write_text(json.dumps(rows, indent=1))
     sp = rows.get("speedup")
     sp_text = "" if sp is None else f"""
@@ -133,9 +148,12 @@ order; requested `rel_gap` 0.01 and volume bracket 0.15, under a wall-clock budg
 {', '.join(f'{n} {s * scale:.0f} s' for n, s in BUDGETS.items())} (phase 1, reachability, may
 use half of it; a round that started before the half is finished). `status = budget`: the
 budget was spent first; the bounds shown hold, the gaps are what was reached. Lengths in each
-design's units.
+design's units. `jobs`: the local worker processes of both the region and the grid map
+(`--jobs`). A design named with `max_cond C` is certified over the poses with `cond(J) ≤ C`
+only (`WorkspaceOptions.max_cond`, the grid map with the same limit): its workspace holds a
+singular pose, where no finite U exists.
 
-{md_table(HEADER, [rows[n] for n in BUDGETS if n in rows])}
+{md_table(HEADER, [_row(rows[k]) for k in rows if k != "speedup"])}
 {sp_text}"""
     write(args.out / f"{stem}.md", text)
 
