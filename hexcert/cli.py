@@ -874,7 +874,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="normal errors: a tolerance ±t is K standard deviations (default 3)")
     p.add_argument("--continuous", action="store_true",
                    help="also certify the continuous workspace: every pose of proved-inside "
-                   "cells and every tool axis of the cone, with the volume as a proved bracket")
+                   "cells and every tool axis of the cone, with the volume as a proved bracket "
+                   "(on the backend of --jobs / --scheduler)")
     p.add_argument("--rel-gap", type=_number("finite"), default=0.01, metavar="G",
                    help="with --continuous: the requested (U - L)/U (default 0.01)")
     p.add_argument("--max-cells", type=_count(1), default=20_000_000, metavar="N",

@@ -151,7 +151,9 @@ budget was spent first; the bounds shown hold, the gaps are what was reached. Le
 design's units. `jobs`: the local worker processes of both the region and the grid map
 (`--jobs`). A design named with `max_cond C` is certified over the poses with `cond(J) ≤ C`
 only (`WorkspaceOptions.max_cond`, the grid map with the same limit): its workspace holds a
-singular pose, where no finite U exists.
+singular pose, where no finite U exists. U holds over the proved-inside cells only; a grid
+maximum above it lies at grid nodes outside them (there, near the limit's surface, the
+conditioning bound has not proved the cells inside).
 
 {md_table(HEADER, [_row(rows[k]) for k in rows if k != "speedup"])}
 {sp_text}"""
