@@ -167,7 +167,7 @@ def _check_writable(path: Path, suffixes) -> None:
 
 def _ws_options(args) -> WorkspaceOptions:
     return WorkspaceOptions(rings=args.rings, azimuths=args.azimuths, spin_policy=args.spin_policy,
-                            max_poses=args.max_poses)
+                            max_poses=args.max_poses, max_cond=getattr(args, "max_cond", None))
 
 
 def _number(kind: str):
@@ -401,8 +401,13 @@ def _certify_region(design, tol: Tolerances, args, timings: dict):
     t0 = time.perf_counter()
     r = certify_region(design, tol, args.cone_deg, args.target,
                        getattr(args, "model", "first-order"), rel_gap=args.rel_gap,
-                       options=opts, workspace_options=_ws_options(args))
+                       options=opts, workspace_options=_ws_options(args), jobs=args.jobs,
+                       scheduler=args.scheduler,
+                       dask_options=DaskOptions(args.scheduler_timeout, args.worker_timeout))
     timings["region"] = time.perf_counter() - t0
+    timings["region_backend"] = (f"scheduler {args.scheduler}" if args.scheduler else
+                                 f"{args.jobs} worker processes" if args.jobs > 1 else
+                                 "in this process")
     return r
 
 
@@ -423,7 +428,7 @@ def _print_region(r, design, ctx, timings: dict, table) -> None:
         grid_max = float(table["upper"].max())
         print(f"  grid maximum {disp(grid_max)} {disp.unit} vs continuous "
               f"[{disp(r.lower)}, {disp(r.upper)}] {disp.unit}; {r.cells_evaluated:,} cells in "
-              f"{timings['region']:.1f} s ({r.status})")
+              f"{timings['region']:.1f} s ({r.status}; {timings['region_backend']})")
 
 
 def provenance(args, design, tol: Tolerances) -> dict:
@@ -788,6 +793,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="tool axes per ring (a count; default 8)")
         p.add_argument("--spin-policy", choices=SPIN_POLICIES, default="zero",
                        help="how the spin about the tool axis is chosen (default zero)")
+        p.add_argument("--max-cond", type=_number("positive"), default=None, metavar="C",
+                       help="only poses whose Jacobian's condition number cond(J) is at most C "
+                       "count as the workspace (default: no limit); with --continuous it is "
+                       "proved over every inside cell")
         p.add_argument("--max-poses", type=_count(1), default=MAX_POSES,
                        help="refuse a workspace estimated to have more poses (points × "
                        f"orientations, a count) than this (default {MAX_POSES:,})")
@@ -863,7 +872,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="normal errors: a tolerance ±t is K standard deviations (default 3)")
     p.add_argument("--continuous", action="store_true",
                    help="also certify the continuous workspace: every pose of proved-inside "
-                   "cells and every tool axis of the cone, with the volume as a proved bracket")
+                   "cells and every tool axis of the cone, with the volume as a proved bracket "
+                   "(on the backend of --jobs / --scheduler)")
     p.add_argument("--rel-gap", type=_number("finite"), default=0.01, metavar="G",
                    help="with --continuous: the requested (U - L)/U (default 0.01)")
     p.add_argument("--max-cells", type=_count(1), default=20_000_000, metavar="N",

@@ -47,6 +47,14 @@ Each constraint is bounded over ``S_i`` by a *range*: an interval that holds eve
   to a base axis ``u`` lies in ``∠(v0, u) ± δ``. A platform axis ``R u'`` is within ``ρ_R`` of
   ``R0 u'``: the platform angle lies in ``∠(v0, R0 u') ± (δ + ρ_R)``.
 
+- Conditioning (only with ``WorkspaceOptions.max_cond``; **Lemma 6**): rows of ``J − J0``
+  are at most ``(Δw_i, Δm_i)`` (Lemma 2 below), so ``‖J − J0‖₂ ≤ δ = (Σ dw² + dm²)^½`` and by
+  Weyl's inequality ``(σ₁ − δ)/(σ₆ + δ) ≤ cond(J) ≤ (σ₁ + δ)/(σ₆ − δ)`` (``σ_k`` of the
+  centre's ``J0``, :func:`cond_bounds`); in the centred form ``δ = min(Σ_k width_k ‖∂_k J‖₂,
+  max_corners ‖Σ_k δ_k ∂_k J‖_F) + ½ (Σ W2² + M2²)^½`` (:func:`centred_cond`). Inside needs
+  the upper bound ``≤ max_cond``; at one tool axis a lower bound above it makes a position
+  cell outside.
+
 A cell is **inside** when every range of every strut meets its constraint. A position cell is
 **outside** when one orientation of the cone violates a constraint at every position of the
 box: the ranges are computed with ``ρ_R = 0`` at the centre orientation ``R0`` of some
@@ -121,7 +129,9 @@ with its orientation cells still undecided. Each round evaluates those cells; a 
 with an outside orientation cell is outside; one with none left undecided is inside;
 otherwise the undecided orientation cells are halved where the orientation's share
 ``ρ_R·max‖a_i‖`` exceeds the position's ``‖h‖``, and the position cell is halved along its
-longest side otherwise, its children inheriting only what is still undecided. It stops when
+longest side otherwise, its children inheriting only what is still undecided; a cell whose
+centre pose fails at one of its tool axes (:func:`centre_fails`) cannot be inside and is only
+halved in position (the order of refinement, not a test). It stops when
 ``(V_outside − V_inside)/V_inside ≤ volume_gap`` or the cells reach ``min_cell``.
 A position cell is also proved outside at the corners ``(θb, φa)``, ``(θb, φb)`` of its
 orientation boxes, and inside by Lemma 5. *Phase 2 (error)*: dyadic boxes holding inside cells
@@ -165,12 +175,13 @@ from .errors import (
     solve_error,
     source_widths,
 )
-from .exceptions import InputError
+from .exceptions import ClusterLostError, InputError
 from .geometry import in_platform_frame
 from .kinematics import legs
 from .nonlinear import PartsMap
 from .poses import certify_poses
 from .rotations import skew, tilt_azimuth
+from .runs import DaskOptions, LocalPool, close_client, dask_client, run_chunks
 from .sources import merged_layout
 from .workspace import WorkspaceOptions
 
@@ -221,13 +232,23 @@ class RegionOptions:
     azimuth_cells: int = 8
     """Orientation cells around the azimuth at the start."""
     chunk: int = 32_768
-    """Cells evaluated at once (memory: about 10 kB each in phase 2)."""
+    """Leaves of phase 2 refined in one round (its largest round: twice as many cells)."""
+    task_cells: int = 4096
+    """Cells of one task: a round's cells are cut into pieces of this size, evaluated one by
+    one in this process or spread over the workers (``jobs``, ``scheduler``); the same pieces
+    on every backend, so the bounds do not depend on it (memory: about 10 kB a cell in
+    phase 2)."""
     method: str = "auto"
     """Method of the certificates at the cells' centres (:data:`hexcert.bounds.core.METHODS`)."""
     max_seconds: float | None = None
     """Optional wall-clock budget; like ``max_cells``, spending it gives a partial result."""
     reach_share: float = 0.5
     """Share of both budgets that phase 1 (reachability) may use; phase 2 has the rest."""
+    crossing_split: bool = True
+    """Phase 1 halves only the position box of a cell whose centre pose fails a constraint at
+    one of its tool axes (it cannot be inside; only a smaller box can separate its parts),
+    never its orientation boxes (the order of refinement only: every bound holds either
+    way)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,6 +294,10 @@ class RegionCertificate:
     """Cells of phase 2 that may contain a singularity (upper ``inf``) when it stopped; for
     the real robot (``model="nonlinear"``) also those without the closure's proof."""
     timings: dict = field(default_factory=dict)
+    max_cond: float | None = None
+    """The conditioning constraint in force (``WorkspaceOptions.max_cond``): only poses whose
+    ``cond(J)`` is proved at most this count as inside, and ``upper`` holds over them; None:
+    no such constraint (the default)."""
 
     @property
     def gap(self) -> float:
@@ -314,6 +339,7 @@ class RegionCertificate:
                 "volume_inside": self.volume_inside, "volume_outside": self.volume_outside,
                 "volume_gap": fl(self.volume_gap), "cells_evaluated": self.cells_evaluated,
                 "seconds": self.seconds, "singular_cells": self.singular_cells,
+                "max_cond": self.max_cond,
                 "worst_position": [float(v) for v in self.worst_position],
                 "worst_tilt_deg": tilt,
                 "counts": {k: int(v) for k, v in
@@ -330,6 +356,9 @@ class RegionCertificate:
         head = (f"anywhere in the proved workspace, at every tool axis of the "
                 f"{self.cone_deg:g}° cone: {self.target} error{who} ≤ {self.upper * factor:.4g}{u} "
                 f"(reached: {self.lower * factor:.4g}{u}, gap {100 * self.gap:.2g} %)")
+        if self.max_cond is not None:
+            head += (f"; the workspace is restricted to poses with cond(J) ≤ {self.max_cond:g} "
+                     "(max_cond)")
         if self.status == "budget":
             head += "; partial: the cell budget was spent before the requested gap"
         return head
@@ -392,12 +421,15 @@ class CellReach:
     wl_lo: FloatArray | None = None
     """``(N, 6)`` lower bound on ``|w_i·l̂_i|`` over the cell (rails:
     ``√(l² − min(d⊥,hi, l)²)/l``), else None."""
+    cond_hi: FloatArray | None = None
+    """``(N,)`` with ``max_cond``: upper bound on ``cond(J)`` over every pose of the cell
+    (:func:`cond_bounds`; inf where it cannot be bounded), else None."""
 
     def take(self, m) -> CellReach:
         def t(x):
             return None if x is None else x[m]
         return CellReach(self.inside[m], self.outside[m], self.dw[m], t(self.s_range),
-                         t(self.v_lo), t(self.wl_lo))
+                         t(self.v_lo), t(self.wl_lo), t(self.cond_hi))
 
 
 def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho: FloatArray,
@@ -488,7 +520,54 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
         outside |= ((ang_b - spread_out > gamma + REACH_MARGIN)
                     | (ang_p - spread_out > gamma + REACH_MARGIN)).any(axis=1)
     dw = np.where(spread_in < np.pi, 2.0 * np.sin(0.5 * spread_in), 2.0) + ROW_PAD
-    return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo)
+    cond_hi = None
+    if opts.max_cond is not None:
+        # rows of J at the centre: w0 = v0/‖v0‖, m0 = R0 a × w0 (R0 a = A0 − c)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w0 = v0 / nv[..., None]
+        J0 = np.concatenate([w0, np.cross(A0 - c[:, None, :], w0)], axis=-1)
+        dm = rho_i + na * dw + ROW_PAD * (1.0 + na)
+        spread_out = _spread(r_out, nv)
+        dw_out = np.where(spread_out < np.pi, 2.0 * np.sin(0.5 * spread_out), 2.0) + ROW_PAD
+        dm_out = na * dw_out + ROW_PAD * (1.0 + na)
+        cond_hi, _ = cond_bounds(J0, dw, dm)
+        _, cond_lo = cond_bounds(J0, dw_out, dm_out)
+        inside &= cond_hi <= opts.max_cond
+        outside |= cond_lo > opts.max_cond
+    return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo, cond_hi)
+
+
+COND_PAD = 1e-12
+"""Pad on the singular values of the centre's ``J0`` (relative to ``‖J0‖_F``), covering the
+SVD's backward error (of order ``36 u ‖J0‖``) with a wide margin."""
+
+
+def cond_bounds(J0: FloatArray, dw: FloatArray, dm: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Bounds ``(cond_hi, cond_lo)`` ``(N,)`` on ``cond(J) = σ₁/σ₆`` over every ``J`` whose
+    rows differ from the centre's ``J0`` ``(N, 6, 6)`` by at most ``dw`` ``(N, 6)`` in their
+    first three entries and ``dm`` in their last three (Lemma 2, and Lemma 6 of
+    ``docs/continuous.md``).
+
+    ``‖J − J0‖₂ ≤ ‖J − J0‖_F ≤ δ = (Σ_i dw_i² + dm_i²)^½``, and by Weyl's inequality for
+    singular values ``|σ_k(J) − σ_k(J0)| ≤ δ``, so ``(σ₁ − δ)/(σ₆ + δ) ≤ cond(J) ≤
+    (σ₁ + δ)/(σ₆ − δ)`` (the upper one where ``σ₆ > δ``, else inf). The computed singular
+    values of ``J0`` are taken ± :data:`COND_PAD` ``‖J0‖_F``; NaN rows (no strut direction)
+    give ``(inf, 0)``."""
+    ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(dw).all(axis=1) & \
+        np.isfinite(dm).all(axis=1)
+    hi = np.full(J0.shape[0], np.inf)
+    lo = np.zeros(J0.shape[0])
+    if ok.any():
+        sv = np.linalg.svd(J0[ok], compute_uv=False)
+        pad = COND_PAD * np.sqrt((J0[ok] ** 2).sum(axis=(1, 2)))
+        delta = np.sqrt((dw[ok] ** 2 + dm[ok] ** 2).sum(axis=1)) + pad
+        s1, s6 = sv[:, 0], sv[:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(s6 > delta, (s1 + delta) / (s6 - delta), np.inf) * (1 + 1e-12)
+            down = np.maximum(s1 - delta, 0.0) / (s6 + delta) * (1 - 1e-12)
+        hi[ok], lo[ok] = up, down
+    return hi, lo
 
 
 def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
@@ -557,7 +636,53 @@ def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
             cp = np.einsum("nij,ij->ni", in_platform_frame(R0, lg.w), plat_axes)   # ŵ·u'
             cp_lo = cp - spread((dwh * plat_axes).sum(axis=-1)) - 0.5 * sb.Wh2
             inside &= ((cb_lo >= cos_g) & (cp_lo >= cos_g)).all(axis=1)
-    return inside & np.isfinite(lg.q).all(axis=1)
+    inside &= np.isfinite(lg.q).all(axis=1)
+    if opts.max_cond is not None:       # cond(J) over the cell: Lemma 6, or its centred form
+        if cr.cond_hi is None:
+            raise InputError("centred_inside: with max_cond, cr must come from cell_reach "
+                             "with the same workspace options")
+        ok = cr.cond_hi <= opts.max_cond
+        try_ = np.flatnonzero(inside & ~ok)
+        if try_.size:
+            cc_hi = centred_cond(design, lg.w[try_], lg.Ra[try_], lg.q[try_], R0[try_],
+                                 ob[try_], width[try_], sb.W2[try_], sb.M2[try_])
+            ok[try_] = cc_hi <= opts.max_cond
+        inside &= ok
+    return inside
+
+
+def centred_cond(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
+                 R0: FloatArray, ob: FloatArray, width: FloatArray, W2: FloatArray,
+                 M2: FloatArray) -> FloatArray:
+    """Upper bound ``(N,)`` on ``cond(J)`` over cells from the centre's exact derivative (the
+    centred form of Lemma 6, ``docs/continuous.md``): ``J(Π) = J0 + D1(δ) + D2`` along the
+    segment from the centre (Lemma 4), ``D1(δ) = Σ_k δ_k ∂_k J``, rows of ``D2`` at most
+    ``½ (W2_i, M2_i)`` (Lemma 3), so ``‖J − J0‖₂ ≤ min(Σ_k width_k ‖∂_k J‖₂,
+    max_corners ‖D1‖_F) + ½ (Σ_i W2_i² + M2_i²)^½`` (a norm of a linear function of ``δ`` is
+    convex: its maximum over the box is at a corner), and Weyl's inequality as in
+    :func:`cond_bounds`. ``w``, ``Ra``, ``q`` ``(N, 6, ...)`` at the centres ``R0``; ``width``
+    ``(N, 5)`` the half-widths in ``(p, θ, φ)``."""
+    n = w.shape[0]
+    dJ, _, _, _ = centre_derivatives(design, w, Ra, q, R0, 0.5 * (ob[:, 2] + ob[:, 3]),
+                                     loop=False)
+    spec = np.linalg.norm(dJ.reshape(n * 5, 6, 6), ord=2, axis=(1, 2)).reshape(n, 5)
+    tri = np.einsum("nk,nk->n", spec, width)
+    D = _CORNERS[None] * width[:, None, :]                              # (n, 32, 5)
+    D1 = np.matmul(D, dJ.reshape(n, 5, 36))                             # (n, 32, 36)
+    frob = np.sqrt((D1 * D1).sum(axis=-1)).max(axis=1)
+    with np.errstate(invalid="ignore"):
+        d2 = 0.5 * np.sqrt((W2**2 + M2**2).sum(axis=1))
+    delta = (np.minimum(tri, frob) + d2) * (1 + 1e-9) + 8 * ROW_PAD
+    J0 = np.concatenate([w, _cross(Ra, w)], axis=-1)
+    hi = np.full(n, np.inf)
+    ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(delta)
+    if ok.any():
+        sv = np.linalg.svd(J0[ok], compute_uv=False)
+        d = delta[ok] + COND_PAD * np.sqrt((J0[ok] ** 2).sum(axis=(1, 2)))
+        s1, s6 = sv[:, 0], sv[:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hi[ok] = np.where(s6 > d, (s1 + d) / (s6 - d), np.inf) * (1 + 1e-12)
+    return hi
 
 
 # -- error bound of cells ------------------------------------------------------------------
@@ -1252,7 +1377,7 @@ def _check(design, tolerances, cone_deg, target, model, rel_gap, options, worksp
     opts = options or RegionOptions()
     check_instance(opts, "options", RegionOptions)
     check_option(opts.method, "options.method", METHODS)
-    for name in ("max_cells", "tilt_cells", "azimuth_cells", "chunk"):
+    for name in ("max_cells", "tilt_cells", "azimuth_cells", "chunk", "task_cells"):
         v = getattr(opts, name)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InputError(f"options.{name}: expected a positive integer, got {v!r}")
@@ -1269,9 +1394,14 @@ def _check(design, tolerances, cone_deg, target, model, rel_gap, options, worksp
     if wo.spin_policy != "zero":
         raise InputError("workspace_options.spin_policy: regions support 'zero' only (spin 0 at "
                          f"every tool axis), got {wo.spin_policy!r}")
-    if wo.strut_diameter is not None or wo.max_cond is not None:
-        raise InputError("workspace_options: strut collisions and max_cond have no cell bound "
-                         "yet; leave strut_diameter and max_cond at None")
+    if wo.strut_diameter is not None:
+        raise InputError("workspace_options.strut_diameter: strut collisions have no cell "
+                         "bound yet; leave it at None")
+    if wo.max_cond is not None:
+        as_scalar(wo.max_cond, "workspace_options.max_cond", positive=True)
+        if not wo.max_cond >= 1:
+            raise InputError("workspace_options.max_cond: expected a condition number of at "
+                             f"least 1, got {wo.max_cond}")
     return np.radians(cone), gap, replace(opts, volume_gap=vg), wo
 
 
@@ -1311,8 +1441,108 @@ class _Clock:
         return max(int(share * self.opts.max_cells) - self.evaluated, 0)
 
 
-def _reach_phase(design, cone, opts, wo, clock):
+def reach_items(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
+                wo: WorkspaceOptions | None = None) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Phase 1's tests of cells (position boxes ``c ± h`` ``(N, 3)``, orientation boxes ``ob``
+    ``(N, 4)``): ``(inside, outside)``. :func:`cell_reach`; where it decides nothing, the
+    outside test at the corner tool axes :data:`OUTSIDE_CORNERS`; then :func:`centred_inside`."""
+    cr = cell_reach(design, c, h, orientation_centres(ob), orientation_radius(ob), wo)
+    ins, out = cr.inside.copy(), cr.outside.copy()
+    und = np.flatnonzero(~ins & ~out)
+    if und.size:        # one more tool axis each: the corners of the orientation box
+        for ti, pj in OUTSIDE_CORNERS:
+            Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
+            out[und] |= cell_reach(design, c[und], h[und], Rc, np.zeros(und.size), wo).outside
+        und = und[~out[und]]
+    if und.size:        # and the centred form of the constraints
+        ins[und] = centred_inside(design, c[und], h[und], ob[und], cr.take(und), wo)
+    return ins, out
+
+
+def centre_fails(design: Design, c: FloatArray, ob: FloatArray,
+                 wo: WorkspaceOptions | None = None) -> NDArray[np.bool_]:
+    """``(N,)`` the centre pose of the cell (position ``c``, the orientation box's centre)
+    violates a constraint (:func:`cell_reach` of a point: exact at that pose, with the margin
+    :data:`REACH_MARGIN` on the outside's side), so no cell holding it can be inside."""
+    z = np.zeros(c.shape[0])
+    return cell_reach(design, c, np.zeros_like(c), orientation_centres(ob), z, wo).outside
+
+
+def _reach_task(design, tolerances, target, method, wo, c, h, ob):
+    """A task of phase 1 on any backend: :func:`reach_items` of one piece of cells, and
+    :func:`centre_fails` where they are undecided (False elsewhere)."""
+    ins, out = reach_items(design, c, h, ob, wo)
+    fails = np.zeros(ins.shape, dtype=bool)
+    und = np.flatnonzero(~ins & ~out)
+    if und.size:
+        fails[und] = centre_fails(design, c[und], ob[und], wo)
+    return ins, out, fails
+
+
+def _error_task(design, tolerances, target, method, wo, lo, hi, ob, thr,
+                model="first-order"):
+    """A task of phase 2 on any backend: the bounds of one piece of leaves (position boxes
+    ``[lo, hi]``, orientation boxes ``ob``), the centred form where the first exceeds ``thr``,
+    for the ``model``'s robot."""
+    ce = cell_errors(design, tolerances, 0.5 * (lo + hi), 0.5 * (hi - lo),
+                     orientation_centres(ob), orientation_radius(ob), target, method, ob=ob,
+                     centred_above=thr, model=model)
+    n = lo.shape[0]
+    corner = ce.corner if ce.corner is not None else np.full((n, 5), np.nan)
+    value = ce.corner_value if ce.corner_value is not None else np.full(n, np.nan)
+    return ce.upper, ce.singular, ce.centre, corner, value
+
+
+class _Backend:
+    """Where the pieces of a round are evaluated (:func:`hexcert.runs.run_chunks`): this
+    process, a local pool of ``jobs`` processes, or a Dask scheduler. Every backend evaluates
+    the same pieces (:attr:`RegionOptions.task_cells` cells each) with the same function, so
+    the bounds do not depend on it. The workers receive ``shared`` (the design, the
+    tolerances, the target, the method and the workspace options) once (a pool) or with every
+    piece (Dask)."""
+
+    def __init__(self, shared: tuple, jobs: int = 1, scheduler: Any = None,
+                 dask_options: DaskOptions | None = None):
+        self.shared, self.jobs, self.scheduler = shared, jobs, scheduler
+        self.dask_options = dask_options or DaskOptions()
+        self.pool: LocalPool | None = None
+        self.client: Any = None
+        if scheduler is not None:
+            self.client = dask_client(scheduler, self.dask_options)
+        elif jobs > 1:
+            self.pool = LocalPool(jobs, shared)
+
+    def map(self, task, pieces: list, phase: str):
+        """``(k, task(*shared, *pieces[k]))`` for every piece, in the order of ``k``."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        out: list = [None] * len(pieces)
+        try:
+            for k, res in run_chunks(task, range(len(pieces)), pieces.__getitem__,
+                                     scheduler=self.client, shared=self.shared,
+                                     pool=self.pool, dask_options=self.dask_options):
+                out[k] = res
+        except BrokenProcessPool as exc:
+            raise ClusterLostError(
+                f"a worker process of the local pool (jobs={self.jobs}) ended abruptly in "
+                f"the {phase} phase of certify_region (killed, or out of memory); no region "
+                "is certified: rerun") from exc
+        except ClusterLostError as exc:
+            raise ClusterLostError(f"{exc}, in the {phase} phase of certify_region; no "
+                                   "region is certified: rerun") from exc
+        return enumerate(out)
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+        if self.client is not None and self.client is not self.scheduler:
+            close_client(self.client, self.dask_options)
+
+
+def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None):
     """Phase 1: position cells with statuses (0 undecided, 1 inside, 2 outside)."""
+    step = opts.task_cells
+    rnd = 0
     reach = design.reach()
     r_a = float(np.linalg.norm(design.platform_joints, axis=1).max())
     min_h = opts.min_cell if opts.min_cell is not None else reach * 2.0**-12
@@ -1338,23 +1568,12 @@ def _reach_phase(design, cone, opts, wo, clock):
         h = 0.5 * (w_hi - w_lo)
         inside = np.zeros(it_ob.shape[0], dtype=bool)
         outside = np.zeros(it_ob.shape[0], dtype=bool)
-        for a in range(0, it_ob.shape[0], opts.chunk):
-            sl = slice(a, a + opts.chunk)
-            ob = it_ob[sl]
-            cc, hh = c[it_cell[sl]], h[it_cell[sl]]
-            cr = cell_reach(design, cc, hh, orientation_centres(ob), orientation_radius(ob), wo)
-            ins, out = cr.inside.copy(), cr.outside.copy()
-            und = np.flatnonzero(~ins & ~out)
-            if und.size:        # one more tool axis each: the corners of the orientation box
-                for ti, pj in OUTSIDE_CORNERS:
-                    Rc = tilt_azimuth(ob[und, ti], ob[und, pj], 0.0)
-                    out[und] |= cell_reach(design, cc[und], hh[und], Rc, np.zeros(und.size),
-                                           wo).outside
-                und = und[~out[und]]
-            if und.size:        # and the centred form of the constraints
-                sub = cr.take(und)
-                ins[und] = centred_inside(design, cc[und], hh[und], ob[und], sub, wo)
-            inside[sl], outside[sl] = ins, out
+        fails = np.zeros(it_ob.shape[0], dtype=bool)
+        pieces = [(c[it_cell[a:a + step]], h[it_cell[a:a + step]], it_ob[a:a + step])
+                  for a in range(0, it_ob.shape[0], step)]
+        for k, (ins, out, fl) in backend.map(_reach_task, pieces, "reachability"):
+            sl = slice(k * step, (k + 1) * step)
+            inside[sl], outside[sl], fails[sl] = ins, out, fl
         clock.evaluated += it_ob.shape[0]
         cell_out = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(cell_out, it_cell, outside)
@@ -1365,9 +1584,17 @@ def _reach_phase(design, cone, opts, wo, clock):
         _set_status(status, w_id, new_status)
         # volume bracket so far
         v_in, v_out = _volumes(lo, hi, status, total)
+        rnd += 1
+        if progress is not None:
+            progress("reach", rnd, f"{w_id.size} position cells, {it_ob.shape[0]} cells "
+                     f"evaluated, half-width {h.max(initial=0):.4g}, V_inside {v_in:.6g}, "
+                     f"V_outside {v_out:.6g}, {time.perf_counter() - clock.t0:.1f} s")
         if v_in > 0 and (v_out - v_in) / v_in <= opts.volume_gap:
             break
-        # refine the undecided cells
+        # refine the undecided cells; a cell whose centre fails at a tool axis cannot be
+        # inside, and only halving its position box can separate its parts
+        crossing = np.zeros(w_id.size, dtype=bool)
+        np.logical_or.at(crossing, it_cell, fails)
         keep = new_status == 0
         it_keep = pend & keep[it_cell]
         it_cell, it_ob = it_cell[it_keep], it_ob[it_keep]
@@ -1375,6 +1602,8 @@ def _reach_phase(design, cone, opts, wo, clock):
         rho_share = orientation_radius(it_ob) * r_a
         small = h.max(axis=1) <= min_h
         want_orient = rho_share > hn[it_cell]
+        if opts.crossing_split:
+            want_orient &= ~crossing[it_cell]
         want_pos = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(want_pos, it_cell, ~want_orient & ~small[it_cell])
         # frozen items: position cell at min size and orientation share already small
@@ -1540,26 +1769,22 @@ class _Leaves:
                        depth, two(self.within))
 
 
-def _evaluate_leaves(design, tolerances, leaves: _Leaves, target, opts, thr: float,
+def _evaluate_leaves(backend: _Backend, leaves: _Leaves, opts, thr: float,
                      model: str = "first-order"):
     """``upper``, ``singular``, the centre's value of every leaf, and a pose of each leaf
-    (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else the
-    centre) with its estimated value, a chunk at a time. The centred form is computed where
-    the first bound exceeds ``thr`` (elsewhere the leaf retires without it)."""
+    (``(p, θ, φ)``, the peak corner of the centred form where it was computed, else NaN)
+    with its estimated value, a piece at a time on the backend. The centred form is computed
+    where the first bound exceeds ``thr`` (elsewhere the leaf retires without it)."""
     n = leaves.size
     upper, centre, value = np.empty(n), np.empty(n), np.full(n, np.nan)
     corner = np.full((n, 5), np.nan)
     sing = np.zeros(n, dtype=bool)
-    for a in range(0, n, opts.chunk):
-        sl = slice(a, a + opts.chunk)
-        ob = leaves.ob[sl]
-        ce = cell_errors(design, tolerances, 0.5 * (leaves.lo[sl] + leaves.hi[sl]),
-                         0.5 * (leaves.hi[sl] - leaves.lo[sl]), orientation_centres(ob),
-                         orientation_radius(ob), target, opts.method, ob=ob,
-                         centred_above=thr, model=model)
-        upper[sl], sing[sl], centre[sl] = ce.upper, ce.singular, ce.centre
-        if ce.corner is not None and ce.corner_value is not None:
-            corner[sl], value[sl] = ce.corner, ce.corner_value
+    step = opts.task_cells
+    pieces = [(leaves.lo[a:a + step], leaves.hi[a:a + step], leaves.ob[a:a + step], thr, model)
+              for a in range(0, n, step)]
+    for k, (up, sg, ce, co, va) in backend.map(_error_task, pieces, "error"):
+        sl = slice(k * step, (k + 1) * step)
+        upper[sl], sing[sl], centre[sl], corner[sl], value[sl] = up, sg, ce, co, va
     return upper, sing, centre, corner, value
 
 
@@ -1567,7 +1792,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
                    target: str = "position", model: str = "first-order",
                    rel_gap: float = 0.01, options: RegionOptions | None = None,
                    workspace_options: WorkspaceOptions | None = None,
-                   progress: Any = None) -> RegionCertificate:
+                   progress: Any = None, jobs: int = 1, scheduler: Any = None,
+                   dask_options: DaskOptions | None = None) -> RegionCertificate:
     """The certified worst-case error over every pose of the continuous workspace.
 
     Parameters
@@ -1595,6 +1821,15 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         or conditioning limits.
     progress : callable, optional
         Called as ``progress(phase, round, message)`` after every round.
+    jobs : int
+        Local worker processes that evaluate the pieces of every round (1: this process), as
+        the grid map's ``jobs``.
+    scheduler : str or distributed.Client, optional
+        A Dask ``distributed`` scheduler that evaluates them instead.
+    dask_options : DaskOptions, optional
+        With ``scheduler``: how long to wait for it and for a worker
+        (:class:`hexcert.runs.DaskOptions`); a cluster that loses its workers fails the run
+        (:class:`hexcert.exceptions.ClusterLostError`), as a local worker that dies does.
 
     Returns
     -------
@@ -1606,14 +1841,30 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
     ------
     ValueError
         ``rel_gap`` not in (0, 1), ``cone_deg`` not in [0, 90), a misspelt target or model,
-        unsupported workspace options, a bad option.
+        unsupported workspace options, a bad option, ``jobs`` not a positive integer, a
+        scheduler that cannot be used (:class:`hexcert.exceptions.SchedulerError`).
+    ClusterLostError
+        A worker (local or Dask) ended, or the cluster lost its workers, during a round.
     TypeError
         ``design``, ``tolerances`` or ``options`` of the wrong type.
     """
     cone, gap, opts, wo = _check(design, tolerances, cone_deg, target, model, rel_gap, options,
                                  workspace_options)
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise InputError(f"jobs: expected a positive integer, got {jobs!r}")
+    backend = _Backend((design, tolerances, target, opts.method, wo), int(jobs), scheduler,
+                       dask_options)
+    try:
+        return _certify_region(design, tolerances, cone, target, model, gap, opts, wo,
+                               progress, backend)
+    finally:
+        backend.close()
+
+
+def _certify_region(design, tolerances, cone, target, model, gap, opts, wo, progress,
+                    backend: _Backend) -> RegionCertificate:
     clock = _Clock(opts)
-    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock)
+    LO, HI, ST, budget_a, _ = _reach_phase(design, cone, opts, wo, clock, backend, progress)
     t_reach = time.perf_counter() - clock.t0
     if progress is not None:
         progress("reach", 0, f"{int((ST == 1).sum())} inside cells")
@@ -1664,8 +1915,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         L_polished = -np.inf
         while fresh.size:
             thr = best[0] / (1.0 - gap) if best[0] > 0 else -np.inf
-            up, sing_, centre, corner, cval = _evaluate_leaves(design, tolerances, fresh,
-                                                               target, opts, thr, model)
+            up, sing_, centre, corner, cval = _evaluate_leaves(backend, fresh, opts, thr,
+                                                               model)
             # a child's bound: its parent's holds too
             fresh = replace(fresh, upper=np.minimum(up, fresh.upper), singular=sing_)
             clock.evaluated += fresh.size
@@ -1751,7 +2002,8 @@ def certify_region(design: Design, tolerances: Tolerances, cone_deg: float = 20.
         volume_inside=v_in, volume_outside=v_out, cells=cells, status=status, rel_gap=gap,
         target=target, model=model, cone_deg=float(np.degrees(cone)),
         cells_evaluated=clock.evaluated, seconds=seconds, singular_cells=singular_cells,
-        timings={"reach": t_reach, "error": seconds - t_reach})
+        timings={"reach": t_reach, "error": seconds - t_reach},
+        max_cond=None if wo.max_cond is None else float(wo.max_cond))
 
 
 POLISH_ROUNDS = 40
