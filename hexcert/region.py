@@ -138,7 +138,9 @@ orientation boxes, and inside by Lemma 5. *Phase 2 (error)*: dyadic boxes holdin
 (:func:`dyadic_codes`: the cube's halvings named by their cuts), from the ancestors at the
 shallowest depth, halved along the same axes, a box holding none dropped; each bounded as
 above. ``L`` is the largest certified lower bound at a centre or a peak corner of a box inside
-one inside cell (a reachable pose of the workspace, with its witness); every box whose
+one inside cell (a reachable pose of the workspace, with its witness), raised from each new
+worst pose by a pattern search over position and tool axis that stays in the inside cells
+(:func:`polish_lower`); every box whose
 upper bound exceeds ``L / (1 − rel_gap)`` is halved along its widest dimension (position sides
 against ``max‖a_i‖ ×`` orientation half-widths), highest bound first, until
 ``(U − L)/U ≤ rel_gap`` or the cell budget is spent, which gives a stated partial result.
