@@ -38,4 +38,6 @@ class ClusterLostError(RuntimeError):
     """A Dask cluster stopped working mid-run: it has had no worker (or its scheduler has not
     answered) for longer than the worker timeout, a chunk killed its workers, or the scheduler
     dropped a chunk. A failure (exit code 1); the chunks finished before it are kept in the
-    run store, so ``--resume`` continues, on any backend."""
+    run store, so ``--resume`` continues, on any backend. :func:`hexcert.certify_region` also
+    raises it when a worker of its local pool ends abruptly; a region keeps no partial
+    result (rerun it)."""
