@@ -52,6 +52,18 @@ def sample_poses(rng, c, h, ob, m):
     return p, tilt_azimuth(th, ph, 0.0)
 
 
+def inside_poses(rng, r, n):
+    """``n`` poses of a region's proved-inside cells (positions uniform in a random cell, tool
+    axes uniform over the cone's cap), with the cells' table and the cell of each pose."""
+    inside = r.cells[r.cells.status == "inside"]
+    k = rng.integers(0, len(inside), n)
+    p = rng.uniform(inside[["x_lo", "y_lo", "z_lo"]].to_numpy()[k],
+                    inside[["x_hi", "y_hi", "z_hi"]].to_numpy()[k])
+    R = tilt_azimuth(np.arccos(rng.uniform(np.cos(CONE), 1.0, n)),
+                     rng.uniform(0, 2 * np.pi, n), 0.0)
+    return p, R, inside, k
+
+
 def reachable(d, p, R):
     """The workspace's constraints at poses (legs' flags and the base plane)."""
     lg = legs(d, p, R, jacobian=False)
@@ -369,14 +381,8 @@ def test_region_statement_is_sound_on_the_other_builtins(name):
     d = hc.designs.load(name)
     opts = hc.RegionOptions(volume_gap=2.0, min_cell=d.size / 40, max_cells=600_000)
     r = hc.certify_region(d, TOL, 20, rel_gap=0.9, options=opts)
-    inside = r.cells[r.cells.status == "inside"]
-    assert len(inside) > 0
-    rng = np.random.default_rng(11)
-    k = rng.integers(0, len(inside), 2000)
-    p = rng.uniform(inside[["x_lo", "y_lo", "z_lo"]].to_numpy()[k],
-                    inside[["x_hi", "y_hi", "z_hi"]].to_numpy()[k])
-    R = tilt_azimuth(np.arccos(rng.uniform(np.cos(CONE), 1.0, k.size)),
-                     rng.uniform(0, 2 * np.pi, k.size), 0.0)
+    assert (r.cells.status == "inside").sum() > 0
+    p, R, _, _ = inside_poses(np.random.default_rng(11), r, 2000)
     assert reachable(d, p, R).all()
     up = hc.certify_poses(d, p, R, TOL).upper
     assert up.max() <= r.upper

@@ -10,9 +10,9 @@ from hexcert import region as rg
 from hexcert.kinematics import legs
 from hexcert.nonlinear import PartsMap, continuation, continued_errors, loop_matrix
 from hexcert.poses import source_widths
-from hexcert.rotations import exp_so3, tilt_azimuth
+from hexcert.rotations import exp_so3
 
-from .test_region import CONE, random_cells, reachable, sample_poses
+from .test_region import inside_poses, random_cells, reachable, sample_poses
 
 DESIGNS = {"jelenkovic2004-table1": 0.01, "jelenkovic2004-table3": 0.01,
            "wang-xu-6-3": 0.0004}
@@ -217,13 +217,7 @@ def test_region_statement_holds_for_the_real_robot(real_region):
     and its opposite, continued from the nominal pose, stays below U; L is a true error."""
     d, tol, r = real_region
     assert r.model == "nonlinear" and r.lower <= r.upper < np.inf
-    inside = r.cells[r.cells.status == "inside"]
-    rng = np.random.default_rng(27)
-    k = rng.integers(0, len(inside), 600)
-    p = rng.uniform(inside[["x_lo", "y_lo", "z_lo"]].to_numpy()[k],
-                    inside[["x_hi", "y_hi", "z_hi"]].to_numpy()[k])
-    R = tilt_azimuth(np.arccos(rng.uniform(np.cos(CONE), 1.0, k.size)),
-                     rng.uniform(0, 2 * np.pi, k.size), 0.0)
+    p, R, inside, k = inside_poses(np.random.default_rng(27), r, 600)
     assert reachable(d, p, R).all()
     cert = hc.certify_poses(d, p, R, tol, model="nonlinear")
     assert np.nanmax(cert.lower) <= r.upper
