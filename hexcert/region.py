@@ -986,22 +986,22 @@ def cell_closure(M: FloatArray, Nb: FloatArray, Ninv: FloatArray, a: FloatArray,
     F_w = np.einsum("nl,nl->n", Ninv[:, 1], a) * pad
 
     def image(eps):
+        """``(I − N)⁻¹ n(ε)`` and the terms it came from."""
         ct = closure_terms(eps, Ubar, F_w, na, radii, v_lo)
         n = np.stack([box_norm(B, ct.phi) for B in blocks], axis=-1) * pad
-        return np.einsum("nkl,nl->nk", Ninv, n) * pad
+        return np.einsum("nkl,nl->nk", Ninv, n) * pad, ct
 
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         eps = np.zeros((M.shape[0], 2))
         for _ in range(CLOSURE_ITERATIONS):
-            new = image(eps)
+            new, _ = image(eps)
             settled = np.all(np.abs(new - eps) <= 1e-6 * np.abs(new), axis=1)
             eps = new
             if settled.all() or not np.isfinite(eps).any():
                 break
         eps = eps * CLOSURE_WIDEN
-        img = image(eps)
+        img, ct = image(eps)
         inside = np.all((img < eps) | (img == 0), axis=1)     # 0: no tolerance, Φ ≡ 0
-        ct = closure_terms(eps, Ubar, F_w, na, radii, v_lo)
         lam = np.stack([np.stack([box_norm(B, ct.d_r), box_norm(B, ct.d_w)], -1)
                         for B in blocks], axis=-2) * pad
         C = Ninv @ lam * pad
@@ -1927,25 +1927,16 @@ def _certify_region(design, tolerances, cone, target, model, gap, opts, wo, prog
             cand = np.flatnonzero(np.isfinite(centre) & (centre > best[0]))
             if cand.size:       # the lower bound L: certify the centres of highest value
                 cand = cand[np.argsort(-centre[cand])[:CERTIFY_BEST]]
-                R0c = orientation_centres(fresh.ob[cand])
-                cc = 0.5 * (fresh.lo[cand] + fresh.hi[cand])
-                cert = certify_poses(design, cc, R0c, tolerances, target, opts.method,
-                                     model=model)
-                j = int(np.argmax(cert.lower))
-                if cert.lower[j] > best[0]:
-                    best = (float(cert.lower[j]), cc[j].copy(), R0c[j].copy(),
-                            cert.witness[j].copy())
+                best, _ = _best_certified(design, tolerances, target, opts.method, model,
+                                          0.5 * (fresh.lo[cand] + fresh.hi[cand]),
+                                          orientation_centres(fresh.ob[cand]), best)
             cand = np.flatnonzero(np.isfinite(cval) & (cval > best[0]))
             if cand.size:       # and the peak corners of the centred form (poses of the cell)
                 cand = cand[np.argsort(-cval[cand])[:CERTIFY_BEST]]
-                pc = corner[cand, :3]
-                Rc = tilt_azimuth(corner[cand, 3], corner[cand, 4], 0.0)
-                cert = certify_poses(design, pc, Rc, tolerances, target, opts.method,
-                                     model=model)
-                j = int(np.argmax(cert.lower))
-                if cert.lower[j] > best[0]:
-                    best = (float(cert.lower[j]), pc[j].copy(), Rc[j].copy(),
-                            cert.witness[j].copy())
+                best, _ = _best_certified(design, tolerances, target, opts.method, model,
+                                          corner[cand, :3],
+                                          tilt_azimuth(corner[cand, 3], corner[cand, 4], 0.0),
+                                          best)
             if best[0] > L_polished:    # climb from a new worst pose: a higher L retires more
                 best = polish_lower(design, tolerances, target, opts.method, model, best,
                                     LO[inside_ids], HI[inside_ids], cone, rounds=8)
@@ -2021,7 +2012,7 @@ def polish_lower(design: Design, tolerances: Tolerances, target: str, method: st
     when none does. A pose counts only inside a proved-inside cell (``lo``, ``hi``) with
     ``θ`` in the cone, so the result stays a reachable pose of the workspace with its witness.
     ``best`` is ``(L, p, R, witness)``; returns the same, raised or not."""
-    value, p, R, witness = best
+    _, p, R, _ = best
     axis = R[:, 2]
     x = np.array([*p, np.arccos(np.clip(axis[2], -1.0, 1.0)), np.arctan2(axis[1], axis[0])])
     size = float(np.min(hi - lo)) if lo.size else 0.0
@@ -2033,17 +2024,27 @@ def polish_lower(design: Design, tolerances: Tolerances, target: str, method: st
         inside = ((cand[:, None, :3] >= lo[None]) & (cand[:, None, :3] <= hi[None])).all(2).any(1)
         if inside.any():
             c = cand[inside]
-            Rc = tilt_azimuth(c[:, 3], c[:, 4], 0.0)
-            cert = certify_poses(design, c[:, :3], Rc, tolerances, target, method, model=model)
-            j = int(np.argmax(cert.lower))
-            if cert.lower[j] > value:
-                value, x = float(cert.lower[j]), c[j]
-                p, R, witness = c[j, :3].copy(), Rc[j].copy(), cert.witness[j].copy()
+            best, j = _best_certified(design, tolerances, target, method, model, c[:, :3],
+                                      tilt_azimuth(c[:, 3], c[:, 4], 0.0), best)
+            if j is not None:
+                x = c[j]
                 continue
         step = step / 2
         if step[0] < 1e-4 * size and step[3] < 1e-6:
             break
-    return value, p, R, witness
+    return best
+
+
+def _best_certified(design: Design, tolerances: Tolerances, target: str, method: str,
+                    model: str, p: FloatArray, R: FloatArray,
+                    best: tuple) -> tuple[tuple, int | None]:
+    """Certify the poses ``(p, R)``; ``best`` ``(L, p, R, witness)`` replaced by the one of the
+    largest certified lower bound where it is larger, and that pose's index (None if not)."""
+    cert = certify_poses(design, p, R, tolerances, target, method, model=model)
+    j = int(np.argmax(cert.lower))
+    if not cert.lower[j] > best[0]:
+        return best, None
+    return (float(cert.lower[j]), p[j].copy(), R[j].copy(), cert.witness[j].copy()), j
 
 
 def _status_index(ST: NDArray[np.int_]) -> NDArray[np.int_]:
