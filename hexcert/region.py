@@ -539,6 +539,8 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
     return CellReach(inside & ~outside, outside, dw, s_range, v_lo, wl_lo, cond_hi)
 
 
+EPS = float(np.finfo(float).eps)
+
 COND_PAD = 1e-12
 """Pad on the singular values of the centre's ``J0`` (relative to ``‖J0‖_F``), covering the
 SVD's backward error (of order ``36 u ‖J0‖``) with a wide margin."""
@@ -555,7 +557,8 @@ def cond_bounds(J0: FloatArray, dw: FloatArray, dm: FloatArray
     singular values ``|σ_k(J) − σ_k(J0)| ≤ δ``, so ``(σ₁ − δ)/(σ₆ + δ) ≤ cond(J) ≤
     (σ₁ + δ)/(σ₆ − δ)`` (the upper one where ``σ₆ > δ``, else inf). The computed singular
     values of ``J0`` are taken ± :data:`COND_PAD` ``‖J0‖_F``; NaN rows (no strut direction)
-    give ``(inf, 0)``."""
+    give ``(inf, 0)``. (In the frame of ``J0⁻¹``, Lemma 6b, row bounds gain little: the
+    centred form, :func:`centred_cond`, is where it pays.)"""
     ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(dw).all(axis=1) & \
         np.isfinite(dm).all(axis=1)
     hi = np.full(J0.shape[0], np.inf)
@@ -570,6 +573,49 @@ def cond_bounds(J0: FloatArray, dw: FloatArray, dm: FloatArray
             down = np.maximum(s1 - delta, 0.0) / (s6 + delta) * (1 - 1e-12)
         hi[ok], lo[ok] = up, down
     return hi, lo
+
+
+@dataclass(frozen=True)
+class _InverseFrame:
+    """The computed inverse ``M`` of ``J0`` ``(N, 6, 6)`` with what Lemma 6b needs of it: a
+    bound ``norm`` on ``‖M‖₂`` and ``e0 ≥ ‖M J0 − I‖₂`` (computed residual plus its rounding);
+    inf where ``J0`` is singular in floating point."""
+
+    M: FloatArray
+    norm: FloatArray
+    e0: FloatArray
+
+    @classmethod
+    def of(cls, J0: FloatArray, U: FloatArray, s: FloatArray, Vt: FloatArray) -> _InverseFrame:
+        """From the SVD ``J0 ≈ U diag(s) Vt``: ``M = Vtᵀ diag(1/s) Uᵀ``, whose norm is ``1/s₆``
+        up to the rounding of the product (of order ``36 u ‖M‖``, covered by
+        :data:`COND_PAD` ``‖M‖_F``); ``M`` is not trusted otherwise: ``E0 = M J0 − I`` is
+        computed, padded by ``64 u ‖|M| |J0|‖_F`` for its own rounding."""
+        n = J0.shape[0]
+        M = np.zeros_like(J0)
+        norm = np.full(n, np.inf)
+        e0 = np.full(n, np.inf)
+        good = s[:, -1] > 0
+        if good.any():
+            Mg = np.matmul(Vt[good].swapaxes(1, 2) / s[good][:, None, :], U[good].swapaxes(1, 2))
+            M[good] = Mg
+            fro = np.sqrt((Mg ** 2).sum(axis=(1, 2)))
+            norm[good] = (1 + 1e-12) / s[good, -1] + COND_PAD * fro
+            E0 = np.matmul(Mg, J0[good]) - np.eye(6)
+            scale = np.sqrt((np.matmul(np.abs(Mg), np.abs(J0[good])) ** 2).sum(axis=(1, 2)))
+            e0[good] = np.sqrt((E0 ** 2).sum(axis=(1, 2))) + 64 * EPS * scale
+        return cls(M, norm, e0)
+
+
+def preconditioned_cond(inv: _InverseFrame, s1_hi: FloatArray, eta: FloatArray) -> FloatArray:
+    """``cond(J) ≤ s1_hi ‖M‖₂ / (1 − e0 − η)`` ``(N,)`` (inf where ``e0 + η ≥ 1``) for every
+    ``J`` with ``σ₁(J) ≤ s1_hi`` and ``‖M (J − J0)‖₂ ≤ η`` (Lemma 6b of
+    ``docs/continuous.md``): ``M J = I + E0 + M (J − J0)`` has ``σ₆(M J) ≥ 1 − e0 − η``, and
+    ``σ₆(M J) ≤ ‖M‖₂ σ₆(J)``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = 1.0 - inv.e0 - eta * (1 + 1e-12)
+        out = np.where(room > 0, s1_hi * inv.norm / room, np.inf) * (1 + 1e-12)
+    return np.where(np.isfinite(out), out, np.inf)
 
 
 def centred_inside(design: Design, c: FloatArray, h: FloatArray, ob: FloatArray,
@@ -662,28 +708,42 @@ def centred_cond(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
     ``½ (W2_i, M2_i)`` (Lemma 3), so ``‖J − J0‖₂ ≤ min(Σ_k width_k ‖∂_k J‖₂,
     max_corners ‖D1‖_F) + ½ (Σ_i W2_i² + M2_i²)^½`` (a norm of a linear function of ``δ`` is
     convex: its maximum over the box is at a corner), and Weyl's inequality as in
-    :func:`cond_bounds`. ``w``, ``Ra``, ``q`` ``(N, 6, ...)`` at the centres ``R0``; ``width``
-    ``(N, 5)`` the half-widths in ``(p, θ, φ)``."""
+    :func:`cond_bounds`; and the same in the frame of ``M ≈ J0⁻¹`` (Lemma 6b,
+    :func:`preconditioned_cond`): ``‖M (J − J0)‖₂ ≤ max_corners ‖M D1‖_F + ‖M‖₂ ½ (Σ_i W2_i²
+    + M2_i²)^½``, the smaller bound kept. ``w``,
+    ``Ra``, ``q`` ``(N, 6, ...)`` at the centres ``R0``; ``width`` ``(N, 5)`` the half-widths
+    in ``(p, θ, φ)``."""
     n = w.shape[0]
     dJ, _, _, _ = centre_derivatives(design, w, Ra, q, R0, 0.5 * (ob[:, 2] + ob[:, 3]),
                                      loop=False)
-    spec = np.linalg.norm(dJ.reshape(n * 5, 6, 6), ord=2, axis=(1, 2)).reshape(n, 5)
-    tri = np.einsum("nk,nk->n", spec, width)
     D = _CORNERS[None] * width[:, None, :]                              # (n, 32, 5)
-    D1 = np.matmul(D, dJ.reshape(n, 5, 36))                             # (n, 32, 36)
-    frob = np.sqrt((D1 * D1).sum(axis=-1)).max(axis=1)
+
+    def corners(dJ):
+        """``max_corners ‖Σ_k δ_k dJ_k‖_F`` ``(n,)``."""
+        D1 = np.matmul(D, dJ.reshape(n, 5, 36))                         # (n, 32, 36)
+        return np.sqrt((D1 * D1).sum(axis=-1)).max(axis=1)
+
+    spec = np.linalg.norm(dJ.reshape(n * 5, 6, 6), ord=2, axis=(1, 2)).reshape(n, 5)
+
     with np.errstate(invalid="ignore"):
         d2 = 0.5 * np.sqrt((W2**2 + M2**2).sum(axis=1))
-    delta = (np.minimum(tri, frob) + d2) * (1 + 1e-9) + 8 * ROW_PAD
+    delta = (np.minimum(np.einsum("nk,nk->n", spec, width), corners(dJ)) + d2) * (1 + 1e-9) \
+        + 8 * ROW_PAD
     J0 = np.concatenate([w, _cross(Ra, w)], axis=-1)
     hi = np.full(n, np.inf)
     ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(delta)
     if ok.any():
-        sv = np.linalg.svd(J0[ok], compute_uv=False)
+        U, sv, Vt = np.linalg.svd(J0[ok])
         d = delta[ok] + COND_PAD * np.sqrt((J0[ok] ** 2).sum(axis=(1, 2)))
         s1, s6 = sv[:, 0], sv[:, -1]
         with np.errstate(divide="ignore", invalid="ignore"):
             hi[ok] = np.where(s6 > d, (s1 + d) / (s6 - d), np.inf) * (1 + 1e-12)
+        inv = _InverseFrame.of(J0[ok], U, sv, Vt)
+        MdJ = np.zeros_like(dJ)
+        MdJ[ok] = np.matmul(inv.M[:, None], dJ[ok])
+        with np.errstate(invalid="ignore"):
+            eta = (corners(MdJ)[ok] + inv.norm * (d2[ok] + 8 * ROW_PAD)) * (1 + 1e-9)
+        hi[ok] = np.minimum(hi[ok], preconditioned_cond(inv, s1 + d, eta))
     return hi
 
 
@@ -1435,10 +1495,14 @@ class _Clock:
         self.opts = opts
         self.evaluated = 0
 
+    def out_of_time(self, share: float = 1.0) -> bool:
+        """The wall-clock budget's ``share`` is spent."""
+        return self.opts.max_seconds is not None and \
+            time.perf_counter() - self.t0 > share * self.opts.max_seconds
+
     def left(self, share: float = 1.0) -> int:
         """Cells still allowed, within ``share`` of the budgets (cells and seconds)."""
-        if self.opts.max_seconds is not None and \
-                time.perf_counter() - self.t0 > share * self.opts.max_seconds:
+        if self.out_of_time(share):
             return 0
         return max(int(share * self.opts.max_cells) - self.evaluated, 0)
 
@@ -1541,6 +1605,11 @@ class _Backend:
             close_client(self.client, self.dask_options)
 
 
+REACH_SLICE = 8
+"""Pieces of a phase-1 round evaluated between two looks at the clock (fixed, so that a run
+under a cell budget does the same rounds on every backend)."""
+
+
 def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None):
     """Phase 1: position cells with statuses (0 undecided, 1 inside, 2 outside)."""
     step = opts.task_cells
@@ -1573,10 +1642,18 @@ def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None
         fails = np.zeros(it_ob.shape[0], dtype=bool)
         pieces = [(c[it_cell[a:a + step]], h[it_cell[a:a + step]], it_ob[a:a + step])
                   for a in range(0, it_ob.shape[0], step)]
-        for k, (ins, out, fl) in backend.map(_reach_task, pieces, "reachability"):
-            sl = slice(k * step, (k + 1) * step)
-            inside[sl], outside[sl], fails[sl] = ins, out, fl
-        clock.evaluated += it_ob.shape[0]
+        # a slice of pieces at a time: where the time share runs out within the round, the
+        # items not evaluated stay pending (undecided) and the phase ends with this round
+        partial = False
+        for s0 in range(0, len(pieces), REACH_SLICE):
+            if s0 and clock.out_of_time(opts.reach_share):
+                partial = True
+                break
+            for k, (ins, out, fl) in backend.map(_reach_task, pieces[s0:s0 + REACH_SLICE],
+                                                 "reachability"):
+                sl = slice((s0 + k) * step, (s0 + k + 1) * step)
+                inside[sl], outside[sl], fails[sl] = ins, out, fl
+            clock.evaluated += min(it_ob.shape[0], (s0 + REACH_SLICE) * step) - s0 * step
         cell_out = np.zeros(w_id.size, dtype=bool)
         np.logical_or.at(cell_out, it_cell, outside)
         pend = ~inside & ~cell_out[it_cell]
@@ -1592,6 +1669,9 @@ def _reach_phase(design, cone, opts, wo, clock, backend: _Backend, progress=None
                      f"evaluated, half-width {h.max(initial=0):.4g}, V_inside {v_in:.6g}, "
                      f"V_outside {v_out:.6g}, {time.perf_counter() - clock.t0:.1f} s")
         if v_in > 0 and (v_out - v_in) / v_in <= opts.volume_gap:
+            break
+        if partial:
+            budget_hit = True
             break
         # refine the undecided cells; a cell whose centre fails at a tool axis cannot be
         # inside, and only halving its position box can separate its parts

@@ -6,6 +6,8 @@ error bound also against a local search that tries to break it.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -337,6 +339,36 @@ def test_a_budget_spent_in_the_first_phase_says_so():
     r = hc.certify_region(d, TOL, 20, options=hc.RegionOptions(max_cells=200))
     assert r.status == "budget" and np.isnan(r.upper)
     assert r.volume_inside <= r.volume_outside
+
+
+def test_a_time_share_spent_within_a_round_leaves_its_rest_undecided(monkeypatch):
+    """Phase 1 looks at the clock between slices of a round: once its share of the time is
+    spent, the items not evaluated stay undecided, the phase ends there (the volume bracket
+    still holds every grid point) and phase 2 runs on what was proved inside."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    opts = hc.RegionOptions(volume_gap=3.0, min_cell=4.0, max_cells=400_000, task_cells=64,
+                            max_seconds=1e6)
+    full = hc.certify_region(d, TOL, 20, rel_gap=0.9, options=opts)
+    looks = {"n": 0}
+
+    def out_of_time(self, share=1.0):      # phase 1's share ends at its 30th look within a
+        if sys._getframe(1).f_code.co_name != "_reach_phase":     # round (of 47)
+            return False
+        looks["n"] += 1
+        return looks["n"] > 30
+
+    monkeypatch.setattr(rg._Clock, "out_of_time", out_of_time)
+    r = hc.certify_region(d, TOL, 20, rel_gap=0.9, options=opts)
+    assert looks["n"] == 31                # the share ran out inside a round
+    assert r.cells_evaluated < full.cells_evaluated
+    assert 0 < r.volume_inside < full.volume_inside
+    assert r.volume_inside <= full.volume_outside <= r.volume_outside
+    grid = hc.workspace(d, 2.0, 20.0)
+    assert r.volume_inside <= grid.volume <= r.volume_outside
+    rng = np.random.default_rng(12)
+    p, R, inside, k = inside_poses(rng, r, 1500)
+    assert reachable(d, p, R).all()
+    assert (hc.certify_poses(d, p, R, TOL).upper <= inside["upper"].to_numpy()[k]).all()
 
 
 def test_a_region_with_a_singularity_inside_stays_unbounded():
@@ -699,11 +731,23 @@ def test_cond_bounds_hold_at_every_sampled_pose(maps, name):
     assert np.median(ratios) < 3.0          # not vacuous
 
 
+def _centred_cond_of(d, c, h, ob):
+    """Lemma 6's first form (:func:`cell_reach`) and the centred form of cells."""
+    from hexcert.workspace import WorkspaceOptions
+
+    R0 = rg.orientation_centres(ob)
+    cr = rg.cell_reach(d, c, h, R0, rg.orientation_radius(ob), WorkspaceOptions(max_cond=1e9))
+    lg = legs(d, c, R0, jacobian=False)
+    width = np.concatenate([h, 0.5 * (ob[:, 1:2] - ob[:, 0:1]), 0.5 * (ob[:, 3:4] - ob[:, 2:3])],
+                           axis=1)
+    sb = rg.segment_bounds(d, np.zeros(len(d.error_sources)), h, ob, cr.v_lo, cr.wl_lo)
+    return cr, rg.centred_cond(d, lg.w, lg.Ra, lg.q, R0, ob, width, sb.W2, sb.M2)
+
+
 @pytest.mark.parametrize("name", BUILTINS)
 def test_centred_cond_bound_holds_at_every_sampled_pose(maps, name):
     """The centred form of Lemma 6 (centre's derivative, second-order remainder) holds at 200
     poses of each cell, and is sharper than Lemma 6's first form on most cells."""
-    from hexcert.workspace import WorkspaceOptions
 
     d, pts = maps[name]
     rng = np.random.default_rng(47)
@@ -712,13 +756,7 @@ def test_centred_cond_bound_holds_at_every_sampled_pose(maps, name):
     h = np.minimum(h, rng.uniform(0, 0.003, (n, 1)) * d.size)
     ob[:, 1] = np.minimum(ob[:, 0] + rng.uniform(0, 0.01, n), CONE)
     ob[:, 3] = ob[:, 2] + rng.uniform(0, 0.03, n)
-    R0 = rg.orientation_centres(ob)
-    cr = rg.cell_reach(d, c, h, R0, rg.orientation_radius(ob), WorkspaceOptions(max_cond=1e9))
-    lg = legs(d, c, R0, jacobian=False)
-    width = np.concatenate([h, 0.5 * (ob[:, 1:2] - ob[:, 0:1]), 0.5 * (ob[:, 3:4] - ob[:, 2:3])],
-                           axis=1)
-    sb = rg.segment_bounds(d, np.zeros(len(d.error_sources)), h, ob, cr.v_lo, cr.wl_lo)
-    hi = rg.centred_cond(d, lg.w, lg.Ra, lg.q, R0, ob, width, sb.W2, sb.M2)
+    cr, hi = _centred_cond_of(d, c, h, ob)
     checked = 0
     for k in range(n):
         p, R = sample_poses(rng, c[k], h[k], ob[k], 200)
@@ -730,6 +768,57 @@ def test_centred_cond_bound_holds_at_every_sampled_pose(maps, name):
     assert checked >= 20
     fin = np.isfinite(hi) & np.isfinite(cr.cond_hi)
     assert np.mean(hi[fin] <= cr.cond_hi[fin]) > 0.5
+
+
+def test_preconditioned_cond_holds_for_random_perturbations():
+    """Lemma 6b: for ``J = J0 + D`` with ``‖M D‖₂ ≤ η`` (``M`` the computed inverse of ``J0``),
+    ``cond(J) ≤ σ₁(J)‖M‖₂ / (1 − e0 − η)``; tight to first order for ``D`` along ``J0``'s weakest
+    direction, and never a number where ``e0 + η ≥ 1``."""
+    rng = np.random.default_rng(5)
+    n = 400
+    U, _ = np.linalg.qr(rng.normal(size=(n, 6, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(n, 6, 6)))
+    s = np.sort(rng.uniform(0.01, 3.0, (n, 6)), axis=1)[:, ::-1]
+    J0 = np.matmul(U * s[:, None, :], V.swapaxes(1, 2))
+    Us, ss, Vts = np.linalg.svd(J0)
+    inv = rg._InverseFrame.of(J0, Us, ss, Vts)
+    assert (inv.e0 < 1e-10).all()
+    D = rng.normal(size=(n, 6, 6))
+    D *= (rng.uniform(0.0, 1.2, n) / np.linalg.norm(np.matmul(inv.M, D), 2, axis=(1, 2)))[:, None,
+                                                                                           None]
+    D[: n // 4] = -0.5 * ss[: n // 4, -1, None, None] * np.einsum(   # the weakest direction
+        "ni,nj->nij", Us[: n // 4, :, -1], Vts[: n // 4, -1, :])
+    J = J0 + D
+    eta = np.linalg.norm(np.matmul(inv.M, D), 2, axis=(1, 2))
+    hi = rg.preconditioned_cond(inv, np.linalg.norm(J, 2, axis=(1, 2)), eta)
+    cond = np.linalg.cond(J)
+    assert (cond <= hi).all()
+    assert np.isinf(hi[inv.e0 + eta >= 1]).all() and (inv.e0 + eta >= 1).any()
+    assert np.allclose(hi[: n // 4], cond[: n // 4], rtol=1e-9)
+
+
+def test_preconditioned_cond_proves_more_of_the_6_3_boundary(maps):
+    """On cells of the 6-3 design where cond(J) is 30–90 at the centre (half-width 0.05, tool-
+    axis boxes of 0.025 × 0.05 rad), the centred form proves cond ≤ 100 on most: Weyl's
+    inequality alone proved about a fifth of them (``docs/continuous.md``, Lemma 6b)."""
+
+    d = hc.designs.load("wang-xu-6-3")
+    rng = np.random.default_rng(0)
+    p, R, *_ = hc.workspace(d, 0.2, 20.0).poses()
+    sv = np.linalg.svd(legs(d, p, R).J, compute_uv=False)
+    cond = sv[:, 0] / sv[:, -1]
+    c = p[rng.choice(np.flatnonzero((cond > 30) & (cond < 90)), 200, replace=False)]
+    h = np.full((200, 3), 0.05)
+    th = rng.uniform(0, CONE - 0.05, 200)
+    ph = rng.uniform(0, 2 * np.pi, 200)
+    ob = np.stack([th, th + 0.025, ph, ph + 0.05], axis=1)
+    cr, hi = _centred_cond_of(d, c, h, ob)
+    assert np.mean(hi <= 100) > 0.5
+    for k in range(0, 200, 10):          # and it holds at sampled poses of the cells
+        pk, Rk = sample_poses(rng, c[k], h[k], ob[k], 100)
+        J = d.jacobian(pk, Rk)
+        ok = np.isfinite(J).all(axis=(1, 2))
+        assert np.linalg.cond(J[ok]).max() <= hi[k]
 
 
 def test_max_cond_restricts_the_region_and_says_so(quick_region):

@@ -146,7 +146,8 @@ separate runs with `--design NAME`; `{stem}.json` keeps them) on this project's 
 with other work sharing it: read the ratios. Tolerances ±0.01 (every source), 20° cone, first
 order; requested `rel_gap` 0.01 and volume bracket 0.15, under a wall-clock budget of
 {', '.join(f'{n} {s * scale:.0f} s' for n, s in BUDGETS.items())} (phase 1, reachability, may
-use half of it; a round that started before the half is finished). `status = budget`: the
+use half of it; it looks at the clock between slices of a round, and what a round had not
+evaluated when the half ran out stays undecided). `status = budget`: the
 budget was spent first; the bounds shown hold, the gaps are what was reached. Lengths in each
 design's units. `jobs`: the local worker processes of both the region and the grid map
 (`--jobs`). A design named with `max_cond C` is certified over the poses with `cond(J) ≤ C`
