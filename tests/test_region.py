@@ -748,7 +748,6 @@ def _centred_cond_of(d, c, h, ob):
 def test_centred_cond_bound_holds_at_every_sampled_pose(maps, name):
     """The centred form of Lemma 6 (centre's derivative, second-order remainder) holds at 200
     poses of each cell, and is sharper than Lemma 6's first form on most cells."""
-
     d, pts = maps[name]
     rng = np.random.default_rng(47)
     n = 60
@@ -801,7 +800,6 @@ def test_preconditioned_cond_proves_more_of_the_6_3_boundary(maps):
     """On cells of the 6-3 design where cond(J) is 30–90 at the centre (half-width 0.05, tool-
     axis boxes of 0.025 × 0.05 rad), the centred form proves cond ≤ 100 on most: Weyl's
     inequality alone proved about a fifth of them (``docs/continuous.md``, Lemma 6b)."""
-
     d = hc.designs.load("wang-xu-6-3")
     rng = np.random.default_rng(0)
     p, R, *_ = hc.workspace(d, 0.2, 20.0).poses()

@@ -182,8 +182,8 @@ nodes nothing is certified. The continuous certificate's `U` covers every pose o
 cells, so the grid's shortfall is bounded by `U − grid max`. A cell's bound in `hexcert.region`
 is the smaller of a first-order (Lipschitz-type) bound and a centred, second-order form whose
 slack falls about four times per halving of the cell (`docs/continuous.md`); with the 150 s
-budgets of this study Table 1 comes within 5 % (the 300 s benchmark,
-`studies/performance/region.md`, within 1.5 %), and the 6-3 design's proved workspace holds a
+budgets of this study Table 1 comes within about 1 % in one process (the 300 s benchmark,
+`studies/performance/region.md`, converges to 1 % with two), and the 6-3 design's proved workspace holds a
 singular pose, so no finite maximum exists there.
 
 {figure}
