@@ -819,6 +819,41 @@ def test_preconditioned_cond_proves_more_of_the_6_3_boundary(maps):
         assert np.linalg.cond(J[ok]).max() <= hi[k]
 
 
+def test_an_optimiser_cannot_break_the_centred_cond_bound():
+    """An adversary for Lemma 6 and 6b on 6-3 cells near the singular surface (cond 30–200 at
+    the centre): Nelder–Mead over each cell's position and tool-axis box from two starts, and
+    the box's 32 corners, never finds a cond(J) above the cell's centred bound."""
+    d = hc.designs.load("wang-xu-6-3")
+    rng = np.random.default_rng(321)
+    p, R, *_ = hc.workspace(d, 0.2, 20.0).poses()
+    sv = np.linalg.svd(legs(d, p, R).J, compute_uv=False)
+    cond = sv[:, 0] / sv[:, -1]
+    n = 24
+    c = p[rng.choice(np.flatnonzero((cond > 30) & (cond < 200)), n, replace=False)]
+    h = rng.uniform(0.003, 0.03, (n, 3))
+    th = rng.uniform(0, CONE - 0.03, n)
+    ph = rng.uniform(0, 2 * np.pi, n)
+    ob = np.stack([th, th + rng.uniform(0, 0.03, n), ph, ph + rng.uniform(0, 0.06, n)], axis=1)
+    _, hi = _centred_cond_of(d, c, h, ob)
+    fin = np.flatnonzero(np.isfinite(hi))
+    assert fin.size >= n // 2
+    for k in fin:
+        lo = np.r_[c[k] - h[k], ob[k, 0], ob[k, 2]]
+        up = np.r_[c[k] + h[k], ob[k, 1], ob[k, 3]]
+
+        def neg_cond(u, k=k, lo=lo, up=up):
+            x = lo + (np.tanh(u) + 1) / 2 * (up - lo)
+            J = d.jacobian(x[None, :3], tilt_azimuth(x[3:4], x[4:5], 0.0))
+            return -np.linalg.cond(J[0]) if np.isfinite(J).all() else 0.0
+
+        found = max(-neg_cond(s * 20.0) for s in rg._CORNERS)
+        for _ in range(2):
+            res = minimize(neg_cond, rng.normal(0, 1.5, 5), method="Nelder-Mead",
+                           options={"maxiter": 200})
+            found = max(found, -res.fun)
+        assert found <= hi[k]
+
+
 def test_max_cond_restricts_the_region_and_says_so(quick_region):
     """The limit is stated, and the grid's volume with the same limit is in the bracket."""
     from hexcert.workspace import WorkspaceOptions
