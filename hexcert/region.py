@@ -541,6 +541,17 @@ def cell_reach(design: Design, c: FloatArray, h: FloatArray, R0: FloatArray, rho
 
 EPS = float(np.finfo(float).eps)
 
+
+def inverse_residual(M: FloatArray, J: FloatArray) -> FloatArray:
+    """``e0 ≥ ‖M J − I‖₂`` ``(N,)`` for computed inverses ``M`` of ``J`` ``(N, 6, 6)``: the
+    computed residual's Frobenius norm plus ``γ ‖|M| |J|‖_F``, ``γ = 48 ε``, its own rounding
+    (Theorem 1 and Lemma 6b of ``docs/continuous.md``)."""
+    E = M @ J
+    E[:, np.arange(6), np.arange(6)] -= 1.0
+    n = E.shape[0]
+    return (np.linalg.norm(E.reshape(n, -1), axis=1)
+            + 8 * 6 * EPS * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(n, -1), axis=1))
+
 COND_PAD = 1e-12
 """Pad on the singular values of the centre's ``J0`` (relative to ``‖J0‖_F``), covering the
 SVD's backward error (of order ``36 u ‖J0‖``) with a wide margin."""
@@ -589,8 +600,8 @@ class _InverseFrame:
     def of(cls, J0: FloatArray, U: FloatArray, s: FloatArray, Vt: FloatArray) -> _InverseFrame:
         """From the SVD ``J0 ≈ U diag(s) Vt``: ``M = Vtᵀ diag(1/s) Uᵀ``, whose norm is ``1/s₆``
         up to the rounding of the product (of order ``36 u ‖M‖``, covered by
-        :data:`COND_PAD` ``‖M‖_F``); ``M`` is not trusted otherwise: ``E0 = M J0 − I`` is
-        computed, padded by ``64 u ‖|M| |J0|‖_F`` for its own rounding."""
+        :data:`COND_PAD` ``‖M‖_F``); ``M`` is not trusted otherwise: ``e0`` is
+        :func:`inverse_residual`."""
         n = J0.shape[0]
         M = np.zeros_like(J0)
         norm = np.full(n, np.inf)
@@ -601,9 +612,7 @@ class _InverseFrame:
             M[good] = Mg
             fro = np.sqrt((Mg ** 2).sum(axis=(1, 2)))
             norm[good] = (1 + 1e-12) / s[good, -1] + COND_PAD * fro
-            E0 = np.matmul(Mg, J0[good]) - np.eye(6)
-            scale = np.sqrt((np.matmul(np.abs(Mg), np.abs(J0[good])) ** 2).sum(axis=(1, 2)))
-            e0[good] = np.sqrt((E0 ** 2).sum(axis=(1, 2))) + 64 * EPS * scale
+            e0[good] = inverse_residual(Mg, J0[good])
         return cls(M, norm, e0)
 
 
@@ -852,11 +861,7 @@ def cell_errors(design: Design, tolerances: Tolerances, c: FloatArray, h: FloatA
         return CellErrors(up, centre, sing)
     idx = np.flatnonzero(ok)
     M, J = Jinv[ok], lg.J[ok]
-    E = M @ J
-    E[:, np.arange(6), np.arange(6)] -= 1.0
-    gamma = 8 * 6 * np.finfo(float).eps
-    e0 = (np.linalg.norm(E.reshape(E.shape[0], -1), axis=1)
-          + gamma * np.linalg.norm((np.abs(M) @ np.abs(J)).reshape(E.shape[0], -1), axis=1))
+    e0 = inverse_residual(M, J)
     Mr, MO = M[:, 0:3], M[:, 3:6]
     dwk, dmk, dTk, Tk = dw[ok], dm[ok], dT[ok], T0[ok]
     # N in the order (position, orientation): rows k, columns ‖δr‖ (Δw) and ‖δΩ‖ (Δm)
