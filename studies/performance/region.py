@@ -43,7 +43,8 @@ HEADER = ["design", "jobs", "status", "L", "U", "(U−L)/U", "V_inside", "V_outs
           "grid map time", "time ratio"]
 
 
-def run(name: str, scale: float, jobs: int, max_cond: float | None) -> list:
+def run(name: str, scale: float, jobs: int, max_cond: float | None,
+        model: str = "first-order") -> list:
     d = hc.designs.load(name)
     wo = hc.WorkspaceOptions(max_cond=max_cond)
     t0 = time.perf_counter()
@@ -54,14 +55,20 @@ def run(name: str, scale: float, jobs: int, max_cond: float | None) -> list:
                             max_cells=10**9)
     t0 = time.perf_counter()
     r = hc.certify_region(d, TOL, cone_deg=20.0, rel_gap=0.01, options=opts, jobs=jobs,
-                          workspace_options=wo)
+                          workspace_options=wo, model=model)
     t_reg = time.perf_counter() - t0
-    label = name if max_cond is None else f"{name}, max_cond {max_cond:g}"
+    label = _label(name, max_cond, model)
     return [label, str(jobs), r.status, f"{r.lower:.5g}", f"{r.upper:.5g}", f"{100 * r.gap:.3g} %",
             f"{r.volume_inside:.5g}", f"{r.volume_outside:.5g}", f"{r.volume_gap:.3g}",
             f"{r.cells_evaluated:,}", f"{r.timings['reach']:.0f} + {r.timings['error']:.0f} s",
             f"{table['upper'].max():.5g}", f"{table.attrs['volume']:.5g}",
             f"{t_grid:.1f} s (spacing {GRID[name]:g})", f"{t_reg / t_grid:.0f}×"]
+
+
+def _label(name: str, max_cond: float | None, model: str) -> str:
+    """A row's name: the design, its conditioning limit, the real robot."""
+    label = name if max_cond is None else f"{name}, max_cond {max_cond:g}"
+    return label if model == "first-order" else f"{label}, real robot"
 
 
 def _row(row: list) -> list:
@@ -107,6 +114,8 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2)")
     ap.add_argument("--no-max-cond", action="store_true",
                     help="run the designs of MAX_COND without their conditioning limit")
+    ap.add_argument("--model", choices=["first-order", "nonlinear"], default="first-order",
+                    help="the real robot (nonlinear) instead of the first-order model")
     ap.add_argument("--speedup", action="store_true",
                     help="only the jobs=2 / jobs=1 ratio on Table 1 (fixed cell budget)")
     ap.add_argument("--repeat", type=int, default=3, help="--speedup: runs of each (default 3)")
@@ -122,8 +131,8 @@ def main() -> None:
     else:
         for name in args.design or list(BUDGETS):
             mc = None if args.no_max_cond else MAX_COND.get(name)
-            key = name if mc is None else f"{name}, max_cond {mc:g}"
-            rows[key] = run(name, scale, args.jobs, mc)
+            key = _label(name, mc, args.model)
+            rows[key] = run(name, scale, args.jobs, mc, args.model)
             print(rows[key], file=sys.stderr, flush=True)
             store.write_text(json.dumps(rows, indent=1))
     sp = rows.get("speedup")
@@ -154,7 +163,8 @@ design's units. `jobs`: the local worker processes of both the region and the gr
 only (`WorkspaceOptions.max_cond`, the grid map with the same limit): its workspace holds a
 singular pose, where no finite U exists. U holds over the proved-inside cells only; a grid
 maximum above it lies at grid nodes outside them (there, near the limit's surface, the
-conditioning bound has not proved the cells inside).
+conditioning bound has not proved the cells inside). A row marked `real robot` certifies the
+real robot (`--model nonlinear`, Theorem R of docs/continuous.md) instead of first order.
 
 {md_table(HEADER, [_row(rows[k]) for k in rows if k != "speedup"])}
 {sp_text}"""
