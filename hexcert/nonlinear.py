@@ -68,6 +68,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from ._kernels import (
+    along_values_kernel,
+    contraction_kernel,
+    eigen_kernel,
+    newton_kernel,
+    quadratic_kernel,
+    strut_forms_kernel,
+)
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
 from .kinematics import SINGULAR_COND, legs
@@ -382,18 +390,8 @@ def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArra
     ``‖∂T‖ ≤ max_j (E v)_j / v_j`` for *any* ``v > 0`` (Collatz–Wielandt). ``v`` is the better
     of ``δ`` and the power iteration of ``E`` from ``δ`` (its Perron vector: ``L`` tends to
     the spectral radius of ``E``, the smallest constant any weights give)."""
-    def ratio(v):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = (np.einsum("njl,nl->nj", E, v) / v).max(axis=1)
-        return np.where(np.isfinite(r), r, np.inf)
-
-    v = delta / delta.max(axis=1, keepdims=True)
-    best = ratio(v)
-    floor = 1e-12
-    for _ in range(steps):
-        v = np.einsum("njl,nl->nj", E, v) + floor * v
-        v = v / v.max(axis=1, keepdims=True)
-    return np.minimum(best, ratio(v))
+    c = np.ascontiguousarray
+    return contraction_kernel(c(E, dtype=float), c(delta, dtype=float), steps)
 
 
 def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
@@ -672,42 +670,33 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
 @dataclass(frozen=True)
 class QuadraticParts:
     """The pieces of :func:`second_order_bound` for rows ``h_k = μ_k Φ₂(G z, z)`` at N poses,
-    in the unit box ``σ = s / τ`` of the strut variables (arrays ``(N, k, ...)``; the corners
-    are those of :data:`CORNERS`)."""
+    in the unit box ``σ = s / τ`` of the strut variables (arrays ``(N, k, ...)``) that the
+    bound along a direction (:func:`along_values`) takes up again."""
 
-    quad: FloatArray
-    """``(N, k, 32)`` ``σ_cᵀQ̂_kσ_c`` at the corners (``Q̂_k = T Q_k T``)."""
-    shift: tuple[FloatArray, FloatArray]
-    """``(N, k, 6)`` twice: diagonals ``D⁺``, ``D⁻ ≥ 0`` with ``Q̂_k + diag D⁺ ⪰ 0`` and
-    ``-Q̂_k + diag D⁻ ⪰ 0`` (Gershgorin: ``D^±_i = [Σ_{j≠i} |Q̂_ij| ∓ Q̂_ii]₊`` makes the
-    matrix diagonally dominant with a non-negative diagonal)."""
-    scale: FloatArray
-    """``(N, k)`` ``Σ_ij |Q̂_ij|``: ``|σᵀQ̂σ| ≤`` it on the box (for the rounding pads)."""
-    cross: FloatArray
-    """``(N, k, 32)`` ``Σ_i max X_ki`` over the own box at ``s = τ σ_c`` (even in σ)."""
     const: tuple[FloatArray, FloatArray]
     """``(N, k)`` twice: ``Σ_i [c_ki]₊ (ā_i + b̄_i)²`` and ``Σ_i [-c_ki]₊ (ā_i + b̄_i)²``, the
     bounds on ``±Σ_i c_ki ‖P⊥_i ζ_i‖²``."""
     b: FloatArray
     """``(N, k)`` ``|h_k| ≤ b_k`` over the box (:func:`second_order_bound`)."""
-    own_coef: FloatArray
-    """``(N, k, 6, own, 6)`` ``X'_kij``: the coefficient of strut *i*'s own variable ``z_ij``
-    in ``X_ki`` (the own box of :class:`OwnColumns`), linear in ``σ`` (the last axis)."""
+    mu: FloatArray
+    """``(N, k, 6)`` the rows ``μ_k``."""
+    Y: FloatArray
+    """``(N, 6, own, 6)`` the strut forms' :attr:`StrutForms.Y`: ``X'_kij = μ_ki Y_ij`` is the
+    coefficient of strut *i*'s own variable ``z_ij`` in ``X_ki`` (the own box of
+    :class:`OwnColumns`), linear in ``σ`` (the last axis)."""
+    Yc: FloatArray
+    """``(N, 6, 32)`` the strut forms' :attr:`StrutForms.Yc`."""
     lam: FloatArray | None = None
     """With ``eigen``: ``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k`` (ascending)."""
     V: FloatArray | None = None
     """With ``eigen``: ``(N, k, 6, 6)`` their eigenvectors ``v_a`` (columns)."""
-    P: FloatArray | None = None
-    """With ``eigen``: ``(N, k, 6, 32)`` ``v_aᵀσ_c`` at the corners."""
 
     def rows(self, sl: slice) -> QuadraticParts:
         """The parts of the rows ``sl``."""
         def cut(x):
             return None if x is None else x[:, sl]
-        return QuadraticParts(self.quad[:, sl], (self.shift[0][:, sl], self.shift[1][:, sl]),
-                              self.scale[:, sl], self.cross[:, sl],
-                              (self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
-                              self.own_coef[:, sl], cut(self.lam), cut(self.V), cut(self.P))
+        return QuadraticParts((self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
+                              self.mu[:, sl], self.Y, self.Yc, cut(self.lam), cut(self.V))
 
 
 def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
@@ -728,7 +717,8 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     ``σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ``, convex; for each ``s`` the largest ``X_ki`` is the support
     ``Σ_j |coefficient_j(s)| t_j`` of the own box, convex in ``s``; so their sum is at most its
     largest value at the 32 corners of the ``σ`` box (it is even), ``σ_cᵀQ̂σ_c + X_c + tr D``
-    (``σ_cᵀDσ_c = tr D`` there). ``D`` is Gershgorin's (:class:`QuadraticParts`). The same
+    (``σ_cᵀDσ_c = tr D`` there). ``D`` is Gershgorin's, ``D^±_i = [Σ_{j≠i} |Q̂_ij| ∓ Q̂_ii]₊`` (for ``±Q̂``: the
+    matrix plus ``diag D`` is diagonally dominant with a non-negative diagonal). The same
     with ``-Q̂`` bounds ``-h_k``; the last term is within ``± [c_ki]_± (ā_i + b̄_i)²``. The
     pieces are :func:`quadratic_parts`.
     """
@@ -755,23 +745,10 @@ class StrutForms:
 def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
                 R: FloatArray, Jinv: FloatArray) -> StrutForms:
     """:class:`StrutForms` at N poses."""
-    Jw = Jinv[:, 3:]
-    N = Jinv.shape[0]
-    tau = ss.tau
-    PNJ = ss.PNJ                                                     # (N, 6, 3, 6)
-    B = (np.matmul(PNJ.swapaxes(2, 3), PNJ) / (2 * q[..., None, None])
-         + 0.5 * np.matmul(Jw.swapaxes(1, 2)[:, None], np.matmul(ss.S, Jw[:, None])))
-    B = B * tau[:, None, :, None] * tau[:, None, None, :]
-    C = CORNERS.T
-    Bc = np.matmul(B.reshape(N, 6, 36), CORNER_PAIRS)                # (N, 6, 32)
-    RPa = np.matmul(R[:, None], own.Pa[None])                        # (N, 6, 3, own)
-    wx = np.matmul(skew(w), Jw[:, None])                             # w_i × J⁻¹_ω
-    Y = (np.matmul((RPa - own.PB[None]).swapaxes(2, 3), PNJ) / q[..., None, None]
-         + np.matmul(RPa.swapaxes(2, 3), wx)) * tau[:, None, None, :]   # (N, 6, own, 6)
-    n_own = Y.shape[2]
-    at = np.abs(np.matmul(Y.reshape(N, 6 * n_own, 6), C)).reshape(N, 6, n_own, 32)
-    Yc = np.einsum("io,nioc->nic", own.t, at)
-    return StrutForms(B, Bc, Y, Yc)
+    c = np.ascontiguousarray
+    return StrutForms(*strut_forms_kernel(
+        c(ss.PNJ), c(Jinv[:, 3:]), c(ss.S), c(q), c(ss.tau), c(R), c(w), c(own.Pa), c(own.PB),
+        c(own.t), CORNERS))
 
 
 def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatArray,
@@ -780,40 +757,18 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     from the chunk's :func:`strut_forms`, the strut lengths ``q`` ``(N, 6)`` and the joint
     radii ``Z`` ``(6,)`` (:class:`StrutSpace`); with ``eigen`` also the eigen-decompositions
     of ``Q̂_k`` (for :func:`along_direction`)."""
-    N, k = mu.shape[:2]
-    c = mu / (2 * q[:, None, :])                                     # (N, k, 6)
-    Qh = np.matmul(mu, forms.B.reshape(N, 6, 36)).reshape(N, k, 6, 6)
-    quad = np.matmul(mu, forms.Bc)                                   # (N, k, 32)
-    absQ = np.abs(Qh)
-    dg = np.diagonal(Qh, axis1=2, axis2=3)
-    off = absQ.sum(axis=3) - np.abs(dg)
-    d_up, d_lo = np.maximum(off - dg, 0), np.maximum(off + dg, 0)   # Gershgorin
-    cross = np.matmul(np.abs(mu), forms.Yc)                          # (N, k, 32)
-    own_coef = mu[..., None, None] * forms.Y[:, None]                # (N, k, 6, own, 6)
-    z2 = Z**2
-    const = (np.maximum(c, 0) @ z2, np.maximum(-c, 0) @ z2)
-    up = (quad + cross).max(axis=2) + d_up.sum(axis=2) + const[0]
-    lo = (cross - quad).max(axis=2) + d_lo.sum(axis=2) + const[1]
-    lam = V = P = None
+    N = mu.shape[0]
+    mu = np.ascontiguousarray(mu)
+    Qh, quad, cross, up, lo, c_up, c_lo = quadratic_kernel(
+        mu, np.ascontiguousarray(forms.B.reshape(N, 6, 36)), np.ascontiguousarray(forms.Bc),
+        np.ascontiguousarray(forms.Yc),
+        np.ascontiguousarray(q), Z**2)
+    lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
-        P = np.matmul(V.swapaxes(2, 3), CORNERS.T[None, None])       # (N, k, 6, 32): v_aᵀσ_c
-        proj = P * P
-        plus = np.matmul(np.maximum(lam, 0)[:, :, None, :], proj)[:, :, 0]
-        minus = np.matmul(np.maximum(-lam, 0)[:, :, None, :], proj)[:, :, 0]
-        # the shift D = |λ_min| I (tr 6|λ_min|), or, term by term, |λ_a| v_a v_aᵀ ⪯
-        # diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz; trace |λ_a| ‖v_a‖₁²)
-        l1 = np.abs(V).sum(axis=2) ** 2                              # ‖v_a‖₁², (N, k, 6)
-        shift_up = np.minimum(6 * np.maximum(-lam[..., 0], 0),
-                              (np.maximum(-lam, 0) * l1).sum(axis=2))
-        shift_lo = np.minimum(6 * np.maximum(lam[..., -1], 0),
-                              (np.maximum(lam, 0) * l1).sum(axis=2))
-        up = np.minimum(up, np.minimum((plus + cross).max(axis=2),
-                                       (quad + cross).max(axis=2) + shift_up) + const[0])
-        lo = np.minimum(lo, np.minimum((minus + cross).max(axis=2),
-                                       (cross - quad).max(axis=2) + shift_lo) + const[1])
-    return QuadraticParts(quad, (d_up, d_lo), absQ.sum(axis=(2, 3)), cross, const,
-                          np.maximum(up, lo), own_coef, lam, V, P)
+        up, lo = eigen_kernel(lam, np.ascontiguousarray(V), CORNERS, quad, cross, up, lo,
+                              c_up, c_lo)
+    return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, lam, V)
 
 
 DUAL_SHARE = 0.02
@@ -839,7 +794,7 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
     (:func:`second_order_bound`). Two sharper steps than there:
 
-    - with ``Q̂ + D⁺ ⪰ 0`` (:class:`QuadraticParts`), ``σᵀQ̂σ = σᵀ(Q̂ + D⁺)σ - σᵀD⁺σ`` and the
+    - with ``Q̂ + D⁺ ⪰ 0`` (Gershgorin, :func:`second_order_bound`), ``σᵀQ̂σ = σᵀ(Q̂ + D⁺)σ - σᵀD⁺σ`` and the
       concave ``-σᵀD⁺σ`` is below its tangent plane at any ``σ*``:
       ``σᵀQ̂σ ≤ σᵀ(Q̂ + D⁺)σ + σ*ᵀD⁺σ* - 2 σ*ᵀD⁺σ``, convex, equal to ``σᵀQ̂σ`` at ``σ*``;
       at a corner (``σ_cᵀDσ_c = tr D``) it is ``σ_cᵀQ̂σ_c + 2 Σ_i D⁺_i (1 - σ*_i σ_ci)``: the
@@ -881,78 +836,25 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     ``(N, 6)``, the corner ``σ*`` of the tangents and multipliers, to ``sign ℓ``. With
     ``rest`` ``(N, 3)``, a bound ``|ε_k| ≤ rest_k`` on the error beyond second order (§4 of
     docs/nonlinear.md), ``F ≥ ‖v + ε‖²``: ``|⟨u, ε⟩| ≤ Σ_k |u_k| rest_k`` joins ``g^±`` and
-    ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part."""
+    ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part. At the default corners an entry below the
+    largest may be an upper bound of ``F`` there instead of ``F`` (the own variables' terms
+    by the triangle inequality, :func:`hexcert._kernels.along_values_kernel`); the largest
+    is exact."""
     N = Fr.shape[0]
+    prune = pts is None     # at the corners, the own variables' terms only where they matter
     if pts is None:
         pts = np.broadcast_to(CORNERS, (N,) + CORNERS.shape)
-    n = pts.shape[1]
-    C = pts.swapaxes(1, 2)                                           # (N, 6, n); and -C
     ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
-    lin = np.matmul(ell[:, :1], C)[:, 0]                             # ℓᵀσ_c (odd)
     if sig is None:
         sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                    # σ* (N, 6)
     assert parts.lam is not None and parts.V is not None
-    lam, V = parts.lam[:, 0], parts.V[:, 0]
-    P = np.matmul(V.swapaxes(1, 2), C)                               # v_aᵀσ_c (N, 6, n)
-    lp, lm = np.maximum(lam, 0), np.maximum(-lam, 0)
-    ps = np.einsum("nja,nj->na", V, sig)                             # v_aᵀσ*
-    proj = P * P
-    plus = np.matmul(lp[:, None], proj)[:, 0]                        # σ_cᵀQ̂⁺σ_c (even)
-    minus = np.matmul(lm[:, None], proj)[:, 0]
-    t_minus = np.matmul((lm * ps)[:, None], P)[:, 0]                 # σ*ᵀQ̂⁻σ_c (odd)
-    t_plus = np.matmul((lp * ps)[:, None], P)[:, 0]
-    # the own variables by duality: one multiplier a strut for X (the best at σ*) and one
-    # for -X (at -σ*); Σ_o t_o |±X'_o(σ_c) - λ k_o| at the points and their opposites
-    coef = parts.own_coef[:, 0]                                      # (N, 6, own, 6) in σ
-    n_own = coef.shape[2]
-    at_star = np.einsum("nijl,nl->nij", coef, sig)                   # X'_ij(s*)
-    at_c = np.matmul(pts, coef.reshape(N, -1, 6).swapaxes(1, 2))     # (N, n, 6·own)
-    tau_rest = np.maximum(tau - np.einsum("nij,ij->ni", np.abs(k_own), t_own), 0) \
-        + pad[:, None] * tau
-    ts = tau * sig                                                   # s*_i
-    with np.errstate(divide="ignore", invalid="ignore"):            # breakpoints of the
-        cand = np.where(np.abs(k_own) * t_own >= DUAL_SHARE * tau[..., None],  # aligned
-                        at_star / k_own, 0.0)                        # variables only
-    cand = np.concatenate([cand, np.zeros(cand.shape[:2] + (1,))], axis=2)   # (N, 6, c)
-    common = np.abs(cand) * tau_rest[..., None] + np.einsum(
-        "ij,nijc->nic", t_own, np.abs(at_star[..., None] - cand[:, :, None, :] * k_own[..., None]))
-    t_flat = t_own.reshape(-1)
-    lam_lin: list[FloatArray] = []
-    lam_abs: list[FloatArray] = []
-    dev_at: list[FloatArray] = []
-    dev_op: list[FloatArray] = []
-    buf = np.empty_like(at_c)
-    for sign in (1.0, -1.0):      # X at σ* (s_i = τ_i σ*_i), -X at -σ* (s_i = -τ_i σ*_i)
-        val = sign * cand * ts[..., None] + common
-        lam_i = np.take_along_axis(cand, val.argmin(axis=2)[..., None], axis=2)[..., 0]
-        lk = (lam_i[..., None] * k_own).reshape(N, 1, 6 * n_own)
-        # the coefficient of z at σ_c is sign X'(σ_c), at -σ_c it is -sign X'(σ_c):
-        # |sign X' - λk| = |X' - sign λk| there, |X' + sign λk| at -σ_c
-        for dev, shift in ((dev_at, -sign * lk), (dev_op, sign * lk)):
-            np.add(at_c, shift, out=buf)
-            dev.append((np.abs(buf, out=buf).reshape(-1, 6 * n_own) @ t_flat).reshape(N, n))
-        lam_lin.append(np.matmul((lam_i * tau)[:, None], C)[:, 0])   # Σ_i λ_i s_i at σ_c
-        lam_abs.append((np.abs(lam_i) * tau_rest).sum(axis=1)[:, None])
-    # g⁺ (bounds ℓᵀσ + h_u) and g⁻ (bounds -(ℓᵀσ + h_u)) at σ_c and at -σ_c
-    e_plus = plus + ((lm * ps * ps).sum(axis=1) + parts.const[0][:, 0])[:, None] + lam_abs[0]
-    e_minus = minus + ((lp * ps * ps).sum(axis=1) + parts.const[1][:, 0])[:, None] + lam_abs[1]
-    o_plus = lin - 2 * t_minus + lam_lin[0]
-    o_minus = 2 * t_plus - lin + lam_lin[1]
-    g_at = np.maximum(e_plus + o_plus + dev_at[0], e_minus + o_minus + dev_at[1])
-    g_op = np.maximum(e_plus - o_plus + dev_op[0], e_minus - o_minus + dev_op[1])
-    M = (np.abs(ell[:, 0]).sum(axis=1) + 12 * np.abs(lam).sum(axis=1)
-         + np.abs(np.stack(lam_lin)).max(axis=(0, 2)) + np.maximum(*lam_abs)[:, 0]
-         + np.stack(dev_at + dev_op).max(axis=(0, 2))
-         + parts.const[0][:, 0] + parts.const[1][:, 0])
-    slack = (pad * M)[:, None]
-    perp = np.hypot(*np.matmul(ell[:, 1:], C).swapaxes(0, 1))       # ‖P⊥ J⁻¹ s_c‖ (even)
-    side = (perp + (b_perp + pad * np.abs(ell[:, 1:]).sum(axis=(1, 2)))[:, None]) ** 2
-    if rest is not None:
-        slack = slack + (np.abs(Fr[:, 0]) * rest).sum(axis=1)[:, None]
-        side = (np.sqrt(side) + np.linalg.norm(rest, axis=1)[:, None]) ** 2
-    g = np.stack([g_at, g_op], axis=1)                               # (N, 2, n)
-    g = np.maximum(g, 0) + slack[:, None]
-    return g * g + side[:, None]
+    has_rest = rest is not None
+    c = np.ascontiguousarray
+    return along_values_kernel(
+        c(ell), c(pts), c(sig), c(parts.lam[:, 0]), c(parts.V[:, 0]), c(parts.const[0][:, 0]),
+        c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
+        c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
+        c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, prune)
 
 
 _G = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 2, *[[-1.0, 1.0]] * 3, indexing="ij")
@@ -1162,37 +1064,15 @@ def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: 
     y = np.zeros((N, 6)) if y0 is None else y0.copy()
     pp, Rp = p + y[:, :3], exp_so3(y[:, 3:]) @ R
     tol = 1e-13 * max(1.0, float(design.size))
+    c = np.ascontiguousarray
+    pp, Rp = c(pp, dtype=float), c(Rp, dtype=float)
+    res, u, Jinv = newton_kernel(pp, Rp, c(ap, dtype=float), c(Bp, dtype=float),
+                                 c(qp, dtype=float), tol, float(design.size), max_iter)
     with np.errstate(all="ignore"):
-        for _ in range(max_iter):
-            Ra, u, f = _closure_residual(pp, Rp, ap, Bp, qp)
-            res = np.abs(f).max(axis=1)
-            idx = np.flatnonzero(res > tol)     # NaN poses stop here
-            if idx.size == 0:
-                break
-            Jp = np.concatenate([u[idx], np.cross(Ra[idx], u[idx])], axis=2)
-            step = _solve_batch(Jp, -f[idx])
-            bad = ~np.isfinite(step).all(axis=1) | (np.abs(step).max(axis=1) > design.size)
-            step[bad] = np.nan
-            pp[idx] += step[:, :3]
-            Rp[idx] = exp_so3(step[:, 3:]) @ Rp[idx]
-        Ra, u, f = _closure_residual(pp, Rp, ap, Bp, qp)
-        res = np.abs(f).max(axis=1)
-        Jp = np.concatenate([u, np.cross(Ra, u)], axis=2)
-        ok = res <= 10 * tol
-        Jinv = np.full((N, 6, 6), np.nan)
-        if ok.any():
-            Jinv[ok] = _solve_batch(Jp[ok], np.broadcast_to(np.eye(6), (int(ok.sum()), 6, 6)))
-        ok &= np.isfinite(Jinv).all(axis=(1, 2))
+        ok = (res <= 10 * tol) & np.isfinite(Jinv).all(axis=(1, 2))
         y = np.concatenate([pp - p, log_so3(Rp @ np.swapaxes(R, 1, 2))], axis=1)
     y[~ok] = np.nan
     return TruePoses(y, ok, res, Jinv, u, Rp)
-
-
-def _closure_residual(pp, Rp, ap, Bp, qp):
-    Ra = np.einsum("nxy,niy->nix", Rp, ap)
-    d = pp[:, None] + Ra - Bp
-    length = np.linalg.norm(d, axis=2)
-    return Ra, d / length[..., None], length - qp
 
 
 CONTINUATION = (0.25, 0.5, 0.75, 1.0)
@@ -1283,24 +1163,6 @@ def continuation_limit(design: Design, p: FloatArray, R: FloatArray, x: FloatArr
         live[good[s[good] >= 1.0]] = False
         live[bad[ds[bad] < min_step]] = False
     return ContinuationLimit(s, sig, sig0)
-
-
-def _solve_batch(A: FloatArray, b: FloatArray) -> FloatArray:
-    """``A⁻¹ b`` batched; NaN for the systems that are singular or not finite."""
-    out = np.full(b.shape, np.nan)
-    fin = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(b).reshape(b.shape[0], -1).all(axis=1)
-    if not fin.any():
-        return out
-    try:
-        out[fin] = np.linalg.solve(A[fin], b[fin] if b.ndim == 3 else b[fin][..., None]
-                                   ).reshape(b[fin].shape)
-    except np.linalg.LinAlgError:
-        for i in np.flatnonzero(fin):
-            try:
-                out[i] = np.linalg.solve(A[i], b[i])
-            except np.linalg.LinAlgError:
-                pass
-    return out
 
 
 # -- the certificate ---------------------------------------------------------------------------

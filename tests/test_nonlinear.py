@@ -237,6 +237,42 @@ def _along_bounds(s, Fr, rows, R, rng):
 
 
 @pytest.mark.parametrize("name", DESIGNS)
+def test_pruned_corners_keep_the_largest_value(designs, name):
+    """At the 32 corners :func:`along_values` computes the own variables' terms only where a
+    corner can reach the largest value: against every corner evaluated in full (the same
+    corners passed as points), the largest value and its corner agree (to the rounding pad's
+    share, which takes the triangle inequality's bounds of the terms it skipped), and every
+    other entry is at least the full value (an upper bound of ``F`` there)."""
+    d = designs[name]
+    p, R = map_poses(d, 40, seed=21)
+    tol = hc.Tolerances.uniform(2e-3 * d.size)
+    s = Setup(d, p, R, tol)
+    rows = TARGETS["position"].rows
+    Jr = s.Jinv[:, rows]
+    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
+    pad = nl.rounding_pad(s.pm.m, s.cond)
+    k_own = s.own.loop(s.lg.w, R)
+    fo = hc.certify_poses(d, p, R, tol)
+    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
+    parts = nl.quadratic_parts(-Fr[:, :1] @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
+    b_perp = np.full(len(p), 0.1 * float(np.median(fo.upper)))
+    rest = np.abs(np.random.default_rng(3).normal(size=(len(p), 3))) * 1e-3 * fo.upper[:, None]
+    for r in (None, rest):
+        pruned = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad, rest=r)
+        full = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+                               pts=np.broadcast_to(nl.CORNERS, (len(p),) + nl.CORNERS.shape),
+                               rest=r)
+        top_p, top_f = pruned.max(axis=(1, 2)), full.max(axis=(1, 2))
+        assert (top_p >= top_f * (1 - 1e-15)).all()
+        assert (top_p <= top_f * (1 + 1e-8)).all()
+        assert (pruned >= full * (1 - 1e-15)).all()
+        assert (pruned > full * (1 + 1e-13)).mean() > 0.5    # most corners were skipped
+        same = np.isclose(top_p, top_f, rtol=1e-8, atol=0)
+        assert same.all() and (pruned.reshape(len(p), -1).argmax(axis=1)
+                               == full.reshape(len(p), -1).argmax(axis=1)).mean() > 0.9
+
+
+@pytest.mark.parametrize("name", DESIGNS)
 @pytest.mark.parametrize("target", ["position", "orientation"])
 def test_bound_along_the_worst_direction_holds_over_the_box(designs, name, target):
     """``max ‖G z + h(z)‖ ≤`` :func:`along_direction`, :func:`along_split` (with a random

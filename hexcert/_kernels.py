@@ -1,0 +1,600 @@
+"""Compiled loops of the nonlinear certificate (:mod:`hexcert.nonlinear`), one pose at a time.
+
+The bounds are stated and proved in :mod:`hexcert.nonlinear` and ``docs/nonlinear.md``; a
+kernel here evaluates the same expressions term by term, without the ``(N, n, ...)``
+temporaries the batched numpy form needs. Only the order of the floating-point sums differs,
+which the rounding pads of the bounds cover (they are relative to the sums of absolute
+values, whatever the order). Compiled by numba on first use and cached beside this file.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
+    """The own variables' terms of :func:`along_values_kernel` at one point ``σ_c``:
+    ``Σ t |X'(σ_c) ∓ λ_± k|`` (at the point and at its opposite, for both multipliers)."""
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    d3 = 0.0
+    for i in range(6):
+        for o in range(n_own):
+            x = 0.0
+            for l in range(6):
+                x += coef[i, o, l] * pts_c[l]
+            t = t_own[i, o]
+            # X at σ* with sign +: |X' - λ₊k| at σ_c, |X' + λ₊k| at -σ_c;
+            # -X at -σ*: |X' + λ₋k| at σ_c, |X' - λ₋k| at -σ_c
+            d0 += t * abs(x - lk[0, i, o])
+            d2 += t * abs(x + lk[0, i, o])
+            d1 += t * abs(x + lk[1, i, o])
+            d3 += t * abs(x - lk[1, i, o])
+    return d0, d1, d2, d3
+
+
+@njit(cache=True)
+def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_own, t_own,
+                        tau, pad, b_perp, fr0, rest, has_rest, dual_share,
+                        prune):  # pragma: no cover
+    """``F`` ``(N, 2, n)`` of :func:`hexcert.nonlinear.along_values`, written out per pose:
+    ``ell`` ``(N, 3, 6)`` the rows ``ℓ`` in the ``σ`` box, ``pts`` ``(N, n, 6)``, ``sig``
+    ``(N, 6)`` the corner ``σ*``, ``lam``, ``V`` the eigen-decomposition of ``Q̂_u``,
+    ``const_up``/``const_lo`` ``(N,)``, the row ``mu`` ``(N, 6)`` and the strut forms' ``Y``
+    ``(N, 6, own, 6)`` (``X'_ij = μ_i Y_ij``) and ``Yc`` ``(N, 6, 32)``, ``k_own``
+    ``(N, 6, own)``, ``t_own`` ``(6, own)``, ``tau`` ``(N, 6)``, ``pad``, ``b_perp``
+    ``(N,)``, ``fr0`` ``(N, 3)`` the direction ``u``, ``rest`` ``(N, 3)`` (used where
+    ``has_rest``).
+
+    With ``prune`` (``pts`` the 32 corners of :data:`hexcert.nonlinear.CORNERS`), the own
+    variables' terms are first bounded by the triangle inequality,
+    ``Σ t |X' ∓ λ k| ≤ Σ_i |μ_i| Yc_ic + Σ_i |λ_i| Σ_o t_io |k_io|``, which gives an upper
+    bound ``F̄_c ≥ F_c`` at every corner; the exact ``F`` is computed at the corners in
+    decreasing order of ``F̄`` until ``F̄`` falls below the largest exact value, and the
+    others keep ``F̄`` (raised by 10⁻¹² for its rounding): every entry is still at least
+    ``F``, and the largest is exact, at the same corner."""
+    N, n = pts.shape[0], pts.shape[1]
+    n_own = Y.shape[2]
+    out = np.empty((N, 2, n))
+    ps = np.empty(6)
+    lp = np.empty(6)
+    lm = np.empty(6)
+    at_star = np.empty((6, n_own))
+    coef = np.empty((6, n_own, 6))
+    cand = np.empty((6, n_own + 1))
+    common = np.empty((6, n_own + 1))
+    tau_rest = np.empty(6)
+    kt = np.empty(6)
+    lams = np.empty((2, 6))
+    lk = np.empty((2, 6, n_own))
+    dev = np.empty((4, n))      # dev_at[+], dev_at[-], dev_op[+], dev_op[-]
+    e_at = np.empty((2, n))     # g⁺, g⁻ at σ_c without the own variables' terms
+    e_op = np.empty((2, n))
+    side = np.empty(n)
+    done = np.empty(n, dtype=np.bool_)
+    for p in range(N):
+        for a in range(6):
+            s = 0.0
+            for j in range(6):
+                s += V[p, j, a] * sig[p, j]
+            ps[a] = s
+            lp[a] = max(lam[p, a], 0.0)
+            lm[a] = max(-lam[p, a], 0.0)
+        for i in range(6):
+            for o in range(n_own):
+                s = 0.0
+                for l in range(6):
+                    c = mu[p, i] * Y[p, i, o, l]
+                    coef[i, o, l] = c
+                    s += c * sig[p, l]
+                at_star[i, o] = s
+        # the multipliers: breakpoints of the aligned own variables, and 0
+        for i in range(6):
+            ks = 0.0
+            for o in range(n_own):
+                ks += abs(k_own[p, i, o]) * t_own[i, o]
+            kt[i] = ks
+            tau_rest[i] = max(tau[p, i] - ks, 0.0) + pad[p] * tau[p, i]
+            for o in range(n_own):
+                if abs(k_own[p, i, o]) * t_own[i, o] >= dual_share * tau[p, i]:
+                    cand[i, o] = at_star[i, o] / k_own[p, i, o]
+                else:
+                    cand[i, o] = 0.0
+            cand[i, n_own] = 0.0
+            for c in range(n_own + 1):
+                s = 0.0
+                for o in range(n_own):
+                    s += t_own[i, o] * abs(at_star[i, o] - cand[i, c] * k_own[p, i, o])
+                common[i, c] = abs(cand[i, c]) * tau_rest[i] + s
+        lam_abs0 = 0.0
+        lam_abs1 = 0.0
+        for si in range(2):
+            sign = 1.0 if si == 0 else -1.0
+            for i in range(6):
+                ts = tau[p, i] * sig[p, i]
+                best = 0
+                best_val = sign * cand[i, 0] * ts + common[i, 0]
+                if not np.isnan(best_val):
+                    for c in range(1, n_own + 1):
+                        val = sign * cand[i, c] * ts + common[i, c]
+                        if np.isnan(val):
+                            best = c
+                            break
+                        if val < best_val:
+                            best, best_val = c, val
+                lams[si, i] = cand[i, best]
+                for o in range(n_own):
+                    lk[si, i, o] = lams[si, i] * k_own[p, i, o]
+                if si == 0:
+                    lam_abs0 += abs(lams[si, i]) * tau_rest[i]
+                else:
+                    lam_abs1 += abs(lams[si, i]) * tau_rest[i]
+        lam_k0 = 0.0
+        lam_k1 = 0.0
+        for i in range(6):
+            lam_k0 += abs(lams[0, i]) * kt[i]
+            lam_k1 += abs(lams[1, i]) * kt[i]
+        sq_m = 0.0
+        sq_p = 0.0
+        for a in range(6):
+            sq_m += lm[a] * ps[a] * ps[a]
+            sq_p += lp[a] * ps[a] * ps[a]
+        e_plus0 = sq_m + const_up[p] + lam_abs0
+        e_minus0 = sq_p + const_lo[p] + lam_abs1
+        max_dev = 0.0
+        max_lam_lin = 0.0
+        for c in range(n):
+            lin = 0.0
+            for j in range(6):
+                lin += ell[p, 0, j] * pts[p, c, j]
+            plus = 0.0
+            minus = 0.0
+            t_minus = 0.0
+            t_plus = 0.0
+            for a in range(6):
+                P = 0.0
+                for j in range(6):
+                    P += V[p, j, a] * pts[p, c, j]
+                plus += lp[a] * P * P
+                minus += lm[a] * P * P
+                t_minus += lm[a] * ps[a] * P
+                t_plus += lp[a] * ps[a] * P
+            l0 = 0.0
+            l1 = 0.0
+            for i in range(6):
+                l0 += lams[0, i] * tau[p, i] * pts[p, c, i]
+                l1 += lams[1, i] * tau[p, i] * pts[p, c, i]
+            max_lam_lin = max(max_lam_lin, abs(l0), abs(l1))
+            o_plus = lin - 2 * t_minus + l0
+            o_minus = 2 * t_plus - lin + l1
+            e_at[0, c] = plus + e_plus0 + o_plus
+            e_at[1, c] = minus + e_minus0 + o_minus
+            e_op[0, c] = plus + e_plus0 - o_plus
+            e_op[1, c] = minus + e_minus0 - o_minus
+            if prune:   # the triangle inequality's bounds, made exact below where needed
+                x = 0.0
+                for i in range(6):
+                    x += abs(mu[p, i]) * Yc[p, i, c]
+                dev[0, c] = dev[2, c] = x + lam_k0
+                dev[1, c] = dev[3, c] = x + lam_k1
+                done[c] = False
+            else:
+                dev[0, c], dev[1, c], dev[2, c], dev[3, c] = _dev(coef, lk, t_own, pts[p, c],
+                                                                  n_own)
+                done[c] = True
+            max_dev = max(max_dev, dev[0, c], dev[1, c], dev[2, c], dev[3, c])
+            q1 = 0.0
+            q2 = 0.0
+            for j in range(6):
+                q1 += ell[p, 1, j] * pts[p, c, j]
+                q2 += ell[p, 2, j] * pts[p, c, j]
+            side[c] = np.hypot(q1, q2)
+        ell_abs = 0.0
+        perp_abs = 0.0
+        lam_sum = 0.0
+        for j in range(6):
+            ell_abs += abs(ell[p, 0, j])
+            perp_abs += abs(ell[p, 1, j]) + abs(ell[p, 2, j])
+            lam_sum += abs(lam[p, j])
+        M = (ell_abs + 12 * lam_sum + max_lam_lin + max(lam_abs0, lam_abs1) + max_dev
+             + const_up[p] + const_lo[p])
+        slack = pad[p] * M
+        rn = 0.0
+        if has_rest:
+            ur = 0.0
+            for k in range(3):
+                ur += abs(fr0[p, k]) * rest[p, k]
+                rn += rest[p, k] * rest[p, k]
+            slack = slack + ur
+            rn = np.sqrt(rn)
+        width = b_perp[p] + pad[p] * perp_abs
+        for c in range(n):
+            sd = (side[c] + width) ** 2
+            if has_rest:
+                sd = (np.sqrt(sd) + rn) ** 2
+            ga = max(max(e_at[0, c] + dev[0, c], e_at[1, c] + dev[1, c]), 0.0) + slack
+            go = max(max(e_op[0, c] + dev[2, c], e_op[1, c] + dev[3, c]), 0.0) + slack
+            out[p, 0, c] = ga * ga + sd
+            out[p, 1, c] = go * go + sd
+        if prune:
+            top = -np.inf
+            for _ in range(n):
+                c = -1
+                bar = -np.inf
+                for k in range(n):
+                    if not done[k]:
+                        v = max(out[p, 0, k], out[p, 1, k])
+                        if c < 0 or v > bar:
+                            c, bar = k, v
+                if c < 0:
+                    break
+                if bar * (1 + 1e-12) < top:   # no other corner can reach the largest value
+                    for k in range(n):
+                        if not done[k]:
+                            out[p, 0, k] *= 1 + 1e-12
+                            out[p, 1, k] *= 1 + 1e-12
+                    break
+                d0, d1, d2, d3 = _dev(coef, lk, t_own, pts[p, c], n_own)
+                sd = (side[c] + width) ** 2
+                if has_rest:
+                    sd = (np.sqrt(sd) + rn) ** 2
+                ga = max(max(e_at[0, c] + d0, e_at[1, c] + d1), 0.0) + slack
+                go = max(max(e_op[0, c] + d2, e_op[1, c] + d3), 0.0) + slack
+                out[p, 0, c] = ga * ga + sd
+                out[p, 1, c] = go * go + sd
+                done[c] = True
+                top = max(top, out[p, 0, c], out[p, 1, c])
+    return out
+
+
+@njit(cache=True)
+def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
+    """The Gershgorin bound of :func:`hexcert.nonlinear.quadratic_parts` for the rows ``mu``
+    ``(N, k, 6)``: ``Q̂_k = Σ_i μ_ki B̂_i`` ``(N, k, 6, 6)``, at the 32 corners ``σ_cᵀQ̂_kσ_c``
+    and ``Σ_i |μ_ki| Yc_i`` ``(N, k, 32)``, the bounds ``up``, ``lo`` of ``±h_k`` and the
+    constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``."""
+    N, k = mu.shape[0], mu.shape[1]
+    Qh = np.empty((N, k, 6, 6))
+    quad = np.empty((N, k, 32))
+    cross = np.empty((N, k, 32))
+    up = np.empty((N, k))
+    lo = np.empty((N, k))
+    c_up = np.empty((N, k))
+    c_lo = np.empty((N, k))
+    for p in range(N):
+        for r in range(k):
+            for e in range(36):
+                s = 0.0
+                for i in range(6):
+                    s += mu[p, r, i] * B[p, i, e]
+                Qh[p, r, e // 6, e % 6] = s
+            d_up = 0.0
+            d_lo = 0.0
+            for a in range(6):
+                off = 0.0
+                for j in range(6):
+                    off += abs(Qh[p, r, a, j])
+                dg = Qh[p, r, a, a]
+                off -= abs(dg)
+                d_up += max(off - dg, 0.0)
+                d_lo += max(off + dg, 0.0)
+            best_up = -np.inf
+            best_lo = -np.inf
+            for c in range(32):
+                s = 0.0
+                x = 0.0
+                for i in range(6):
+                    s += mu[p, r, i] * Bc[p, i, c]
+                    x += abs(mu[p, r, i]) * Yc[p, i, c]
+                quad[p, r, c] = s
+                cross[p, r, c] = x
+                best_up = max(best_up, s + x)
+                best_lo = max(best_lo, x - s)
+            cu = 0.0
+            cl = 0.0
+            for i in range(6):
+                ci = mu[p, r, i] / (2 * q[p, i])
+                cu += max(ci, 0.0) * z2[i]
+                cl += max(-ci, 0.0) * z2[i]
+            c_up[p, r], c_lo[p, r] = cu, cl
+            up[p, r] = best_up + d_up + cu
+            lo[p, r] = best_lo + d_lo + cl
+    return Qh, quad, cross, up, lo, c_up, c_lo
+
+
+@njit(cache=True)
+def eigen_kernel(lam, V, corners, quad, cross, up, lo, c_up, c_lo):  # pragma: no cover
+    """The eigenvalue split of :func:`hexcert.nonlinear.quadratic_parts`: ``up``, ``lo``
+    ``(N, k)`` lowered to the bounds through ``Q̂ = Q̂⁺ - Q̂⁻`` (``lam`` ``(N, k, 6)``, ``V``
+    ``(N, k, 6, 6)`` its eigen-decomposition, ``corners`` ``(32, 6)``)."""
+    N, k = lam.shape[0], lam.shape[1]
+    up2 = up.copy()
+    lo2 = lo.copy()
+    for p in range(N):
+        for r in range(k):
+            best_plus = -np.inf
+            best_minus = -np.inf
+            best_up = -np.inf
+            best_lo = -np.inf
+            for c in range(32):
+                plus = 0.0
+                minus = 0.0
+                for a in range(6):
+                    P = 0.0
+                    for j in range(6):
+                        P += V[p, r, j, a] * corners[c, j]
+                    plus += max(lam[p, r, a], 0.0) * P * P
+                    minus += max(-lam[p, r, a], 0.0) * P * P
+                x = cross[p, r, c]
+                best_plus = max(best_plus, plus + x)
+                best_minus = max(best_minus, minus + x)
+                best_up = max(best_up, quad[p, r, c] + x)
+                best_lo = max(best_lo, x - quad[p, r, c])
+            # the shift D = |λ_min| I, or term by term diag(|λ_a| |v_a| ‖v_a‖₁)
+            s_up = 0.0
+            s_lo = 0.0
+            for a in range(6):
+                l1 = 0.0
+                for j in range(6):
+                    l1 += abs(V[p, r, j, a])
+                s_up += max(-lam[p, r, a], 0.0) * l1 * l1
+                s_lo += max(lam[p, r, a], 0.0) * l1 * l1
+            s_up = min(6 * max(-lam[p, r, 0], 0.0), s_up)
+            s_lo = min(6 * max(lam[p, r, 5], 0.0), s_lo)
+            up2[p, r] = min(up[p, r], min(best_plus, best_up + s_up) + c_up[p, r])
+            lo2[p, r] = min(lo[p, r], min(best_minus, best_lo + s_lo) + c_lo[p, r])
+    return up2, lo2
+
+
+@njit(cache=True)
+def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own, corners):  # pragma: no cover
+    """The arrays of :class:`hexcert.nonlinear.StrutForms` ``(B, Bc, Y, Yc)`` at N poses from
+    the strut space's ``P⊥N_iJ⁻¹`` ``(N, 6, 3, 6)``, ``J⁻¹_ω`` ``(N, 3, 6)``, the rotation
+    forms ``S`` ``(N, 6, 3, 3)``, ``q``, ``τ`` ``(N, 6)``, ``R`` ``(N, 3, 3)``, the unit
+    struts ``w`` ``(N, 6, 3)`` and the own columns ``Pa``, ``PB`` ``(6, 3, own)``, ``t_own``
+    ``(6, own)``."""
+    N = PNJ.shape[0]
+    n_own = Pa.shape[2]
+    B = np.empty((N, 6, 6, 6))
+    Bc = np.empty((N, 6, 32))
+    Y = np.empty((N, 6, n_own, 6))
+    Yc = np.empty((N, 6, 32))
+    SJ = np.empty((3, 6))
+    RPa = np.empty((3, n_own))
+    wx = np.empty((3, 6))
+    for p in range(N):
+        for i in range(6):
+            for x in range(3):
+                for b in range(6):
+                    s = 0.0
+                    for y in range(3):
+                        s += S[p, i, x, y] * Jw[p, y, b]
+                    SJ[x, b] = s
+            for a in range(6):
+                for b in range(6):
+                    s1 = 0.0
+                    s2 = 0.0
+                    for x in range(3):
+                        s1 += PNJ[p, i, x, a] * PNJ[p, i, x, b]
+                        s2 += Jw[p, x, a] * SJ[x, b]
+                    B[p, i, a, b] = (s1 / (2 * q[p, i]) + 0.5 * s2) * tau[p, a] * tau[p, b]
+            for c in range(32):
+                s = 0.0
+                for a in range(6):
+                    r = 0.0
+                    for b in range(6):
+                        r += B[p, i, a, b] * corners[c, b]
+                    s += corners[c, a] * r
+                Bc[p, i, c] = s
+            # R α_i and w_i × J⁻¹_ω
+            for x in range(3):
+                for o in range(n_own):
+                    s = 0.0
+                    for y in range(3):
+                        s += R[p, x, y] * Pa[i, y, o]
+                    RPa[x, o] = s
+            w0, w1, w2 = w[p, i, 0], w[p, i, 1], w[p, i, 2]
+            for b in range(6):
+                j0, j1, j2 = Jw[p, 0, b], Jw[p, 1, b], Jw[p, 2, b]
+                wx[0, b] = w1 * j2 - w2 * j1
+                wx[1, b] = w2 * j0 - w0 * j2
+                wx[2, b] = w0 * j1 - w1 * j0
+            for o in range(n_own):
+                for b in range(6):
+                    s1 = 0.0
+                    s2 = 0.0
+                    for x in range(3):
+                        s1 += (RPa[x, o] - PB[i, x, o]) * PNJ[p, i, x, b]
+                        s2 += RPa[x, o] * wx[x, b]
+                    Y[p, i, o, b] = (s1 / q[p, i] + s2) * tau[p, b]
+            for c in range(32):
+                s = 0.0
+                for o in range(n_own):
+                    r = 0.0
+                    for b in range(6):
+                        r += Y[p, i, o, b] * corners[c, b]
+                    s += t_own[i, o] * abs(r)
+                Yc[p, i, c] = s
+    return B, Bc, Y, Yc
+
+
+@njit(cache=True)
+def _exp_so3(w0, w1, w2, E):  # pragma: no cover
+    """Rodrigues' formula into ``E`` (as :func:`hexcert.rotations.exp_so3`)."""
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    th = np.sqrt(th2)
+    if th < 1e-8:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
+    K = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+    for x in range(3):
+        for y in range(3):
+            kk = K[x, 0] * K[0, y] + K[x, 1] * K[1, y] + K[x, 2] * K[2, y]
+            E[x, y] = (1.0 if x == y else 0.0) + a * K[x, y] + b * kk
+
+
+@njit(cache=True)
+def _lu_solve(A, rhs):  # pragma: no cover
+    """``A⁻¹ rhs`` (``rhs`` ``(6, k)``) by Gaussian elimination with partial pivoting, in place
+    on copies; NaN where a pivot is 0 or the result is not finite."""
+    A = A.copy()
+    X = rhs.copy()
+    n, k = X.shape
+    for col in range(n):
+        piv = col
+        for r in range(col + 1, n):
+            if abs(A[r, col]) > abs(A[piv, col]):
+                piv = r
+        if not A[piv, col] != 0.0:
+            X[:, :] = np.nan
+            return X
+        if piv != col:
+            for j in range(n):
+                A[col, j], A[piv, j] = A[piv, j], A[col, j]
+            for j in range(k):
+                X[col, j], X[piv, j] = X[piv, j], X[col, j]
+        for r in range(col + 1, n):
+            f = A[r, col] / A[col, col]
+            for j in range(col, n):
+                A[r, j] -= f * A[col, j]
+            for j in range(k):
+                X[r, j] -= f * X[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(k):
+            s = X[col, j]
+            for c in range(col + 1, n):
+                s -= A[col, c] * X[c, j]
+            X[col, j] = s / A[col, col]
+    for r in range(n):
+        for j in range(k):
+            if not np.isfinite(X[r, j]):
+                X[:, :] = np.nan
+                return X
+    return X
+
+
+@njit(cache=True)
+def _closure(pp, Rp, ap, Bp, qp, Ra, u, f):  # pragma: no cover
+    """The perturbed closure at one pose: ``R' a'_i``, the unit struts, ``‖A'_i − B'_i‖ − q'_i``;
+    returns the largest ``|f_i|`` (NaN if any is NaN)."""
+    res = 0.0
+    for i in range(6):
+        d = np.empty(3)
+        for x in range(3):
+            Ra[i, x] = Rp[x, 0] * ap[i, 0] + Rp[x, 1] * ap[i, 1] + Rp[x, 2] * ap[i, 2]
+            d[x] = pp[x] + Ra[i, x] - Bp[i, x]
+        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        for x in range(3):
+            u[i, x] = d[x] / length
+        f[i] = length - qp[i]
+        a = abs(f[i])
+        if np.isnan(a) or np.isnan(res):
+            res = np.nan
+        elif a > res:
+            res = a
+    return res
+
+
+@njit(cache=True)
+def _jacobian(Ra, u, Jp):  # pragma: no cover
+    for i in range(6):
+        for x in range(3):
+            Jp[i, x] = u[i, x]
+        Jp[i, 3] = Ra[i, 1] * u[i, 2] - Ra[i, 2] * u[i, 1]
+        Jp[i, 4] = Ra[i, 2] * u[i, 0] - Ra[i, 0] * u[i, 2]
+        Jp[i, 5] = Ra[i, 0] * u[i, 1] - Ra[i, 1] * u[i, 0]
+
+
+@njit(cache=True)
+def newton_kernel(pp, Rp, ap, Bp, qp, tol, size, max_iter):  # pragma: no cover
+    """Newton on the perturbed closures of :func:`hexcert.nonlinear.true_errors`, one pose at
+    a time, from the poses ``pp`` ``(N, 3)``, ``Rp`` ``(N, 3, 3)`` (updated in place): a pose
+    stops where its largest residual is at most ``tol`` (or NaN: a step that failed, was not
+    finite or moved more than ``size``). Returns the final residuals ``(N,)``, the unit struts
+    ``(N, 6, 3)``, and the inverse Jacobians ``(N, 6, 6)`` where the residual is at most
+    ``10 tol`` (NaN elsewhere, and where the Jacobian is singular)."""
+    N = pp.shape[0]
+    res_out = np.empty(N)
+    u_out = np.empty((N, 6, 3))
+    Jinv = np.full((N, 6, 6), np.nan)
+    Ra = np.empty((6, 3))
+    u = np.empty((6, 3))
+    f = np.empty(6)
+    Jp = np.empty((6, 6))
+    rhs = np.empty((6, 1))
+    E = np.empty((3, 3))
+    eye = np.eye(6)
+    for p in range(N):
+        for _ in range(max_iter):
+            res = _closure(pp[p], Rp[p], ap[p], Bp[p], qp[p], Ra, u, f)
+            if not res > tol:
+                break
+            _jacobian(Ra, u, Jp)
+            for i in range(6):
+                rhs[i, 0] = -f[i]
+            step = _lu_solve(Jp, rhs)[:, 0]
+            big = 0.0
+            for j in range(6):
+                big = max(big, abs(step[j]))
+            if not big <= size:
+                step[:] = np.nan
+            for x in range(3):
+                pp[p, x] += step[x]
+            _exp_so3(step[3], step[4], step[5], E)
+            Rn = E @ Rp[p]
+            Rp[p] = Rn
+        res = _closure(pp[p], Rp[p], ap[p], Bp[p], qp[p], Ra, u, f)
+        res_out[p] = res
+        u_out[p] = u
+        if res <= 10 * tol:
+            _jacobian(Ra, u, Jp)
+            Jinv[p] = _lu_solve(Jp, eye)
+    return res_out, u_out, Jinv
+
+
+@njit(cache=True)
+def _weighted_ratio(E, v):  # pragma: no cover
+    """``max_j (E v)_j / v_j``, ``inf`` where it is not finite (``v_j = 0``)."""
+    best = -np.inf
+    for j in range(6):
+        s = 0.0
+        for l in range(6):
+            s += E[j, l] * v[l]
+        r = s / v[j]
+        if np.isnan(r):
+            return np.inf
+        best = max(best, r)
+    return best if np.isfinite(best) else np.inf
+
+
+@njit(cache=True)
+def contraction_kernel(E, delta, steps):  # pragma: no cover
+    """:func:`hexcert.nonlinear._contraction`, one pose at a time: ``(N,)`` the better of the
+    weights ``δ`` and ``steps`` power-iteration steps from them."""
+    N = E.shape[0]
+    out = np.empty(N)
+    v = np.empty(6)
+    w = np.empty(6)
+    for p in range(N):
+        top = -np.inf
+        for j in range(6):
+            top = max(top, delta[p, j])
+        for j in range(6):
+            v[j] = delta[p, j] / top
+        best = _weighted_ratio(E[p], v)
+        for _ in range(steps):
+            top = -np.inf
+            for j in range(6):
+                s = 0.0
+                for l in range(6):
+                    s += E[p, j, l] * v[l]
+                w[j] = s + 1e-12 * v[j]
+                top = max(top, w[j])
+            for j in range(6):
+                v[j] = w[j] / top
+        out[p] = min(best, _weighted_ratio(E[p], v))
+    return out
