@@ -350,7 +350,25 @@ def eigen_kernel(lam, V, corners, quad, cross, up, lo, c_up, c_lo):  # pragma: n
 
 
 @njit(cache=True)
-def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own, corners):  # pragma: no cover
+def _corner_halves():  # pragma: no cover
+    """The corners of :data:`hexcert.nonlinear.CORNERS` in two halves: corner ``c = j + 4 k``
+    is ``(SA[j], SB[k])``, ``SA`` ``(4, 3)`` the patterns ``(1, σ_1, σ_2)`` (``σ_1`` from bit
+    0 of ``j``, ``σ_2`` from bit 1), ``SB`` ``(8, 3)`` the patterns ``(σ_3, σ_4, σ_5)`` (bits
+    0–2 of ``k``)."""
+    SA = np.empty((4, 3))
+    SB = np.empty((8, 3))
+    for j in range(4):
+        SA[j, 0] = 1.0
+        for x in range(2):
+            SA[j, 1 + x] = 1.0 if (j >> x) & 1 else -1.0
+    for k in range(8):
+        for x in range(3):
+            SB[k, x] = 1.0 if (k >> x) & 1 else -1.0
+    return SA, SB
+
+
+@njit(cache=True)
+def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own):  # pragma: no cover
     """The arrays of :class:`hexcert.nonlinear.StrutForms` ``(B, Bc, Y, Yc)`` at N poses from
     the strut space's ``P⊥N_iJ⁻¹`` ``(N, 6, 3, 6)``, ``J⁻¹_ω`` ``(N, 3, 6)``, the rotation
     forms ``S`` ``(N, 6, 3, 3)``, ``q``, ``τ`` ``(N, 6)``, ``R`` ``(N, 3, 3)``, the unit
@@ -365,6 +383,12 @@ def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own, corners):  # pra
     SJ = np.empty((3, 6))
     RPa = np.empty((3, n_own))
     wx = np.empty((3, 6))
+    SA, SB = _corner_halves()
+    QA = np.empty(4)
+    QB = np.empty(8)
+    VA = np.empty((4, 3))
+    YA = np.empty(4)
+    YB = np.empty(8)
     for p in range(N):
         for i in range(6):
             for x in range(3):
@@ -381,14 +405,29 @@ def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own, corners):  # pra
                         s1 += PNJ[p, i, x, a] * PNJ[p, i, x, b]
                         s2 += Jw[p, x, a] * SJ[x, b]
                     B[p, i, a, b] = (s1 / (2 * q[p, i]) + 0.5 * s2) * tau[p, a] * tau[p, b]
-            for c in range(32):
+            # σ_cᵀB̂σ_c with σ = (σ_A, σ_B), σ_A = σ[:3] (4 patterns, σ_0 = 1), σ_B = σ[3:] (8):
+            # σ_AᵀB_AAσ_A + σ_BᵀB_BBσ_B + 2 (B_ABᵀσ_A)·σ_B (corner c = j + 4 k)
+            for j in range(4):
                 s = 0.0
-                for a in range(6):
+                for x in range(3):
+                    for y in range(3):
+                        s += SA[j, x] * B[p, i, x, y] * SA[j, y]
+                QA[j] = s
+                for y in range(3):
                     r = 0.0
-                    for b in range(6):
-                        r += B[p, i, a, b] * corners[c, b]
-                    s += corners[c, a] * r
-                Bc[p, i, c] = s
+                    for x in range(3):
+                        r += SA[j, x] * B[p, i, x, 3 + y]
+                    VA[j, y] = 2 * r
+            for k in range(8):
+                s = 0.0
+                for x in range(3):
+                    for y in range(3):
+                        s += SB[k, x] * B[p, i, 3 + x, 3 + y] * SB[k, y]
+                QB[k] = s
+            for k in range(8):
+                for j in range(4):
+                    Bc[p, i, j + 4 * k] = (QA[j] + QB[k] + VA[j, 0] * SB[k, 0]
+                                           + VA[j, 1] * SB[k, 1] + VA[j, 2] * SB[k, 2])
             # R α_i and w_i × J⁻¹_ω
             for x in range(3):
                 for o in range(n_own):
@@ -411,13 +450,18 @@ def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own, corners):  # pra
                         s2 += RPa[x, o] * wx[x, b]
                     Y[p, i, o, b] = (s1 / q[p, i] + s2) * tau[p, b]
             for c in range(32):
-                s = 0.0
-                for o in range(n_own):
-                    r = 0.0
-                    for b in range(6):
-                        r += Y[p, i, o, b] * corners[c, b]
-                    s += t_own[i, o] * abs(r)
-                Yc[p, i, c] = s
+                Yc[p, i, c] = 0.0
+            for o in range(n_own):   # Y σ_c = Y_A σ_A + Y_B σ_B
+                for j in range(4):
+                    YA[j] = Y[p, i, o, 0] * SA[j, 0] + Y[p, i, o, 1] * SA[j, 1] \
+                        + Y[p, i, o, 2] * SA[j, 2]
+                for k in range(8):
+                    YB[k] = Y[p, i, o, 3] * SB[k, 0] + Y[p, i, o, 4] * SB[k, 1] \
+                        + Y[p, i, o, 5] * SB[k, 2]
+                t = t_own[i, o]
+                for k in range(8):
+                    for j in range(4):
+                        Yc[p, i, j + 4 * k] += t * abs(YA[j] + YB[k])
     return B, Bc, Y, Yc
 
 
@@ -598,3 +642,109 @@ def contraction_kernel(E, delta, steps):  # pragma: no cover
                 v[j] = w[j] / top
         out[p] = min(best, _weighted_ratio(E[p], v))
     return out
+
+
+@njit(cache=True)
+def strut_space_kernel(Jinv, Ra, w, tau, corners):  # pragma: no cover
+    """The arrays of :func:`hexcert.nonlinear.strut_space` at N poses: ``N_i J⁻¹``, its part
+    normal to the strut ``(N, 6, 3, 6)``, and the bounds on ``‖N_i J⁻¹ s‖`` over the ``s`` box
+    ``(N, 6)``: its box norm and its largest value at the 32 corners (before the pad)."""
+    N = Jinv.shape[0]
+    NJ = np.empty((N, 6, 3, 6))
+    PNJ = np.empty((N, 6, 3, 6))
+    box = np.empty((N, 6))
+    at = np.empty((N, 6))
+    for p in range(N):
+        for i in range(6):
+            r0, r1, r2 = Ra[p, i, 0], Ra[p, i, 1], Ra[p, i, 2]
+            for b in range(6):
+                j0, j1, j2 = Jinv[p, 3, b], Jinv[p, 4, b], Jinv[p, 5, b]
+                NJ[p, i, 0, b] = Jinv[p, 0, b] - (r1 * j2 - r2 * j1)
+                NJ[p, i, 1, b] = Jinv[p, 1, b] - (r2 * j0 - r0 * j2)
+                NJ[p, i, 2, b] = Jinv[p, 2, b] - (r0 * j1 - r1 * j0)
+                along = (w[p, i, 0] * NJ[p, i, 0, b] + w[p, i, 1] * NJ[p, i, 1, b]
+                         + w[p, i, 2] * NJ[p, i, 2, b])
+                for x in range(3):
+                    PNJ[p, i, x, b] = NJ[p, i, x, b] - w[p, i, x] * along
+            s2 = 0.0
+            for x in range(3):
+                s = 0.0
+                for b in range(6):
+                    s += abs(NJ[p, i, x, b]) * tau[p, b]
+                s2 += s * s
+            box[p, i] = np.sqrt(s2)
+            best = 0.0
+            for c in range(32):
+                s2 = 0.0
+                for x in range(3):
+                    s = 0.0
+                    for b in range(6):
+                        s += NJ[p, i, x, b] * corners[c, b] * tau[p, b]
+                    s2 += s * s
+                best = max(best, s2)
+            at[p, i] = np.sqrt(best)
+    return NJ, PNJ, box, at
+
+
+@njit(cache=True)
+def linear_parts_kernel(Jinv, Hy, R, w, Ra, q, tau, Pa, PB, t_own):  # pragma: no cover
+    """``(E_z, E_Δ)`` of :func:`hexcert.nonlinear.linear_parts` at N poses from the strut
+    Hessians ``Hy`` ``(N, 6, 6, 6)`` (:func:`hexcert.nonlinear.strut_hessians`)."""
+    N = Jinv.shape[0]
+    n_own = Pa.shape[2]
+    Ez = np.zeros((N, 6, 6))
+    Ed = np.empty((N, 6, 6, 6))
+    T = np.empty((6, 6, 6))
+    own_part = np.empty((6, 6))
+    RPa = np.empty((3, n_own))
+    C = np.empty((3, n_own))
+    m = np.empty((6, n_own))
+    for p in range(N):
+        for j in range(6):
+            for l in range(6):
+                for a in range(6):
+                    s = 0.0
+                    for i in range(6):
+                        s += Jinv[p, j, i] * Hy[p, i, l, a]
+                    T[j, l, a] = s
+                    Ed[p, j, l, a] = abs(s)
+        for j in range(6):
+            for l in range(6):
+                e = 0.0
+                for a in range(6):
+                    s = 0.0
+                    for b in range(6):
+                        s += T[j, l, b] * Jinv[p, b, a]
+                    e += abs(s) * tau[p, a]
+                Ez[p, j, l] = e
+        for i in range(6):
+            qi = q[p, i]
+            for x in range(3):
+                for o in range(n_own):
+                    s = 0.0
+                    for y in range(3):
+                        s += R[p, x, y] * Pa[i, y, o]
+                    RPa[x, o] = s
+                    C[x, o] = s - PB[i, x, o]
+            w0, w1, w2 = w[p, i, 0], w[p, i, 1], w[p, i, 2]
+            r0, r1, r2 = Ra[p, i, 0], Ra[p, i, 1], Ra[p, i, 2]
+            for o in range(n_own):
+                for x in range(3):
+                    m[x, o] = C[x, o] / qi
+                a0, a1, a2 = RPa[0, o], RPa[1, o], RPa[2, o]
+                c0, c1, c2 = C[0, o], C[1, o], C[2, o]
+                m[3, o] = -(w1 * a2 - w2 * a1) + (r1 * c2 - r2 * c1) / qi
+                m[4, o] = -(w2 * a0 - w0 * a2) + (r2 * c0 - r0 * c2) / qi
+                m[5, o] = -(w0 * a1 - w1 * a0) + (r0 * c1 - r1 * c0) / qi
+            for l in range(6):
+                s = 0.0
+                for o in range(n_own):
+                    s += abs(m[l, o]) * t_own[i, o]
+                own_part[i, l] = s
+        for j in range(6):
+            for l in range(6):
+                s = 0.0
+                for i in range(6):
+                    s += abs(Jinv[p, j, i]) * own_part[i, l]
+                Ez[p, j, l] += s
+    return Ez, Ed

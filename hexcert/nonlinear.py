@@ -72,9 +72,11 @@ from ._kernels import (
     along_values_kernel,
     contraction_kernel,
     eigen_kernel,
+    linear_parts_kernel,
     newton_kernel,
     quadratic_kernel,
     strut_forms_kernel,
+    strut_space_kernel,
 )
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
@@ -168,10 +170,18 @@ class PartsMap:
     def merge(self, x: FloatArray) -> FloatArray:
         """``z`` ``(N, m)`` for points ``x`` ``(N, n)`` in the original sources: each merged
         variable is the sum of its sources (exact: they act only through the sum)."""
-        z = np.zeros((x.shape[0], self.m))
-        used = self.merged >= 0
-        np.add.at(z.T, self.merged[used], x[:, used].T)
-        return z
+        used, M = self._merging
+        return x[:, used] @ M
+
+    @cached_property
+    def _merging(self) -> tuple[NDArray[np.int_], FloatArray]:
+        """The sources of non-zero width and ``(used, m)``: 1 where one belongs to a merged
+        variable (a sum of ±t values: exact for two sources a variable, within rounding
+        otherwise)."""
+        used = np.flatnonzero(self.merged >= 0)
+        M = np.zeros((used.size, self.m))
+        M[np.arange(used.size), self.merged[used]] = 1.0
+        return used, M
 
     def move(self, z: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(δq (N, 6), β (N, 6, 3), α (N, 6, 3))`` for ``z`` ``(N, m)``."""
@@ -235,23 +245,14 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     and ``|(J⁻¹ H^y Δ)_jl| ≤ Σ_a E_Δ[j, l, a] δ_a`` with ``E_Δ = |Σ_i J⁻¹_ji H_i^y[l, a]|``
     ``(N, 6, 6, 6)``.
     """
-    sk = skew(Ra)                                                 # (N, 6, 3, 3)
-    T = np.einsum("nji,nila->njla", Jinv, strut_hessians(Ra, q, ss.S))   # (N, 6, 6, 6)
-    Ez = np.abs(T @ Jinv[:, None]) @ ss.tau[:, None, :, None]     # (N, 6, 6, 1)
-    RPa = np.matmul(R[:, None], own.Pa[None])                     # (N, 6, 3, k)
-    C = RPa - own.PB[None]
-    qc = q[..., None, None]
-    m = np.concatenate([C / qc, -np.matmul(skew(w), RPa) + np.matmul(sk, C) / qc], axis=2)
-    own_part = np.abs(m) @ own.t[None, :, :, None]                # (N, 6, 6, 1): strut, l
-    Ez = Ez[..., 0] + np.einsum("nji,nil->njl", np.abs(Jinv), own_part[..., 0])
-    return Ez, np.abs(T)
+    c = np.ascontiguousarray
+    return linear_parts_kernel(c(Jinv), c(strut_hessians(Ra, q, ss.S)), c(R), c(w), c(Ra), c(q),
+                               c(ss.tau), c(own.Pa), c(own.PB), c(own.t))
 
 
 def strut_hessians(Ra: FloatArray, q: FloatArray, S: FloatArray) -> FloatArray:
     """``H_i^y`` ``(N, 6, 6, 6)``: the constant Hessians of ``Φ₂,i`` in ``y``,
     ``[[I, -[ρ_i]×], [[ρ_i]×, q_i S_i - [ρ_i]×²]] / q_i`` (:func:`linear_parts`)."""
-    from .rotations import skew
-
     sk = skew(Ra)
     Hy = np.empty(Ra.shape[:2] + (6, 6))
     Hy[..., :3, :3] = np.eye(3)
@@ -269,8 +270,6 @@ def linear_coefficients(pm: PartsMap, Jinv: FloatArray, G: FloatArray, w: FloatA
     ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z`` that :func:`linear_parts` bounds entrywise, kept as the
     linear function of ``z`` it is (``M_i = H_i^y G z + m_i(z)``,
     ``m_i = [ζ_i / q_i ; -[w_i]× R α_i + ρ_i × ζ_i / q_i]``, ``ζ_i = R α_i - β_i``)."""
-    from .rotations import skew
-
     C = np.einsum("njla,nam->njlm",
                   np.einsum("nji,nila->njla", Jinv, strut_hessians(Ra, q, S)), G)
     RPa = np.einsum("nxy,iym->nixm", R, pm.Pa)                   # (N, 6, 3, m)
@@ -656,14 +655,9 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     corners of the ``s`` box, where the convex function peaks)."""
     a, b, _ = radii
     tau = np.abs(K) @ t
-    Jr, Jw = Jinv[:, :3], Jinv[:, 3:]
-    NJ = Jr[:, None] - np.matmul(skew(Ra), Jw[:, None])             # J⁻¹_r - [ρ_i]× J⁻¹_ω
-    PNJ = NJ - w[..., None] * np.matmul(w[:, :, None, :], NJ)
-    box = np.linalg.norm(np.abs(NJ) @ tau[:, None, :, None], axis=(2, 3))
-    corners = CORNERS.T[None, None] * tau[:, None, :, None]            # (N, 1, 6, 32)
-    at = np.matmul(NJ, corners)
-    at = np.sqrt((at * at).sum(axis=2).max(axis=2)) * (1 + 16 * EPS)
-    U = np.minimum(box, at) + a + b
+    c = np.ascontiguousarray
+    NJ, PNJ, box, at = strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau), CORNERS)
+    U = np.minimum(box, at * (1 + 16 * EPS)) + a + b
     return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
 
 
@@ -748,7 +742,7 @@ def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
     c = np.ascontiguousarray
     return StrutForms(*strut_forms_kernel(
         c(ss.PNJ), c(Jinv[:, 3:]), c(ss.S), c(q), c(ss.tau), c(R), c(w), c(own.Pa), c(own.PB),
-        c(own.t), CORNERS))
+        c(own.t)))
 
 
 def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatArray,
@@ -1428,8 +1422,8 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
     best_z = np.zeros_like(z)
     keep: dict[str, TruePoses] = {}
 
-    def take(z_try, name):
-        y, ok, tp, err = _continued(design, pm, lg, p, R, G, Jinv, z_try, proved, delta)
+    def take(z_try, name, first=None):
+        y, ok, tp, err = _continued(design, pm, lg, p, R, G, Jinv, z_try, proved, delta, first)
         with np.errstate(invalid="ignore"):
             val = np.where(ok, np.maximum(np.linalg.norm(y[:, rows], axis=1) - err, 0.0), 0.0)
         better = val > best
@@ -1445,12 +1439,12 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
         y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
     side = np.where(np.einsum("nk,nk->n", y1[:, rows], h[:, rows]) >= 0, 1.0, -1.0)
     z = side[:, None] * z
-    take(z, "z")
+    take(z, "z", (side[:, None] * y1, h))     # h is even in z: the same at -z
     tp = keep["z"]
     # where the second-order term is large the model may choose wrong: solve the other too
     strong = np.linalg.norm(h[:, rows], axis=1) >= STRONG * np.linalg.norm(y1[:, rows], axis=1)
     if strong.any():
-        take(-z, "-z")
+        take(-z, "-z", (-side[:, None] * y1, h))
         other = (best_z == -z).all(axis=1) & (best > 0)
         tp = TruePoses(*(np.where(other.reshape((-1,) + (1,) * (getattr(tp, f).ndim - 1)),
                                   getattr(keep["-z"], f), getattr(tp, f))
@@ -1466,16 +1460,19 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
     return best, best_z
 
 
-def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta):
+def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta, first=None):
     """True errors at corners ``z`` that are the continued assembly (see :func:`_true_lower`),
     the perturbed robots' sensitivities, and a bound on the error of the computed pose
     (``2 ‖J'⁻¹‖_F`` times the closure residual: the pose of a residual ``r`` is within
-    ``‖J'⁻¹‖ ‖r‖`` to first order)."""
-    dq, beta, alpha = pm.move(z)
-    y1 = np.einsum("nim,nm->ni", G, z)
-    phi2 = second_order_phi(y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra,
-                            lg.q)
-    y0 = y1 - np.einsum("nij,nj->ni", Jinv, phi2)      # G z + h(z): Newton starts close
+    ``‖J'⁻¹‖ ‖r‖`` to first order). ``first``: ``(G z, h(z))`` where already computed."""
+    if first is None:
+        dq, beta, alpha = pm.move(z)
+        y1 = np.einsum("nim,nm->ni", G, z)
+        h = -np.einsum("nij,nj->ni", Jinv, second_order_phi(
+            y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
+    else:
+        y1, h = first
+    y0 = y1 + h                                        # G z + h(z): Newton starts close
     tp = true_errors(design, p, R, lg.B, lg.q, pm, z, y0=y0)
     with np.errstate(invalid="ignore"):
         inside = (np.abs(tp.y - y1) <= delta * (1 + 1e-9)).all(axis=1)
