@@ -38,8 +38,8 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 
 @njit(cache=True)
 def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_own, t_own,
-                        tau, pad, b_perp, fr0, rest, has_rest, dual_share,
-                        prune):  # pragma: no cover
+                        tau, pad, b_perp, fr0, rest, has_rest, dual_share, at_corners,
+                        mask):  # pragma: no cover
     """``F`` ``(N, 2, n)`` of :func:`hexcert.nonlinear.along_values`, written out per pose:
     ``ell`` ``(N, 3, 6)`` the rows ``ℓ`` in the ``σ`` box, ``pts`` ``(N, n, 6)``, ``sig``
     ``(N, 6)`` the corner ``σ*``, ``lam``, ``V`` the eigen-decomposition of ``Q̂_u``,
@@ -49,13 +49,15 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
     ``(N,)``, ``fr0`` ``(N, 3)`` the direction ``u``, ``rest`` ``(N, 3)`` (used where
     ``has_rest``).
 
-    With ``prune`` (``pts`` the 32 corners of :data:`hexcert.nonlinear.CORNERS`), the own
+    Only the entries where ``mask`` ``(N, 2, n)`` is set are wanted (the others are 0). The own
     variables' terms are first bounded by the triangle inequality,
-    ``Σ t |X' ∓ λ k| ≤ Σ_i |μ_i| Yc_ic + Σ_i |λ_i| Σ_o t_io |k_io|``, which gives an upper
-    bound ``F̄_c ≥ F_c`` at every corner; the exact ``F`` is computed at the corners in
-    decreasing order of ``F̄`` until ``F̄`` falls below the largest exact value, and the
-    others keep ``F̄`` (raised by 10⁻¹² for its rounding): every entry is still at least
-    ``F``, and the largest is exact, at the same corner."""
+    ``Σ t |X' ∓ λ k| ≤ Σ_io t_io |μ_i Y_io σ| + Σ_i |λ_i| Σ_o t_io |k_io|``, with
+    ``Σ_o t_io |Y_io σ_c| = Yc_ic`` at the 32 corners of :data:`hexcert.nonlinear.CORNERS`
+    (``at_corners``) and ``≤ Σ_l |σ_l| Σ_o t_io |Y_iol|`` elsewhere, which gives an upper bound
+    ``F̄ ≥ F`` at every point; the exact ``F`` is computed at the points in decreasing order of
+    ``F̄`` until ``F̄`` falls below the largest exact value, and the others keep ``F̄`` (raised
+    by 10⁻¹² for its rounding): every wanted entry is still at least ``F``, and the largest is
+    exact, at the same point."""
     N, n = pts.shape[0], pts.shape[1]
     n_own = Y.shape[2]
     out = np.empty((N, 2, n))
@@ -75,6 +77,7 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
     e_op = np.empty((2, n))
     side = np.empty(n)
     done = np.empty(n, dtype=np.bool_)
+    W = np.empty((6, 6))
     for p in range(N):
         for a in range(6):
             s = 0.0
@@ -83,6 +86,13 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
             ps[a] = s
             lp[a] = max(lam[p, a], 0.0)
             lm[a] = max(-lam[p, a], 0.0)
+        if not at_corners:      # Σ_o t_io |Y_iol|: the own terms' bound off the corners
+            for i in range(6):
+                for l in range(6):
+                    s = 0.0
+                    for o in range(n_own):
+                        s += t_own[i, o] * abs(Y[p, i, o, l])
+                    W[i, l] = s
         for i in range(6):
             for o in range(n_own):
                 s = 0.0
@@ -174,17 +184,20 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
             e_at[1, c] = minus + e_minus0 + o_minus
             e_op[0, c] = plus + e_plus0 - o_plus
             e_op[1, c] = minus + e_minus0 - o_minus
-            if prune:   # the triangle inequality's bounds, made exact below where needed
-                x = 0.0
-                for i in range(6):
+            # the triangle inequality's bounds, made exact below where needed
+            x = 0.0
+            for i in range(6):
+                if at_corners:
                     x += abs(mu[p, i]) * Yc[p, i, c]
-                dev[0, c] = dev[2, c] = x + lam_k0
-                dev[1, c] = dev[3, c] = x + lam_k1
-                done[c] = False
-            else:
-                dev[0, c], dev[1, c], dev[2, c], dev[3, c] = _dev(coef, lk, t_own, pts[p, c],
-                                                                  n_own)
-                done[c] = True
+                else:
+                    r = 0.0
+                    for l in range(6):
+                        r += abs(pts[p, c, l]) * W[i, l]
+                    x += abs(mu[p, i]) * r
+            x *= 1 + 1e-12
+            dev[0, c] = dev[2, c] = x + lam_k0
+            dev[1, c] = dev[3, c] = x + lam_k1
+            done[c] = not (mask[p, 0, c] or mask[p, 1, c])
             max_dev = max(max_dev, dev[0, c], dev[1, c], dev[2, c], dev[3, c])
             q1 = 0.0
             q2 = 0.0
@@ -217,36 +230,35 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
                 sd = (np.sqrt(sd) + rn) ** 2
             ga = max(max(e_at[0, c] + dev[0, c], e_at[1, c] + dev[1, c]), 0.0) + slack
             go = max(max(e_op[0, c] + dev[2, c], e_op[1, c] + dev[3, c]), 0.0) + slack
-            out[p, 0, c] = ga * ga + sd
-            out[p, 1, c] = go * go + sd
-        if prune:
-            top = -np.inf
-            for _ in range(n):
-                c = -1
-                bar = -np.inf
+            out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
+            out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
+        top = -np.inf
+        for _ in range(n):
+            c = -1
+            bar = -np.inf
+            for k in range(n):
+                if not done[k]:
+                    v = max(out[p, 0, k], out[p, 1, k])
+                    if c < 0 or v > bar:
+                        c, bar = k, v
+            if c < 0:
+                break
+            if bar * (1 + 1e-12) < top:   # no other point can reach the largest value
                 for k in range(n):
                     if not done[k]:
-                        v = max(out[p, 0, k], out[p, 1, k])
-                        if c < 0 or v > bar:
-                            c, bar = k, v
-                if c < 0:
-                    break
-                if bar * (1 + 1e-12) < top:   # no other corner can reach the largest value
-                    for k in range(n):
-                        if not done[k]:
-                            out[p, 0, k] *= 1 + 1e-12
-                            out[p, 1, k] *= 1 + 1e-12
-                    break
-                d0, d1, d2, d3 = _dev(coef, lk, t_own, pts[p, c], n_own)
-                sd = (side[c] + width) ** 2
-                if has_rest:
-                    sd = (np.sqrt(sd) + rn) ** 2
-                ga = max(max(e_at[0, c] + d0, e_at[1, c] + d1), 0.0) + slack
-                go = max(max(e_op[0, c] + d2, e_op[1, c] + d3), 0.0) + slack
-                out[p, 0, c] = ga * ga + sd
-                out[p, 1, c] = go * go + sd
-                done[c] = True
-                top = max(top, out[p, 0, c], out[p, 1, c])
+                        out[p, 0, k] *= 1 + 1e-12
+                        out[p, 1, k] *= 1 + 1e-12
+                break
+            d0, d1, d2, d3 = _dev(coef, lk, t_own, pts[p, c], n_own)
+            sd = (side[c] + width) ** 2
+            if has_rest:
+                sd = (np.sqrt(sd) + rn) ** 2
+            ga = max(max(e_at[0, c] + d0, e_at[1, c] + d1), 0.0) + slack
+            go = max(max(e_op[0, c] + d2, e_op[1, c] + d3), 0.0) + slack
+            out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
+            out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
+            done[c] = True
+            top = max(top, out[p, 0, c], out[p, 1, c])
     return out
 
 

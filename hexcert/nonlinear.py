@@ -823,19 +823,20 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
 def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
                  b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
                  pts: FloatArray | None = None, sig: FloatArray | None = None,
-                 rest: FloatArray | None = None) -> FloatArray:
+                 rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None
+                 ) -> FloatArray:
     """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
     square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
     (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
     ``(N, 6)``, the corner ``σ*`` of the tangents and multipliers, to ``sign ℓ``. With
     ``rest`` ``(N, 3)``, a bound ``|ε_k| ≤ rest_k`` on the error beyond second order (§4 of
     docs/nonlinear.md), ``F ≥ ‖v + ε‖²``: ``|⟨u, ε⟩| ≤ Σ_k |u_k| rest_k`` joins ``g^±`` and
-    ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part. At the default corners an entry below the
-    largest may be an upper bound of ``F`` there instead of ``F`` (the own variables' terms
-    by the triangle inequality, :func:`hexcert._kernels.along_values_kernel`); the largest
-    is exact."""
+    ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part. With ``mask`` ``(N, 2, n)``, only those
+    entries (the others 0). An entry below the largest may be an upper bound of ``F`` there
+    instead of ``F`` (the own variables' terms by the triangle inequality,
+    :func:`hexcert._kernels.along_values_kernel`); the largest is exact."""
     N = Fr.shape[0]
-    prune = pts is None     # at the corners, the own variables' terms only where they matter
+    at_corners = pts is None
     if pts is None:
         pts = np.broadcast_to(CORNERS, (N,) + CORNERS.shape)
     ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
@@ -848,7 +849,8 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         c(ell), c(pts), c(sig), c(parts.lam[:, 0]), c(parts.V[:, 0]), c(parts.const[0][:, 0]),
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
         c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
-        c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, prune)
+        c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, at_corners,
+        np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask))
 
 
 _G = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 2, *[[-1.0, 1.0]] * 3, indexing="ij")
@@ -890,8 +892,8 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     second = ((s_l <= 0) & (s_m >= 0)) | ((s_l >= 0) & (s_m <= 0))  # those of ±σ₂
     best = np.zeros(N)
     for (Fr, parts), mask, bp in zip(frames, (first, second), b_perp):
-        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest)
-        best = np.maximum(best, np.where(mask, F, 0.0).max(axis=(1, 2)))
+        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest, mask=mask)
+        best = np.maximum(best, F.max(axis=(1, 2)))
     return np.sqrt(best) * (1 + 8 * EPS)
 
 

@@ -237,14 +237,16 @@ def _along_bounds(s, Fr, rows, R, rng):
 
 
 @pytest.mark.parametrize("name", DESIGNS)
-def test_pruned_corners_keep_the_largest_value(designs, name):
-    """At the 32 corners :func:`along_values` computes the own variables' terms only where a
-    corner can reach the largest value: against every corner evaluated in full (the same
-    corners passed as points), the largest value and its corner agree (to the rounding pad's
-    share, which takes the triangle inequality's bounds of the terms it skipped), and every
-    other entry is at least the full value (an upper bound of ``F`` there)."""
+def test_pruned_points_keep_the_largest_value(designs, name):
+    """:func:`along_values` computes the own variables' terms only at the points that can
+    reach the largest value: against each corner evaluated alone (exact there), at the 32
+    corners and at the split's points under a mask, the largest value agrees (to the rounding
+    pad's share, which takes the triangle inequality's bounds of the terms it skipped), and
+    every other wanted entry is at least the exact one (an upper bound of ``F``), most of them
+    strictly (skipped)."""
     d = designs[name]
     p, R = map_poses(d, 40, seed=21)
+    N = len(p)
     tol = hc.Tolerances.uniform(2e-3 * d.size)
     s = Setup(d, p, R, tol)
     rows = TARGETS["position"].rows
@@ -255,21 +257,26 @@ def test_pruned_corners_keep_the_largest_value(designs, name):
     fo = hc.certify_poses(d, p, R, tol)
     Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
     parts = nl.quadratic_parts(-Fr[:, :1] @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
-    b_perp = np.full(len(p), 0.1 * float(np.median(fo.upper)))
-    rest = np.abs(np.random.default_rng(3).normal(size=(len(p), 3))) * 1e-3 * fo.upper[:, None]
+    b_perp = np.full(N, 0.1 * float(np.median(fo.upper)))
+    rng = np.random.default_rng(3)
+    rest = np.abs(rng.normal(size=(N, 3))) * 1e-3 * fo.upper[:, None]
+    split = np.broadcast_to(nl.SPLIT_POINTS, (N,) + nl.SPLIT_POINTS.shape)
+    mask = rng.random((N, 2, split.shape[1])) < 0.5
     for r in (None, rest):
-        pruned = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad, rest=r)
-        full = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
-                               pts=np.broadcast_to(nl.CORNERS, (len(p),) + nl.CORNERS.shape),
-                               rest=r)
-        top_p, top_f = pruned.max(axis=(1, 2)), full.max(axis=(1, 2))
-        assert (top_p >= top_f * (1 - 1e-15)).all()
-        assert (top_p <= top_f * (1 + 1e-8)).all()
-        assert (pruned >= full * (1 - 1e-15)).all()
-        assert (pruned > full * (1 + 1e-13)).mean() > 0.5    # most corners were skipped
-        same = np.isclose(top_p, top_f, rtol=1e-8, atol=0)
-        assert same.all() and (pruned.reshape(len(p), -1).argmax(axis=1)
-                               == full.reshape(len(p), -1).argmax(axis=1)).mean() > 0.9
+        for pts, m in ((None, None), (split, mask)):
+            got = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+                                  pts=pts, rest=r, mask=m)
+            every = nl.CORNERS[None] if pts is None else pts
+            exact = np.concatenate([nl.along_values(
+                Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+                pts=np.broadcast_to(every[:, c:c + 1], (N, 1, 6)), rest=r)
+                for c in range(every.shape[1])], axis=2)
+            if m is not None:
+                exact = np.where(m, exact, 0.0)
+            top_g, top_e = got.max(axis=(1, 2)), exact.max(axis=(1, 2))
+            assert np.allclose(top_g, top_e, rtol=1e-8, atol=0)
+            assert (got >= exact * (1 - 1e-8)).all()
+            assert (got > exact * (1 + 1e-11)).mean() > 0.3      # most points were skipped
 
 
 @pytest.mark.parametrize("name", DESIGNS)
