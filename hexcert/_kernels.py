@@ -760,3 +760,35 @@ def linear_parts_kernel(Jinv, Hy, R, w, Ra, q, tau, Pa, PB, t_own):  # pragma: n
                     s += abs(Jinv[p, j, i]) * own_part[i, l]
                 Ez[p, j, l] += s
     return Ez, Ed
+
+
+@njit(cache=True)
+def higher_kernel(delta, omega1, U, rho, q, a, split):  # pragma: no cover
+    """``(A, D_r, D_ω, θ̄)`` of :func:`hexcert.nonlinear._higher_at`, term by term (``N``
+    poses, six struts)."""
+    N = delta.shape[0]
+    A = np.empty((N, 6))
+    D_r = np.empty((N, 6))
+    D_w = np.empty((N, 6))
+    th_out = np.empty((N, 1))
+    for p in range(N):
+        dr = np.sqrt(delta[p, 0] ** 2 + delta[p, 1] ** 2 + delta[p, 2] ** 2)
+        dw = np.sqrt(delta[p, 3] ** 2 + delta[p, 4] ** 2 + delta[p, 5] ** 2)
+        th = omega1[p] + dw
+        th_out[p, 0] = th
+        em1 = np.expm1(th)
+        c2 = em1 - th
+        c3 = em1 - th - th * th / 2
+        for i in range(6):
+            u = U[p, i] + dr + rho[p, i] * dw
+            e = c2 * rho[p, i] + th * a[i]
+            e1 = c2 * rho[p, i] + em1 * a[i]
+            Ai = c2 * a[i] + e * (2 * u + e) / (2 * q[p, i])
+            Dw = em1 * a[i] + (e1 * (u + e) + rho[p, i] * e) / q[p, i]
+            if not split:
+                Ai = Ai + c3 * rho[p, i]
+                Dw = Dw + c2 * rho[p, i]
+            A[p, i] = Ai
+            D_r[p, i] = e / q[p, i]
+            D_w[p, i] = Dw
+    return A, D_r, D_w, th_out

@@ -83,6 +83,22 @@ class Legs:
             return self.solved_flags
         return self.solved_flags | joint_cone_flags(self.design, self.w, self.R)
 
+    def take(self, idx: NDArray[np.int_]) -> Legs:
+        """The legs of the poses ``idx``."""
+        return Legs(self.A[idx], self.B[idx], self.Ra[idx], self.q[idx], self.w[idx],
+                    self.actuators[idx], self.solved_flags[idx], self.J[idx], self.design,
+                    None if self.R is None else self.R[idx])
+
+    @classmethod
+    def join(cls, parts: list[Legs]) -> Legs:
+        """The legs of consecutive batches as one."""
+        def cat(name):
+            return np.concatenate([getattr(x, name) for x in parts])
+        Rs = [x.R for x in parts if x.R is not None]
+        return cls(cat("A"), cat("B"), cat("Ra"), cat("q"), cat("w"), cat("actuators"),
+                   cat("solved_flags"), cat("J"), parts[0].design,
+                   np.concatenate(Rs) if len(Rs) == len(parts) else None)
+
 
 def legs(design: Design, p: FloatArray, R: FloatArray, branch: str | None = None,
          jacobian: bool = True) -> Legs:

@@ -72,6 +72,7 @@ from ._kernels import (
     along_values_kernel,
     contraction_kernel,
     eigen_kernel,
+    higher_kernel,
     linear_parts_kernel,
     newton_kernel,
     quadratic_kernel,
@@ -80,7 +81,7 @@ from ._kernels import (
 )
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
-from .kinematics import SINGULAR_COND, legs
+from .kinematics import SINGULAR_COND, Legs, legs
 from .rotations import exp_so3, log_so3, skew
 from .sources import RobotParts
 
@@ -313,19 +314,9 @@ def _higher_at(delta: FloatArray, omega1: FloatArray, U: FloatArray, rho: FloatA
     With ``split``, the same for ``Φ_i - Φ₂,i - T1_i``, ``T1_i = w_i·(E - I - W - W²/2) ρ_i``
     (bounded through ``J⁻¹`` by :func:`rotation_tail`): its terms ``c₃(θ̄)‖ρ_i‖`` of ``A_i``
     and ``c₂(θ̄)‖ρ_i‖`` of ``D_ω`` drop out."""
-    dr = np.linalg.norm(delta[:, :3], axis=1)[:, None]
-    dw = np.linalg.norm(delta[:, 3:], axis=1)[:, None]
-    th = omega1[:, None] + dw
-    u = U + dr + rho * dw
-    e = _c2(th) * rho + th * a
-    e1 = _c2(th) * rho + _expm1(th) * a
-    A = _c2(th) * a + e * (2 * u + e) / (2 * q)
-    D_r = e / q
-    D_w = _expm1(th) * a + (e1 * (u + e) + rho * e) / q
-    if not split:
-        A = A + _c3(th) * rho
-        D_w = D_w + _c2(th) * rho
-    return A, D_r, D_w, th
+    c = np.ascontiguousarray
+    return higher_kernel(c(delta, dtype=float), c(omega1, dtype=float), c(U, dtype=float),
+                         c(rho, dtype=float), c(q, dtype=float), c(a, dtype=float), split)
 
 
 def rotation_tail(delta: FloatArray, th: FloatArray, gamma: FloatArray, Jinv: FloatArray,
@@ -1220,12 +1211,14 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
                       rows: slice, upper_first_order: FloatArray, witness: FloatArray,
                       regular: NDArray[np.bool_],
                       lower_first_order: FloatArray | None = None,
-                      cond: FloatArray | None = None) -> NonlinearBounds:
+                      cond: FloatArray | None = None,
+                      geometry: tuple[Legs, FloatArray] | None = None) -> NonlinearBounds:
     """The nonlinear interval at N poses from their first-order certificates
     (``upper_first_order``, ``lower_first_order``, the first-order ``witness`` in the original
     sources, and ``cond`` = cond(J) as :func:`hexcert.errors.inverse_jacobian` computed it
     there, recomputed when ``None``); poses not ``regular`` (singular, unreachable) are left
-    unbounded.
+    unbounded. ``geometry``: the legs and ``J⁻¹`` (NaN where singular) of the N poses as the
+    first-order pass computed them, recomputed when ``None``.
 
     Raises ``InputError`` for tolerances below :data:`SMALLEST_TOLERANCE` of the design's size
     (all of them): the certificate is computed at the design's scale, and squares of such
@@ -1252,20 +1245,26 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     for a in range(0, idx_all.size, CHUNK):
         idx = idx_all[a:a + CHUNK]
         _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
-               out, idx, lower_first_order[idx], None if cond is None else cond[idx])
+               out, idx, lower_first_order[idx], None if cond is None else cond[idx],
+               None if geometry is None else (geometry[0].take(idx), geometry[1][idx]))
     return out
 
 
-def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None):
+def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
+           geometry=None):
     """The nonlinear interval at one chunk of regular poses, written into ``out[idx]``.
 
     Where the true FK cannot resolve the error (tolerances so small that the closure's
     rounding exceeds it), ``lower`` falls back on the proof itself: at the first-order witness
     ``‖e‖ ≥ ‖G z‖ - ‖h‖ - ‖ε‖ ≥ L₁ - ‖b‖ - ‖rest‖``, ``L₁`` the first-order lower bound."""
-    lg = legs(design, p, R)
-    if cond is None:
+    if geometry is not None and cond is not None:    # the first-order pass's legs and J⁻¹
+        lg, Jinv = geometry
+        singular = ~(cond < SINGULAR_COND)
+    elif cond is None:
+        lg = legs(design, p, R)
         Jinv, cond, singular = inverse_jacobian(lg.J)
     else:   # the first-order pass's cond(J): only the inverse is left to compute
+        lg = legs(design, p, R)
         singular = ~(cond < SINGULAR_COND)
         Jinv = np.linalg.inv(np.where(singular[:, None, None], np.eye(6), lg.J))
     ok = ~singular

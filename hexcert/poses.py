@@ -26,7 +26,7 @@ from ._checks import as_poses, check_instance, check_option
 from .bounds.core import METHODS, CertifyOptions, Scale, Widening, cover_underflow, solve, status_of
 from .bounds.presolve import merge_parallel_batch
 from .errors import Tolerances, check_target, inverse_jacobian, reduced_from_legs, source_widths
-from .kinematics import legs
+from .kinematics import Legs, legs
 from .nonlinear import MODELS, UNBOUNDED, certify_nonlinear
 from .sources import FIELDS
 
@@ -193,10 +193,14 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
     by_field = np.zeros((n, len(FIELDS)))
     by_field[np.arange(n), [FIELDS.index(s.kind.field) for s in design.error_sources]] = 1.0
     n_red = 0
+    geometry: list[tuple[Legs, NDArray[np.float64]]] = []     # for the nonlinear model
     for a in range(0, N, CHUNK):
         sl = slice(a, min(a + CHUNK, N))
         lg = legs(design, p[sl], R[sl])
-        red = reduced_from_legs(design, lg, R[sl], inverse_jacobian(lg.J), tolerances, rows,
+        inverse = inverse_jacobian(lg.J)
+        if model == "nonlinear":
+            geometry.append((lg, inverse[0]))
+        red = reduced_from_legs(design, lg, R[sl], inverse, tolerances, rows,
                                 with_sources=True)
         out.cond[sl] = red.cond
         if red.unassembled.any():
@@ -225,18 +229,21 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         out.field_contribution[idx] = contributions @ by_field
         n_red = merged.Gh.shape[2]
     if model == "nonlinear":
-        return _nonlinear(design, p, R, t_sources, rows, out, n_red, opts)
+        kept = (Legs.join([g[0] for g in geometry]), np.concatenate([g[1] for g in geometry])) \
+            if geometry else None
+        return _nonlinear(design, p, R, t_sources, rows, out, n_red, opts, kept)
     return PoseCertificates(out.lower, out.upper, out.status, out.method, out.cond, out.witness,
                             out.top, labels, n, n_red, out.value, out.field_contribution,
                             "first-order", out.upper)
 
 
 def _nonlinear(design: Design, p, R, t_sources, rows: slice, fo: PoseCertificates, n_red: int,
-               opts: CertifyOptions) -> PoseCertificates:
-    """The real robot's interval from the first-order certificates ``fo``."""
+               opts: CertifyOptions, geometry=None) -> PoseCertificates:
+    """The real robot's interval from the first-order certificates ``fo`` (and the first-order
+    pass's legs and ``J⁻¹``, ``geometry``)."""
     regular = np.isin(fo.status, ("exact", "certified", "fallback"))
     nl = certify_nonlinear(design, p, R, t_sources, rows, fo.upper, fo.witness, regular,
-                           fo.lower, fo.cond)
+                           fo.lower, fo.cond, geometry)
     status = fo.status.copy()
     proved = regular & nl.proved
     if proved.any():
