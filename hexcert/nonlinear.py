@@ -186,14 +186,15 @@ class PartsMap:
 
     def move(self, z: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(δq (N, 6), β (N, 6, 3), α (N, 6, 3))`` for ``z`` ``(N, m)``."""
-        return z @ self.Pq.T, np.einsum("ikm,nm->nik", self.PB, z), \
-            np.einsum("ikm,nm->nik", self.Pa, z)
+        m = self.t.size
+        return z @ self.Pq.T, (z @ self.PB.reshape(18, m).T).reshape(-1, 6, 3), \
+            (z @ self.Pa.reshape(18, m).T).reshape(-1, 6, 3)
 
 
 def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
     """``K`` ``(N, 6, m)`` in the merged variables: ``K_i z = δq_i + w_i·β_i - ŵ_i·α_i``
     (``ŵ_i = Rᵀ w_i``), the first-order closure ``J δΠ = K z``."""
-    wh = np.einsum("nji,nkj->nki", R, w)
+    wh = np.matmul(w, R)                                       # ŵ_i = Rᵀ w_i, as rows
     return (pm.Pq[None] + np.matmul(w[:, :, None, :], pm.PB[None])[:, :, 0]
             - np.matmul(wh[:, :, None, :], pm.Pa[None])[:, :, 0])
 
@@ -436,12 +437,12 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         A, D_r, D_w, th = _higher_at(delta, omega1[k], ss.U[k], rho[k], q[k], a,
                                      split=tail is not None)
         if linear is None:
-            Edd = np.einsum("njla,na->njl", Ed[k], delta)
-            lin = np.einsum("njl,nl->nj", Ez[k] + 0.5 * Edd, delta)
+            Edd = np.matmul(Ed[k], delta[:, None, :, None])[..., 0]
+            lin = np.matmul(Ez[k] + 0.5 * Edd, delta[..., None])[..., 0]
         else:   # the Δ part inside ``linear``, jointly with the z part
             Edd = np.zeros(delta.shape + (6,))
             lin = linear(delta, k, delta, 0.5)
-        rest = lin + np.einsum("nij,ni->nj", absJi[k].swapaxes(1, 2), A)
+        rest = lin + np.matmul(absJi[k], A[..., None])[..., 0]
         if tail is not None:
             tv, tm = tail(delta, th, k)
             rest, Edd = rest + tv, Edd + tm      # the tail's derivative joins F below
@@ -613,9 +614,9 @@ class OwnColumns:
     def loop(self, w: FloatArray, R: FloatArray) -> FloatArray:
         """``k_i`` ``(N, 6, k)``: the columns of the loop matrix ``K`` (:func:`loop_matrix`)
         of strut *i*'s own variables, ``s_i = K_i z`` (0 in the padding)."""
-        wh = np.einsum("nji,nkj->nki", R, w)
-        return (self.Pq[None] + np.einsum("nix,ixk->nik", w, self.PB)
-                - np.einsum("nix,ixk->nik", wh, self.Pa))
+        wh = np.matmul(w, R)                                   # ŵ_i = Rᵀ w_i, as rows
+        return (self.Pq[None] + np.matmul(w[:, :, None, :], self.PB[None])[:, :, 0]
+                - np.matmul(wh[:, :, None, :], self.Pa[None])[:, :, 0])
 
 
 @dataclass(frozen=True)
