@@ -792,3 +792,27 @@ def higher_kernel(delta, omega1, U, rho, q, a, split):  # pragma: no cover
             D_r[p, i] = e / q[p, i]
             D_w[p, i] = Dw
     return A, D_r, D_w, th_out
+
+
+@njit(cache=True)
+def image_kernel(Ed, Ez, absJi, delta, A):  # pragma: no cover
+    """The image bound of :func:`hexcert.nonlinear.enclose` without a sharper linear part:
+    ``E_Δ(δ) = Σ_a E_Δ[..., a] δ_a`` ``(N, 6, 6)`` and
+    ``(E_z + ½ E_Δ(δ)) δ + |J⁻¹| A`` ``(N, 6)``."""
+    N = delta.shape[0]
+    Edd = np.empty((N, 6, 6))
+    rest = np.empty((N, 6))
+    for p in range(N):
+        for j in range(6):
+            r = 0.0
+            for l in range(6):
+                s = 0.0
+                for a in range(6):
+                    s += Ed[p, j, l, a] * delta[p, a]
+                Edd[p, j, l] = s
+                r += (Ez[p, j, l] + 0.5 * s) * delta[p, l]
+            x = 0.0
+            for i in range(6):
+                x += absJi[p, j, i] * A[p, i]
+            rest[p, j] = r + x
+    return rest, Edd

@@ -28,6 +28,13 @@ def struts(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
     return q, w
 
 
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a × b`` over the last axis, broadcast (faster than ``np.cross`` on small batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def jacobian_rows(Ra: FloatArray, w: FloatArray) -> FloatArray:
     """``J_i = [w_iᵀ, (R a_i × w_i)ᵀ]`` (eq. 10 / 17) for ``Ra``, ``w`` of shape ``(..., 6, 3)``."""
     return np.concatenate([w, np.cross(np.broadcast_to(Ra, w.shape), w)], axis=-1)

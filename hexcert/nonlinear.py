@@ -73,6 +73,7 @@ from ._kernels import (
     contraction_kernel,
     eigen_kernel,
     higher_kernel,
+    image_kernel,
     linear_parts_kernel,
     newton_kernel,
     quadratic_kernel,
@@ -81,6 +82,7 @@ from ._kernels import (
 )
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
+from .geometry import cross
 from .kinematics import SINGULAR_COND, Legs, legs
 from .rotations import exp_so3, log_so3, skew
 from .sources import RobotParts
@@ -437,12 +439,11 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         A, D_r, D_w, th = _higher_at(delta, omega1[k], ss.U[k], rho[k], q[k], a,
                                      split=tail is not None)
         if linear is None:
-            Edd = np.matmul(Ed[k], delta[:, None, :, None])[..., 0]
-            lin = np.matmul(Ez[k] + 0.5 * Edd, delta[..., None])[..., 0]
+            c = np.ascontiguousarray
+            rest, Edd = image_kernel(c(Ed[k]), c(Ez[k]), c(absJi[k]), c(delta), c(A))
         else:   # the Δ part inside ``linear``, jointly with the z part
             Edd = np.zeros(delta.shape + (6,))
-            lin = linear(delta, k, delta, 0.5)
-        rest = lin + np.matmul(absJi[k], A[..., None])[..., 0]
+            rest = linear(delta, k, delta, 0.5) + np.matmul(absJi[k], A[..., None])[..., 0]
         if tail is not None:
             tv, tm = tail(delta, th, k)
             rest, Edd = rest + tv, Edd + tm      # the tail's derivative joins F below
@@ -572,10 +573,10 @@ def second_order_phi(y: FloatArray, dq: FloatArray, beta: FloatArray, alpha_base
     ``R α``): ``½ ωᵀ S_i ω - ωᵀ [w_i]× Rα_i + (‖u_i¹‖² - δq_i²) / (2 q_i)`` with
     ``S_i = sym(w_i ρ_iᵀ) - (w_i·ρ_i) I`` and ``u_i¹ = δr + ω × ρ_i + R α_i - β_i``."""
     dr, om = y[:, None, :3], y[:, None, 3:]
-    wxw = np.cross(om, np.cross(om, rho))
-    u1 = dr + np.cross(om, rho) + alpha_base - beta
+    wxw = cross(om, cross(om, rho))
+    u1 = dr + cross(om, rho) + alpha_base - beta
     return (0.5 * np.einsum("nik,nik->ni", w, wxw)
-            + np.einsum("nik,nik->ni", w, np.cross(om, alpha_base))
+            + np.einsum("nik,nik->ni", w, cross(om, alpha_base))
             + (np.einsum("nik,nik->ni", u1, u1) - dq**2) / (2 * q))
 
 
@@ -997,9 +998,9 @@ def frame_of(v: FloatArray) -> FloatArray:
     n = np.linalg.norm(v, axis=1, keepdims=True)
     u = np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([1.0, 0.0, 0.0]))
     a = np.eye(3)[np.argmin(np.abs(u), axis=1)]
-    e1 = np.cross(u, a)
+    e1 = cross(u, a)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return np.stack([u, e1, np.cross(u, e1)], axis=1)
+    return np.stack([u, e1, cross(u, e1)], axis=1)
 
 
 def _rotation_forms(w: FloatArray, Ra: FloatArray) -> FloatArray:

@@ -178,7 +178,7 @@ from .errors import (
     source_widths,
 )
 from .exceptions import ClusterLostError, InputError
-from .geometry import in_platform_frame
+from .geometry import cross, in_platform_frame
 from .kinematics import legs
 from .nonlinear import PartsMap
 from .poses import certify_poses
@@ -738,7 +738,7 @@ def centred_cond(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
         d2 = 0.5 * np.sqrt((W2**2 + M2**2).sum(axis=1))
     delta = (np.minimum(np.einsum("nk,nk->n", spec, width), corners(dJ)) + d2) * (1 + 1e-9) \
         + 8 * ROW_PAD
-    J0 = np.concatenate([w, _cross(Ra, w)], axis=-1)
+    J0 = np.concatenate([w, cross(Ra, w)], axis=-1)
     hi = np.full(n, np.inf)
     ok = np.isfinite(J0).all(axis=(1, 2)) & np.isfinite(delta)
     if ok.any():
@@ -1102,13 +1102,6 @@ _CORNERS = np.array(list(product((1.0, -1.0), repeat=5)))
 """The 32 corners of a box in the five coordinates ``(p_x, p_y, p_z, θ, φ)``, as signs."""
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """``a × b`` over the last axis, broadcast (faster than ``np.cross`` on small batches)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatArray,
                        R0: FloatArray, phi: FloatArray, loop: bool | None = True):
     """Derivatives at the centre in the five coordinates ``(p_x, p_y, p_z, θ, φ)``:
@@ -1124,7 +1117,7 @@ def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatAr
     om = np.zeros((N, 5, 3))
     om[:, 3] = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
     om[:, 4] = np.array([0.0, 0.0, 1.0]) - R0[:, :, 2]
-    rot = _cross(om[:, 3:, None, :], Ra[:, None, :, :])           # ω × R a (N, 2, 6, 3)
+    rot = cross(om[:, 3:, None, :], Ra[:, None, :, :])           # ω × R a (N, 2, 6, 3)
     dA = np.zeros((N, 5, 6, 3))
     for k in range(3):
         dA[:, k, :, k] = 1.0
@@ -1140,11 +1133,11 @@ def centre_derivatives(design: Design, w: FloatArray, Ra: FloatArray, q: FloatAr
     if loop is None:                    # the constraints' derivatives only (no ∂m, no ∂K)
         dJ = np.empty((N, 5, 6, 0))
     else:
-        dm = _cross(Ra[:, None], dw)
-        dm[:, 3:] += _cross(rot, wb)
+        dm = cross(Ra[:, None], dw)
+        dm[:, 3:] += cross(rot, wb)
         dJ = np.concatenate([dw, dm], axis=-1)
     x = dw.copy()
-    x[:, 3:] -= _cross(om[:, 3:, None, :], wb)
+    x[:, 3:] -= cross(om[:, 3:, None, :], wb)
     dwh = np.matmul(x.reshape(N, 30, 3), R0).reshape(N, 5, 6, 3)  # Rᵀ(ẇ − ω × w)
     if not loop:
         return dJ, dw, dwh, dA
