@@ -68,18 +68,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from ._kernels import (
-    along_values_kernel,
-    contraction_kernel,
-    eigen_kernel,
-    higher_kernel,
-    image_kernel,
-    linear_parts_kernel,
-    newton_kernel,
-    quadratic_kernel,
-    strut_forms_kernel,
-    strut_space_kernel,
-)
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
 from .geometry import cross
@@ -91,6 +79,13 @@ if TYPE_CHECKING:
     from .designs.base import Design
 
 FloatArray = NDArray[np.float64]
+
+
+def _kernels():
+    """The compiled loops (:mod:`hexcert._kernels`), imported on first use: numba's import
+    costs a first-order run nothing."""
+    from . import _kernels as kernels
+    return kernels
 Index = NDArray[np.int_] | slice
 
 EPS = float(np.finfo(float).eps)
@@ -250,7 +245,7 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     ``(N, 6, 6, 6)``.
     """
     c = np.ascontiguousarray
-    return linear_parts_kernel(c(Jinv), c(strut_hessians(Ra, q, ss.S)), c(R), c(w), c(Ra), c(q),
+    return _kernels().linear_parts_kernel(c(Jinv), c(strut_hessians(Ra, q, ss.S)), c(R), c(w), c(Ra), c(q),
                                c(ss.tau), c(own.Pa), c(own.PB), c(own.t))
 
 
@@ -318,7 +313,7 @@ def _higher_at(delta: FloatArray, omega1: FloatArray, U: FloatArray, rho: FloatA
     (bounded through ``J⁻¹`` by :func:`rotation_tail`): its terms ``c₃(θ̄)‖ρ_i‖`` of ``A_i``
     and ``c₂(θ̄)‖ρ_i‖`` of ``D_ω`` drop out."""
     c = np.ascontiguousarray
-    return higher_kernel(c(delta, dtype=float), c(omega1, dtype=float), c(U, dtype=float),
+    return _kernels().higher_kernel(c(delta, dtype=float), c(omega1, dtype=float), c(U, dtype=float),
                          c(rho, dtype=float), c(q, dtype=float), c(a, dtype=float), split)
 
 
@@ -384,7 +379,7 @@ def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArra
     of ``δ`` and the power iteration of ``E`` from ``δ`` (its Perron vector: ``L`` tends to
     the spectral radius of ``E``, the smallest constant any weights give)."""
     c = np.ascontiguousarray
-    return contraction_kernel(c(E, dtype=float), c(delta, dtype=float), steps)
+    return _kernels().contraction_kernel(c(E, dtype=float), c(delta, dtype=float), steps)
 
 
 def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
@@ -440,7 +435,7 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
                                      split=tail is not None)
         if linear is None:
             c = np.ascontiguousarray
-            rest, Edd = image_kernel(c(Ed[k]), c(Ez[k]), c(absJi[k]), c(delta), c(A))
+            rest, Edd = _kernels().image_kernel(c(Ed[k]), c(Ez[k]), c(absJi[k]), c(delta), c(A))
         else:   # the Δ part inside ``linear``, jointly with the z part
             Edd = np.zeros(delta.shape + (6,))
             rest = linear(delta, k, delta, 0.5) + np.matmul(absJi[k], A[..., None])[..., 0]
@@ -649,7 +644,7 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     a, b, _ = radii
     tau = np.abs(K) @ t
     c = np.ascontiguousarray
-    NJ, PNJ, box, at = strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau), CORNERS)
+    NJ, PNJ, box, at = _kernels().strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau), CORNERS)
     U = np.minimum(box, at * (1 + 16 * EPS)) + a + b
     return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
 
@@ -733,7 +728,7 @@ def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
                 R: FloatArray, Jinv: FloatArray) -> StrutForms:
     """:class:`StrutForms` at N poses."""
     c = np.ascontiguousarray
-    return StrutForms(*strut_forms_kernel(
+    return StrutForms(*_kernels().strut_forms_kernel(
         c(ss.PNJ), c(Jinv[:, 3:]), c(ss.S), c(q), c(ss.tau), c(R), c(w), c(own.Pa), c(own.PB),
         c(own.t)))
 
@@ -746,14 +741,14 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     of ``Q̂_k`` (for :func:`along_direction`)."""
     N = mu.shape[0]
     mu = np.ascontiguousarray(mu)
-    Qh, quad, cross, up, lo, c_up, c_lo = quadratic_kernel(
+    Qh, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
         mu, np.ascontiguousarray(forms.B.reshape(N, 6, 36)), np.ascontiguousarray(forms.Bc),
         np.ascontiguousarray(forms.Yc),
         np.ascontiguousarray(q), Z**2)
     lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
-        up, lo = eigen_kernel(lam, np.ascontiguousarray(V), CORNERS, quad, cross, up, lo,
+        up, lo = _kernels().eigen_kernel(lam, np.ascontiguousarray(V), CORNERS, quad, cross, up, lo,
                               c_up, c_lo)
     return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, lam, V)
 
@@ -838,7 +833,7 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     assert parts.lam is not None and parts.V is not None
     has_rest = rest is not None
     c = np.ascontiguousarray
-    return along_values_kernel(
+    return _kernels().along_values_kernel(
         c(ell), c(pts), c(sig), c(parts.lam[:, 0]), c(parts.V[:, 0]), c(parts.const[0][:, 0]),
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
         c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
@@ -1055,7 +1050,7 @@ def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: 
     tol = 1e-13 * max(1.0, float(design.size))
     c = np.ascontiguousarray
     pp, Rp = c(pp, dtype=float), c(Rp, dtype=float)
-    res, u, Jinv = newton_kernel(pp, Rp, c(ap, dtype=float), c(Bp, dtype=float),
+    res, u, Jinv = _kernels().newton_kernel(pp, Rp, c(ap, dtype=float), c(Bp, dtype=float),
                                  c(qp, dtype=float), tol, float(design.size), max_iter)
     with np.errstate(all="ignore"):
         ok = (res <= 10 * tol) & np.isfinite(Jinv).all(axis=(1, 2))
