@@ -546,6 +546,21 @@ def nonlinear_section(quick):
     ratio = (nl_table["upper"] / nl_table["upper_first_order"])[proved]
     poses = len(nl_table)
     print(t_fo, t_nl, file=sys.stderr)
+    # beyond the paper's tolerance the sharper existence test of docs/nonlinear.md §4a runs:
+    # one run each (CPU time, which the machine's other work inflates less)
+    rows = []
+    for frac in (3.5e-3, 1e-2):
+        t = hc.Tolerances.uniform(frac * d.size)
+        c_fo, c_nl = _alternating(
+            [lambda t=t: hc.certify_workspace(d, t, spacing=h),
+             lambda t=t: tables.__setitem__("large", hc.certify_workspace(
+                 d, t, spacing=h, model="nonlinear"))], 1, time.process_time)
+        big = tables["large"]
+        ok = np.isfinite(big["upper"])
+        gap = ((big["upper"] - big["lower"]) / big["upper"])[ok]
+        rows.append([f"{frac:g} (±{frac * d.size:g})", f"{c_fo:.2f}", f"{c_nl:.1f}",
+                     f"{c_nl / c_fo:.0f}×", f"{ok.mean():.0%}",
+                     f"{np.median(gap):.1%}" if ok.any() else "–"])
     return ["## The map for the real robot (`model=\"nonlinear\"`)", "",
             f"`certify_workspace(jelenkovic2004-table1, ±0.01, spacing={h:g})` ({poses:,} poses, "
             f"17 orientations), first-order and nonlinear taken in turn, median of {reps}.", "",
@@ -554,7 +569,12 @@ def nonlinear_section(quick):
                       ["nonlinear", f"{t_nl:.2f}", f"{poses / t_nl:,.0f}"]]), "",
             f"nonlinear against first-order: {t_nl / t_fo:.1f}× the time (the issue's target: "
             f"at most 3×). Proved at {proved.mean():.1%} of the poses; `upper / "
-            f"upper_first_order` median {np.median(ratio):.4f}, max {ratio.max():.4f}.", ""]
+            f"upper_first_order` median {np.median(ratio):.4f}, max {ratio.max():.4f}.", "",
+            "The same map at larger tolerances, where the sharper existence test (docs/"
+            "nonlinear.md §4a) runs at the poses the first one leaves unproved (CPU seconds, "
+            "one run each):", "",
+            md_table(["t/size", "first-order (s)", "nonlinear (s)", "ratio", "proved",
+                      "median gap (proved)"], rows), ""]
 
 
 SECTIONS = {"exact-pipeline": exact_pipeline_section, "relaxation": relaxation_section,
