@@ -816,3 +816,41 @@ def image_kernel(Ed, Ez, absJi, delta, A):  # pragma: no cover
                 x += absJi[p, j, i] * A[p, i]
             rest[p, j] = r + x
     return rest, Edd
+
+
+@njit(cache=True)
+def linear_sup_kernel(C, t, v):  # pragma: no cover
+    """:func:`hexcert.nonlinear.linear_sup`: ``max_ε Σ_m |Σ_l ε_l v_l C_jlm| t_m`` ``(N, 6)``
+    over the 32 sign patterns ``ε`` of :data:`hexcert.nonlinear.CORNERS` (``C``
+    ``(N, 6, 6, m)``, ``t`` ``(N, m)``, ``v`` ``(N, 6)``), each pattern's sum in two halves
+    (``ε = (ε_A, ε_B)``: 4 × 8 patterns)."""
+    N, m = C.shape[0], C.shape[3]
+    out = np.empty((N, 6))
+    SA, SB = _corner_halves()
+    acc = np.empty(32)
+    ha = np.empty(4)
+    hb = np.empty(8)
+    for p in range(N):
+        for j in range(6):
+            for c in range(32):
+                acc[c] = 0.0
+            for k in range(m):
+                c0 = v[p, 0] * C[p, j, 0, k]
+                c1 = v[p, 1] * C[p, j, 1, k]
+                c2 = v[p, 2] * C[p, j, 2, k]
+                c3 = v[p, 3] * C[p, j, 3, k]
+                c4 = v[p, 4] * C[p, j, 4, k]
+                c5 = v[p, 5] * C[p, j, 5, k]
+                for a in range(4):
+                    ha[a] = c0 + SA[a, 1] * c1 + SA[a, 2] * c2
+                for b in range(8):
+                    hb[b] = SB[b, 0] * c3 + SB[b, 1] * c4 + SB[b, 2] * c5
+                tk = t[p, k]
+                for b in range(8):
+                    for a in range(4):
+                        acc[a + 4 * b] += abs(ha[a] + hb[b]) * tk
+            best = acc[0]
+            for c in range(1, 32):
+                best = max(best, acc[c])
+            out[p, j] = best
+    return out

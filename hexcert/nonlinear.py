@@ -291,11 +291,10 @@ def linear_sup(C: FloatArray, t: FloatArray, v: FloatArray) -> FloatArray:
 
     ``t`` may also be ``(N, m)``, widths pose by pose (:func:`enclose_sharp` appends the six
     columns of ``J⁻¹ H^y Δ`` with the widths of ``Δ``)."""
-    a = np.matmul(CORNERS, C * v[:, None, :, None])              # (N, 6, 32, m)
-    np.abs(a, out=a)
-    if t.ndim == 1:
-        return (a @ t).max(axis=2)
-    return np.matmul(a, t[:, None, :, None])[..., 0].max(axis=2)
+    tt = np.broadcast_to(t, (C.shape[0], C.shape[3])) if t.ndim == 1 else t
+    c = np.ascontiguousarray
+    return _kernels().linear_sup_kernel(c(C, dtype=float), c(tt, dtype=float),
+                                        c(v, dtype=float))
 
 
 def _higher(delta: FloatArray, omega1: FloatArray, ss: StrutSpace, rho: FloatArray,
