@@ -16,7 +16,8 @@ import numpy as np
 
 import hexcert as hc
 from hexcert import nonlinear as nl
-from hexcert.errors import source_widths
+from hexcert.errors import TARGETS, source_widths
+from hexcert.kinematics import legs
 from hexcert.workspace import workspace
 
 DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
@@ -136,3 +137,63 @@ def stop_fraction(rows, design, target, level=0.5):
         if r["design"] == design and r["target"] == target and r["proved"] < level:
             return r["t/size"]
     return None
+
+
+RATE_FRACTIONS = {"jelenkovic2004-table1": (3.5e-3, 1e-2), "jelenkovic2004-table3": (2e-3,)}
+"""Where the local rates of :func:`local_rates` are measured: where the certificate stops."""
+
+
+def _closure(design, p, R, lg, pm, z, y):
+    """``F(y, z)`` ``(N, 6)`` of docs/nonlinear.md §1: ``(‖A'_i − B'_i‖² − q'_i²) / (2 q_i)``
+    with the parts moved by ``z`` and the pose moved by ``y = (δr, ω)``."""
+    dq, beta, alpha = pm.move(z)
+    a = np.asarray(design.platform_joints, float)[None] + alpha
+    Rp = hc.exp_so3(y[:, 3:]) @ R
+    d = (p + y[:, :3])[:, None] + np.einsum("nxy,niy->nix", Rp, a) - (lg.B + beta)
+    return ((d * d).sum(axis=2) - (lg.q + dq) ** 2) / (2 * lg.q)
+
+
+def local_rates(s, n_poses, corners=4):
+    """Rows: design, t/size, the spectral radius of the derivative of the closure's fixed-point
+    map ``T_z(y) = y − J⁻¹ F(y, z)`` at the continued solution ``y*(z)`` — its local rate of
+    contraction, ``ρ(I − J⁻¹ ∂F/∂y)``, ``∂F/∂y`` by central differences — the worst of the
+    first-order witness, its opposite and ``corners`` random corners at each pose (poses whose
+    continuation fails at one of them are counted at ∞); beside it the certificate's
+    contraction constant ``L`` over the whole box (:attr:`NonlinearBounds.contraction`: the
+    enclosure's, or the sharper test's where the first fails; ∞ where neither gets so far)."""
+    rows = []
+    for name, fractions in RATE_FRACTIONS.items():
+        d = hc.designs.load(name)
+        p, R = map_poses(d, n_poses, s.rng)
+        lg = legs(d, p, R)
+        Jinv = np.linalg.inv(lg.J)
+        for f in fractions:
+            tol = hc.Tolerances.uniform(f * d.size)
+            ts = source_widths(d, tol)
+            pm = nl.PartsMap.of(d, ts)
+            fo = hc.certify_poses(d, p, R, tol)
+            tries = [fo.witness, -fo.witness] + [s.rng.choice([-1.0, 1.0], fo.witness.shape) * ts
+                                                 for _ in range(corners)]
+            worst = np.zeros(len(p))
+            for x in tries:
+                z = pm.merge(x)
+                y, good, _ = nl.continuation(d, p, R, lg.B, lg.q, pm, z)
+                h = 1e-6 * d.size
+                D = np.empty((len(p), 6, 6))
+                for k in range(6):
+                    e = np.zeros(6)
+                    e[k] = h
+                    D[:, :, k] = (_closure(d, p, R, lg, pm, z, y + e)
+                                  - _closure(d, p, R, lg, pm, z, y - e)) / (2 * h)
+                rate = np.abs(np.linalg.eigvals(np.eye(6) - Jinv @ D)).max(axis=1)
+                worst = np.maximum(worst, np.where(good, rate, np.inf))
+            regular = np.isin(fo.status, ("exact", "certified", "fallback"))
+            bounds = nl.certify_nonlinear(d, p, R, ts, TARGETS["position"].rows, fo.upper,
+                                          fo.witness, regular, fo.lower, fo.cond)
+            L = bounds.contraction
+            rows.append({"design": name, "t/size": f, "poses": len(p),
+                         "rate_med": float(np.median(worst)),
+                         "below_half": float((worst < 0.5).mean()),
+                         "below_one": float((worst < 1).mean()),
+                         "L_med": float(np.median(L)), "proved": float(bounds.proved.mean())})
+    return rows

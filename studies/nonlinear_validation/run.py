@@ -266,6 +266,24 @@ def certificate_section(s: Setup) -> list[str]:
                             f"{r['singular']:.2f}", f"{1 - r['singular']:.2f}",
                             f"{r['proved']:.2f}", r["both"]] for r in sing]))
     lines.append("")
+    n_rate = 20 if s.quick else 60
+    rates = cert.local_rates(s, n_rate)
+    lines += ["### What the mechanics allow where the certificate stops", "",
+              f"{n_rate} map poses: the local rate of the closure's fixed-point map "
+              "`T_z(y) = y − J⁻¹ F(y, z)` at the continued solution (the spectral radius of its "
+              "derivative, by central differences), the worst of the first-order witness, its "
+              "opposite and 4 random corners a pose (∞ where a continuation fails), against "
+              "the certificate's contraction constant `L` over the whole box (∞ where its test "
+              "stops before it: δ not finite or θ̄ beyond 0.5). A rate below 1 at every corner "
+              "means the assembly is locally well-posed there; the certificate needs `L < 1` "
+              "for all corners at once, from bounds over the box (docs/nonlinear.md §4a).", ""]
+    lines.append(md_table(["design", "t/size", "poses", "rate median", "rate < 0.5",
+                           "rate < 1", "L median", "proved"],
+                          [[r["design"], f"{r['t/size']:.1e}", r["poses"],
+                            f"{r['rate_med']:.3f}", f"{r['below_half']:.2f}",
+                            f"{r['below_one']:.2f}", f(r["L_med"], ".3f"), f"{r['proved']:.2f}"]
+                           for r in rates]))
+    lines.append("")
     lines += certificate_figure(s, rows)
     return lines
 
