@@ -345,7 +345,8 @@ def eigen_kernel(lam, V, corners, quad, cross, up, lo, c_up, c_lo):  # pragma: n
                 best_minus = max(best_minus, minus + x)
                 best_up = max(best_up, quad[p, r, c] + x)
                 best_lo = max(best_lo, x - quad[p, r, c])
-            # the shift D = |λ_min| I, or term by term diag(|λ_a| |v_a| ‖v_a‖₁)
+            # the shift D = |λ_min| I (trace 6 |λ_min|), or, term by term,
+            # |λ_a| v_a v_aᵀ ⪯ diag(|λ_a| |v_a| ‖v_a‖₁) (Cauchy–Schwarz; trace |λ_a| ‖v_a‖₁²)
             s_up = 0.0
             s_lo = 0.0
             for a in range(6):

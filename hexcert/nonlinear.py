@@ -698,8 +698,9 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     ``σᵀQ̂σ ≤ σᵀ(Q̂ + D)σ``, convex; for each ``s`` the largest ``X_ki`` is the support
     ``Σ_j |coefficient_j(s)| t_j`` of the own box, convex in ``s``; so their sum is at most its
     largest value at the 32 corners of the ``σ`` box (it is even), ``σ_cᵀQ̂σ_c + X_c + tr D``
-    (``σ_cᵀDσ_c = tr D`` there). ``D`` is Gershgorin's, ``D^±_i = [Σ_{j≠i} |Q̂_ij| ∓ Q̂_ii]₊`` (for ``±Q̂``: the
-    matrix plus ``diag D`` is diagonally dominant with a non-negative diagonal). The same
+    (``σ_cᵀDσ_c = tr D`` there). ``D`` is Gershgorin's, ``D^±_i = [Σ_{j≠i} |Q̂_ij| ∓ Q̂_ii]₊``
+    (for ``±Q̂``: the matrix plus ``diag D`` is diagonally dominant with a non-negative
+    diagonal). The same
     with ``-Q̂`` bounds ``-h_k``; the last term is within ``± [c_ki]_± (ā_i + b̄_i)²``. The
     pieces are :func:`quadratic_parts`.
     """
@@ -740,15 +741,13 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     of ``Q̂_k`` (for :func:`along_direction`)."""
     N = mu.shape[0]
     mu = np.ascontiguousarray(mu)
+    c = np.ascontiguousarray
     Qh, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
-        mu, np.ascontiguousarray(forms.B.reshape(N, 6, 36)), np.ascontiguousarray(forms.Bc),
-        np.ascontiguousarray(forms.Yc),
-        np.ascontiguousarray(q), Z**2)
+        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2)
     lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
-        up, lo = _kernels().eigen_kernel(lam, np.ascontiguousarray(V), CORNERS, quad, cross, up, lo,
-                              c_up, c_lo)
+        up, lo = _kernels().eigen_kernel(lam, c(V), CORNERS, quad, cross, up, lo, c_up, c_lo)
     return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, lam, V)
 
 
@@ -775,12 +774,11 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
     (:func:`second_order_bound`). Two sharper steps than there:
 
-    - with ``Q̂ + D⁺ ⪰ 0`` (Gershgorin, :func:`second_order_bound`), ``σᵀQ̂σ = σᵀ(Q̂ + D⁺)σ - σᵀD⁺σ`` and the
-      concave ``-σᵀD⁺σ`` is below its tangent plane at any ``σ*``:
-      ``σᵀQ̂σ ≤ σᵀ(Q̂ + D⁺)σ + σ*ᵀD⁺σ* - 2 σ*ᵀD⁺σ``, convex, equal to ``σᵀQ̂σ`` at ``σ*``;
-      at a corner (``σ_cᵀDσ_c = tr D``) it is ``σ_cᵀQ̂σ_c + 2 Σ_i D⁺_i (1 - σ*_i σ_ci)``: the
-      shift is paid only on the coordinates where ``σ_c`` leaves ``σ*`` (for ``-h_u``:
-      ``-Q̂``, ``D⁻`` and the tangent at ``-σ*``, ``2 Σ_i D⁻_i (1 + σ*_i σ_ci)``);
+    - with ``Q̂ = Q̂⁺ - Q̂⁻`` by eigenvalues (``Q̂^± ⪰ 0``, ``parts.lam``, ``parts.V``), the
+      concave ``-σᵀQ̂⁻σ`` is below its tangent plane at any ``σ*``:
+      ``σᵀQ̂σ ≤ σᵀQ̂⁺σ + σ*ᵀQ̂⁻σ* - 2 σ*ᵀQ̂⁻σ``, convex, equal to ``σᵀQ̂σ`` at ``σ*`` (it exceeds
+      it by ``(σ - σ*)ᵀQ̂⁻(σ - σ*)``, paid only as ``σ`` leaves ``σ*``); for ``-h_u`` the same
+      with ``Q̂⁺`` and the tangent at ``-σ*``;
     - ``X_i = Σ_j z_ij X'_ij(s)`` is linear in strut *i*'s own variables, which are tied to
       ``s_i = Σ_j k_ij z_ij`` (over all of strut *i*'s variables; the others, ``δq_i``, add
       ``τ_i^rest = τ_i - Σ_j |k_ij| t_j``): for any multiplier ``λ_i`` (weak duality),
@@ -799,8 +797,10 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     direction of the first-order worst case and ``σ* = sign ℓ`` (its corner) the tangents are
     exact at ``σ*`` and ``P⊥ J⁻¹ s* = 0``: there ``h`` is counted at the first-order worst
     corner, not at its own. Rounding: every term of ``g^±`` is a sum of products of entries
-    of ``J⁻¹``, ``K`` (``|ℓᵀσ| ≤ Σ|ℓ|``, ``|σᵀQ̂σ| ≤ Σ|Q̂_ij|``), so ``g^±`` is raised by
-    ``pad`` times ``M = Σ|ℓ| + Σ|Q̂_ij| + 4 Σ_i (D⁺_i + D⁻_i) + max |X| + C⁺ + C⁻``, and
+    of ``J⁻¹``, ``K`` and of the eigen-decomposition (``|ℓᵀσ| ≤ Σ|ℓ|``, each of the quadratic
+    terms at most ``6 Σ_a |λ_a|`` on the box), so ``g^±`` is raised by ``pad`` times
+    ``M = Σ|ℓ| + 12 Σ_a |λ_a| + max |Σ_i λ_i s_i| + max Σ_i |λ_i| τ_i^rest + max dev + C⁺ + C⁻``
+    (``dev`` the own variables' terms, at every point evaluated or bounded), and
     ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
     """
     F = along_values(Fr, Jr, tau, parts, b_perp, k_own, t_own, pad)
