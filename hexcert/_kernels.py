@@ -39,7 +39,7 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 @njit(cache=True)
 def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_own, t_own,
                         tau, pad, b_perp, fr0, rest, has_rest, dual_share, at_corners,
-                        mask):  # pragma: no cover
+                        mask, exact):  # pragma: no cover
     """``F`` ``(N, 2, n)`` of :func:`hexcert.nonlinear.along_values`, written out per pose:
     ``ell`` ``(N, 3, 6)`` the rows ``ℓ`` in the ``σ`` box, ``pts`` ``(N, n, 6)``, ``sig``
     ``(N, 6)`` the corner ``σ*``, ``lam``, ``V`` the eigen-decomposition of ``Q̂_u``,
@@ -57,7 +57,7 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
     ``F̄ ≥ F`` at every point; the exact ``F`` is computed at the points in decreasing order of
     ``F̄`` until ``F̄`` falls below the largest exact value, and the others keep ``F̄`` (raised
     by 10⁻¹² for its rounding): every wanted entry is still at least ``F``, and the largest is
-    exact, at the same point."""
+    exact, at the same point. With ``exact``, every wanted entry is computed exactly."""
     N, n = pts.shape[0], pts.shape[1]
     n_own = Y.shape[2]
     out = np.empty((N, 2, n))
@@ -233,17 +233,22 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
             out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
             out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
         top = -np.inf
-        for _ in range(n):
+        for r in range(n):
             c = -1
             bar = -np.inf
-            for k in range(n):
-                if not done[k]:
-                    v = max(out[p, 0, k], out[p, 1, k])
-                    if c < 0 or v > bar:
-                        c, bar = k, v
+            if exact:
+                c = r if not done[r] else -1
+                if c < 0:
+                    continue
+            else:
+                for k in range(n):
+                    if not done[k]:
+                        v = max(out[p, 0, k], out[p, 1, k])
+                        if c < 0 or v > bar:
+                            c, bar = k, v
             if c < 0:
                 break
-            if bar * (1 + 1e-12) < top:   # no other point can reach the largest value
+            if not exact and bar * (1 + 1e-12) < top:   # no other point can reach the largest
                 for k in range(n):
                     if not done[k]:
                         out[p, 0, k] *= 1 + 1e-12

@@ -810,8 +810,8 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
 def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
                  b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
                  pts: FloatArray | None = None, sig: FloatArray | None = None,
-                 rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None
-                 ) -> FloatArray:
+                 rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None,
+                 exact: bool = False) -> FloatArray:
     """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
     square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
     (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
@@ -821,7 +821,8 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     ``‖P⊥ ε‖ ≤ ‖rest‖`` the perpendicular part. With ``mask`` ``(N, 2, n)``, only those
     entries (the others 0). An entry below the largest may be an upper bound of ``F`` there
     instead of ``F`` (the own variables' terms by the triangle inequality,
-    :func:`hexcert._kernels.along_values_kernel`); the largest is exact."""
+    :func:`hexcert._kernels.along_values_kernel`); the largest is exact, and with ``exact``
+    every entry is."""
     N = Fr.shape[0]
     at_corners = pts is None
     if pts is None:
@@ -837,7 +838,7 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
         c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
         c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, at_corners,
-        np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask))
+        np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact)
 
 
 _G = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 2, *[[-1.0, 1.0]] * 3, indexing="ij")
@@ -925,7 +926,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if hard.size:
         bound[hard] = np.minimum(bound[hard], along_orthants(
             Jr[hard], ss.tau[hard], _take(forms, hard), q[hard], ss.Z, k_own[hard], own.t,
-            pad[hard], rest[hard]))
+            pad[hard], rest[hard], (Fr[hard], _take(parts, hard), b_perp[hard])))
     return bound
 
 
@@ -943,27 +944,81 @@ ORTHANTS = np.array(np.meshgrid(*[[0.0, 1.0]] * 6, indexing="ij")).reshape(6, -1
 ``σ_c`` are ``σ_c ⊙`` these."""
 
 
+def _orthant_vertices() -> tuple[FloatArray, NDArray[np.int_]]:
+    """The points of ``{-1, 0, 1}⁶`` up to sign (those whose first non-zero coordinate is +1,
+    and 0: ``(365, 6)``), and for each of the 32 orthant pairs ``±σ_c`` (``σ_c`` of
+    :data:`CORNERS`) the indices ``(32, 64)`` of its vertices ``σ_c ⊙ {0, 1}⁶`` among them
+    (up to sign: :func:`along_values` evaluates at a point and at its opposite)."""
+    grid = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T
+    lead = np.take_along_axis(grid, (grid != 0).argmax(axis=1)[:, None], axis=1)[:, 0]
+    pts = grid[lead >= 0]
+    index = {tuple(p): i for i, p in enumerate(pts)}
+    verts = CORNERS[:, None, :] * ORTHANTS[None]                     # (32, 64, 6)
+    lead_v = np.take_along_axis(verts, (verts != 0).argmax(axis=2)[..., None], axis=2)
+    reps = np.where(lead_v < 0, -verts, verts) + 0.0                 # + 0.0: no -0.0 keys
+    return pts, np.array([[index[tuple(v)] for v in row] for row in reps])
+
+
+ORTHANT_GRID, ORTHANT_VERTICES = _orthant_vertices()
+""":func:`_orthant_vertices`."""
+
+
 def along_orthants(Jr: FloatArray, tau: FloatArray, forms: StrutForms, q: FloatArray,
                    Z: FloatArray, k_own: FloatArray, t_own: FloatArray,
-                   pad: FloatArray, rest: FloatArray | None = None) -> FloatArray:
+                   pad: FloatArray, rest: FloatArray | None = None,
+                   main: tuple[FloatArray, QuadraticParts, FloatArray] | None = None
+                   ) -> FloatArray:
     """:func:`along_direction` with every orthant of the ``σ`` box in the frame of its own
     corner: ``(N,)``. The 64 closed orthants ``{σ : σ_i σ_ci ≥ 0}`` cover the box; on the
     orthants of ``±σ_c`` the ``F`` of the frame of ``G s_c`` (``σ* = σ_c``) is convex and
     ``≥ ‖v‖²``, so its maximum there is at the orthant's vertices ``±σ_c ⊙ {0, 1}⁶``
     (:data:`ORTHANTS`; :func:`along_values` evaluates at ``pts`` and ``-pts``). Robust against
-    any number of near ties, at 32 frames a pose."""
+    any number of near ties, at up to 32 frames a pose.
+
+    With ``main`` ``(Fr, parts, b_perp)``, the frame of the first-order worst case
+    (:func:`along_bound`): its ``F`` is convex and ``≥ ‖v‖²`` on the whole box, so its largest
+    value ``m_c`` at the vertices of the orthants ``±σ_c`` (all of ``{-1, 0, 1}⁶``, evaluated
+    once, :data:`ORTHANT_GRID`) bounds them too, and the bound is ``max_c min(m_c, o_c)``
+    with ``o_c`` the own frame's. The own frames are taken in decreasing order of ``m_c``,
+    until ``m_c`` falls to the largest ``min(m_c, o_c)`` found: the orthants left are below
+    it. Never above the bound without ``main``."""
     N, n_c = Jr.shape[0], CORNERS.shape[0]
-    rep = np.repeat(np.arange(N), n_c)                               # pose of each (pose, c)
-    sig = np.tile(CORNERS, (N, 1))                                   # (N·32, 6)
+    if main is None:
+        rep = np.repeat(np.arange(N), n_c)
+        own = _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep,
+                              np.tile(np.arange(n_c), N))
+        return np.sqrt(own.reshape(N, n_c).max(axis=1)) * (1 + 8 * EPS)
+    Fr, parts, b_perp = main
+    grid = np.broadcast_to(ORTHANT_GRID, (N,) + ORTHANT_GRID.shape)
+    F = along_values(Fr, Jr, tau, parts, b_perp, k_own, t_own, pad, grid, rest=rest, exact=True)
+    m = np.maximum(F[:, 0], F[:, 1])[:, ORTHANT_VERTICES].max(axis=2)   # (N, 32)
+    order = np.argsort(-m, axis=1, kind="stable")
+    best = np.zeros(N)
+    rows = np.arange(N)
+    for r in range(n_c):
+        c = order[:, r]
+        mc = m[rows, c]
+        need = np.flatnonzero(mc > best)
+        if not need.size:
+            break
+        own = _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, need, c[need])
+        best[need] = np.maximum(best[need], np.minimum(mc[need], own))
+    return np.sqrt(best) * (1 + 8 * EPS)
+
+
+def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner):
+    """The largest ``F`` over the orthants ``±σ_c`` in their own frame, for the poses ``rep``
+    and the corners ``corner`` (indices into :data:`CORNERS`): ``(len(rep),)``."""
+    sig = CORNERS[corner]                                            # (n, 6)
     Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
     forms = _take(forms, rep)
     Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
     parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, Z, eigen=True)
     qe = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, Z)
-    pts = ORTHANTS[None] * sig[:, None, :]                           # (N·32, 64, 6)
+    pts = ORTHANTS[None] * sig[:, None, :]                           # (n, 64, 6)
     F = along_values(Fr, Jr, tau, parts, np.hypot(qe.b[:, 0], qe.b[:, 1]) * (1 + pad),
                      k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep])
-    return np.sqrt(F.max(axis=(1, 2)).reshape(N, n_c).max(axis=1)) * (1 + 8 * EPS)
+    return F.max(axis=(1, 2))
 
 
 def _put(a: NDArray, idx: NDArray[np.int_], v: NDArray) -> NDArray:

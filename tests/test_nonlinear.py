@@ -207,7 +207,8 @@ def _along_bounds(s, Fr, rows, R, rng):
     """The bound along the frame ``Fr`` alone (:func:`along_direction`), split with a second
     frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), as the
     certificate takes it (:func:`along_bound`), and split into orthants
-    (:func:`along_orthants`)."""
+    (:func:`along_orthants`, with the frame ``Fr`` bounding every orthant as well; never
+    above the orthants alone)."""
     Jr = s.Jinv[:, rows]
     forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
     pad = nl.rounding_pad(s.pm.m, s.cond)
@@ -232,7 +233,11 @@ def _along_bounds(s, Fr, rows, R, rng):
     split = nl.along_split(sig1, sig2, ((Fr, parts), (Fr2, parts2)), s.ss.tau, Jr,
                            (b_perp, b_perp2), k_own, s.own.t, pad)
     along = nl.along_bound(Fr, Jr, s.ss, s.own, forms, s.lg.q, pad, k_own)
-    orthants = nl.along_orthants(Jr, s.ss.tau, forms, s.lg.q, s.ss.Z, k_own, s.own.t, pad)
+    alone = nl.along_orthants(Jr, s.ss.tau, forms, s.lg.q, s.ss.Z, k_own, s.own.t, pad)
+    # with the first-order worst case's frame bounding the orthants too: never above
+    orthants = nl.along_orthants(Jr, s.ss.tau, forms, s.lg.q, s.ss.Z, k_own, s.own.t, pad,
+                                 main=(Fr, parts, b_perp))
+    assert (orthants <= alone * (1 + 1e-12)).all()
     return single, split, along, orthants
 
 
