@@ -782,9 +782,9 @@ def higher_kernel(delta, omega1, U, rho, q, a, split):  # pragma: no cover
         dw = np.sqrt(delta[p, 3] ** 2 + delta[p, 4] ** 2 + delta[p, 5] ** 2)
         th = omega1[p] + dw
         th_out[p, 0] = th
-        em1 = np.expm1(th)
-        c2 = em1 - th
-        c3 = em1 - th - th * th / 2
+        em1 = np.expm1(th)              # the rotation constants of hexcert.nonlinear:
+        c2 = em1 - th                   # _expm1, _c2 (‖E − I − W‖) and
+        c3 = em1 - th - th * th / 2     # _c3 (‖E − I − W − W²/2‖)
         for i in range(6):
             u = U[p, i] + dr + rho[p, i] * dw
             e = c2 * rho[p, i] + th * a[i]

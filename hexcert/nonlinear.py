@@ -79,6 +79,9 @@ if TYPE_CHECKING:
     from .designs.base import Design
 
 FloatArray = NDArray[np.float64]
+Index = NDArray[np.int_] | slice
+
+EPS = float(np.finfo(float).eps)
 
 
 def _kernels():
@@ -86,9 +89,6 @@ def _kernels():
     costs a first-order run nothing."""
     from . import _kernels as kernels
     return kernels
-Index = NDArray[np.int_] | slice
-
-EPS = float(np.finfo(float).eps)
 
 MODELS = ("first-order", "nonlinear")
 """The error models a certificate can be for: ``G x`` or the real robot."""
@@ -245,8 +245,9 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     ``(N, 6, 6, 6)``.
     """
     c = np.ascontiguousarray
-    return _kernels().linear_parts_kernel(c(Jinv), c(strut_hessians(Ra, q, ss.S)), c(R), c(w), c(Ra), c(q),
-                               c(ss.tau), c(own.Pa), c(own.PB), c(own.t))
+    return _kernels().linear_parts_kernel(c(Jinv), c(strut_hessians(Ra, q, ss.S)), c(R), c(w),
+                                          c(Ra), c(q), c(ss.tau), c(own.Pa), c(own.PB),
+                                          c(own.t))
 
 
 def strut_hessians(Ra: FloatArray, q: FloatArray, S: FloatArray) -> FloatArray:
@@ -312,8 +313,9 @@ def _higher_at(delta: FloatArray, omega1: FloatArray, U: FloatArray, rho: FloatA
     (bounded through ``J⁻¹`` by :func:`rotation_tail`): its terms ``c₃(θ̄)‖ρ_i‖`` of ``A_i``
     and ``c₂(θ̄)‖ρ_i‖`` of ``D_ω`` drop out."""
     c = np.ascontiguousarray
-    return _kernels().higher_kernel(c(delta, dtype=float), c(omega1, dtype=float), c(U, dtype=float),
-                         c(rho, dtype=float), c(q, dtype=float), c(a, dtype=float), split)
+    return _kernels().higher_kernel(c(delta, dtype=float), c(omega1, dtype=float),
+                                    c(U, dtype=float), c(rho, dtype=float), c(q, dtype=float),
+                                    c(a, dtype=float), split)
 
 
 def rotation_tail(delta: FloatArray, th: FloatArray, gamma: FloatArray, Jinv: FloatArray,
@@ -578,8 +580,6 @@ CORNERS = np.array([[1.0] + [1.0 if (c >> k) & 1 else -1.0 for k in range(5)]
                     for c in range(32)])
 """The 32 corners of ``[-1, 1]⁶`` up to sign (the bounds below are even in ``s``)."""
 
-CORNER_PAIRS = (CORNERS.T[:, None, :] * CORNERS.T[None, :, :]).reshape(36, 32)
-"""``σ_ci σ_cj`` ``(36, 32)``: ``σ_cᵀ B σ_c = vec(B) · CORNER_PAIRS[:, c]``."""
 
 @dataclass(frozen=True)
 class OwnColumns:
@@ -740,8 +740,8 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     radii ``Z`` ``(6,)`` (:class:`StrutSpace`); with ``eigen`` also the eigen-decompositions
     of ``Q̂_k`` (for :func:`along_direction`)."""
     N = mu.shape[0]
-    mu = np.ascontiguousarray(mu)
     c = np.ascontiguousarray
+    mu = c(mu)
     Qh, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
         mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2)
     lam = V = None
