@@ -37,13 +37,17 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 
 
 @njit(cache=True)
-def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_own, t_own,
-                        tau, pad, b_perp, fr0, rest, has_rest, dual_share, at_corners,
-                        mask, exact):  # pragma: no cover
+def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, const_up,
+                        const_lo, mu, Y, Yc, k_own, t_own, tau, pad, b_perp, fr0, rest, has_rest,
+                        dual_share, at_corners, mask, exact):  # pragma: no cover
     """``F`` ``(N, 2, n)`` of :func:`hexcert.nonlinear.along_values`, written out per pose:
     ``ell`` ``(N, 3, 6)`` the rows ``ℓ`` in the ``σ`` box, ``pts`` ``(N, n, 6)``, ``sig``
-    ``(N, 6)`` the corner ``σ*``, ``lam``, ``V`` the eigen-decomposition of ``Q̂_u``,
-    ``const_up``/``const_lo`` ``(N,)``, the row ``mu`` ``(N, 6)`` and the strut forms' ``Y``
+    ``(N, 6)`` the corner ``σ*``, ``Q`` ``(N, 6, 6)`` the form ``Q̂_u``, ``quad`` ``(N, 32)``
+    its values at the corners (used where ``at_corners``), ``qabs`` ``(N,)`` the magnitude of
+    its computed terms; the excess forms ``N^± = Σ_a w_a v_a v_aᵀ`` of ``g^±`` from their
+    weights ``w_up``, ``w_lo`` ``(N, 6)`` and the basis ``V`` ``(N, 6, 6)`` (columns ``v_a``;
+    the unit vectors where not ``basis``); ``const_up``/``const_lo`` ``(N,)``, the row ``mu``
+    ``(N, 6)`` and the strut forms' ``Y``
     ``(N, 6, own, 6)`` (``X'_ij = μ_i Y_ij``) and ``Yc`` ``(N, 6, 32)``, ``k_own``
     ``(N, 6, own)``, ``t_own`` ``(6, own)``, ``tau`` ``(N, 6)``, ``pad``, ``b_perp``
     ``(N,)``, ``fr0`` ``(N, 3)`` the direction ``u``, ``rest`` ``(N, 3)`` (used where
@@ -80,12 +84,15 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
     W = np.empty((6, 6))
     for p in range(N):
         for a in range(6):
-            s = 0.0
-            for j in range(6):
-                s += V[p, j, a] * sig[p, j]
-            ps[a] = s
-            lp[a] = max(lam[p, a], 0.0)
-            lm[a] = max(-lam[p, a], 0.0)
+            if basis:
+                s = 0.0
+                for j in range(6):
+                    s += V[p, j, a] * sig[p, j]
+                ps[a] = s
+            else:
+                ps[a] = sig[p, a]
+            lp[a] = w_lo[p, a]
+            lm[a] = w_up[p, a]
         if not at_corners:      # Σ_o t_io |Y_iol|: the own terms' bound off the corners
             for i in range(6):
                 for l in range(6):
@@ -147,43 +154,51 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
         for i in range(6):
             lam_k0 += abs(lams[0, i]) * kt[i]
             lam_k1 += abs(lams[1, i]) * kt[i]
-        sq_m = 0.0
-        sq_p = 0.0
-        for a in range(6):
-            sq_m += lm[a] * ps[a] * ps[a]
-            sq_p += lp[a] * ps[a] * ps[a]
-        e_plus0 = sq_m + const_up[p] + lam_abs0
-        e_minus0 = sq_p + const_lo[p] + lam_abs1
+        e_plus0 = const_up[p] + lam_abs0
+        e_minus0 = const_lo[p] + lam_abs1
         max_dev = 0.0
         max_lam_lin = 0.0
         for c in range(n):
             lin = 0.0
             for j in range(6):
                 lin += ell[p, 0, j] * pts[p, c, j]
-            plus = 0.0
-            minus = 0.0
-            t_minus = 0.0
-            t_plus = 0.0
-            for a in range(6):
-                P = 0.0
+            if at_corners:
+                qs = quad[p, c]
+            else:
+                qs = 0.0
                 for j in range(6):
-                    P += V[p, j, a] * pts[p, c, j]
-                plus += lp[a] * P * P
-                minus += lm[a] * P * P
-                t_minus += lm[a] * ps[a] * P
-                t_plus += lp[a] * ps[a] * P
+                    r = 0.0
+                    for l in range(6):
+                        r += Q[p, j, l] * pts[p, c, l]
+                    qs += pts[p, c, j] * r
+            # the excesses (σ ∓ σ*)ᵀN^±(σ ∓ σ*): at σ and at -σ
+            x_up_d = 0.0
+            x_up_e = 0.0
+            x_lo_d = 0.0
+            x_lo_e = 0.0
+            for a in range(6):
+                if basis:
+                    P = 0.0
+                    for j in range(6):
+                        P += V[p, j, a] * pts[p, c, j]
+                else:
+                    P = pts[p, c, a]
+                d = P - ps[a]
+                e = P + ps[a]
+                x_up_d += lm[a] * d * d
+                x_up_e += lm[a] * e * e
+                x_lo_d += lp[a] * d * d
+                x_lo_e += lp[a] * e * e
             l0 = 0.0
             l1 = 0.0
             for i in range(6):
                 l0 += lams[0, i] * tau[p, i] * pts[p, c, i]
                 l1 += lams[1, i] * tau[p, i] * pts[p, c, i]
             max_lam_lin = max(max_lam_lin, abs(l0), abs(l1))
-            o_plus = lin - 2 * t_minus + l0
-            o_minus = 2 * t_plus - lin + l1
-            e_at[0, c] = plus + e_plus0 + o_plus
-            e_at[1, c] = minus + e_minus0 + o_minus
-            e_op[0, c] = plus + e_plus0 - o_plus
-            e_op[1, c] = minus + e_minus0 - o_minus
+            e_at[0, c] = lin + qs + x_up_d + e_plus0 + l0
+            e_at[1, c] = -lin - qs + x_lo_e + e_minus0 + l1
+            e_op[0, c] = -lin + qs + x_up_e + e_plus0 - l0
+            e_op[1, c] = lin - qs + x_lo_d + e_minus0 - l1
             # the triangle inequality's bounds, made exact below where needed
             x = 0.0
             for i in range(6):
@@ -207,13 +222,14 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
             side[c] = np.hypot(q1, q2)
         ell_abs = 0.0
         perp_abs = 0.0
-        lam_sum = 0.0
+        w_sum = 0.0
         for j in range(6):
             ell_abs += abs(ell[p, 0, j])
             perp_abs += abs(ell[p, 1, j]) + abs(ell[p, 2, j])
-            lam_sum += abs(lam[p, j])
-        M = (ell_abs + 12 * lam_sum + max_lam_lin + max(lam_abs0, lam_abs1) + max_dev
-             + const_up[p] + const_lo[p])
+            w_sum += lp[j] + lm[j]
+        # |σᵀQ̂σ| ≤ qabs, each excess ≤ Σ w ‖σ ∓ σ*‖² ≤ (24 or 4) Σ w on the box
+        M = (ell_abs + qabs[p] + (24.0 if basis else 4.0) * w_sum + max_lam_lin
+             + max(lam_abs0, lam_abs1) + max_dev + const_up[p] + const_lo[p])
         slack = pad[p] * M
         rn = 0.0
         if has_rest:
@@ -270,11 +286,16 @@ def along_values_kernel(ell, pts, sig, lam, V, const_up, const_lo, mu, Y, Yc, k_
 @njit(cache=True)
 def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
     """The Gershgorin bound of :func:`hexcert.nonlinear.quadratic_parts` for the rows ``mu``
-    ``(N, k, 6)``: ``Q̂_k = Σ_i μ_ki B̂_i`` ``(N, k, 6, 6)``, at the 32 corners ``σ_cᵀQ̂_kσ_c``
-    and ``Σ_i |μ_ki| Yc_i`` ``(N, k, 32)``, the bounds ``up``, ``lo`` of ``±h_k`` and the
-    constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``."""
+    ``(N, k, 6)``: ``Q̂_k = Σ_i μ_ki B̂_i`` ``(N, k, 6, 6)`` and the magnitude of its terms
+    ``Σ_i |μ_ki| Σ |B̂_i|`` ``(N, k)``, Gershgorin's shifts ``D^±`` ``(N, k, 6)`` of ``±Q̂_k``,
+    at the 32 corners ``σ_cᵀQ̂_kσ_c`` and ``Σ_i |μ_ki| Yc_i`` ``(N, k, 32)``, the bounds
+    ``up``, ``lo`` of ``±h_k`` and the constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``."""
     N, k = mu.shape[0], mu.shape[1]
     Qh = np.empty((N, k, 6, 6))
+    qabs = np.empty((N, k))
+    shift_up = np.empty((N, k, 6))
+    shift_lo = np.empty((N, k, 6))
+    babs = np.empty(6)
     quad = np.empty((N, k, 32))
     cross = np.empty((N, k, 32))
     up = np.empty((N, k))
@@ -282,12 +303,21 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
     c_up = np.empty((N, k))
     c_lo = np.empty((N, k))
     for p in range(N):
+        for i in range(6):
+            s = 0.0
+            for e in range(36):
+                s += abs(B[p, i, e])
+            babs[i] = s
         for r in range(k):
             for e in range(36):
                 s = 0.0
                 for i in range(6):
                     s += mu[p, r, i] * B[p, i, e]
                 Qh[p, r, e // 6, e % 6] = s
+            s = 0.0
+            for i in range(6):
+                s += abs(mu[p, r, i]) * babs[i]
+            qabs[p, r] = s
             d_up = 0.0
             d_lo = 0.0
             for a in range(6):
@@ -296,8 +326,10 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
                     off += abs(Qh[p, r, a, j])
                 dg = Qh[p, r, a, a]
                 off -= abs(dg)
-                d_up += max(off - dg, 0.0)
-                d_lo += max(off + dg, 0.0)
+                shift_up[p, r, a] = max(off - dg, 0.0)
+                shift_lo[p, r, a] = max(off + dg, 0.0)
+                d_up += shift_up[p, r, a]
+                d_lo += shift_lo[p, r, a]
             best_up = -np.inf
             best_lo = -np.inf
             for c in range(32):
@@ -319,7 +351,7 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
             c_up[p, r], c_lo[p, r] = cu, cl
             up[p, r] = best_up + d_up + cu
             lo[p, r] = best_lo + d_lo + cl
-    return Qh, quad, cross, up, lo, c_up, c_lo
+    return Qh, qabs, shift_up, shift_lo, quad, cross, up, lo, c_up, c_lo
 
 
 @njit(cache=True)
@@ -492,51 +524,56 @@ def _exp_so3(w0, w1, w2, E):  # pragma: no cover
         a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
         a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
-    K = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
-    for x in range(3):
-        for y in range(3):
-            kk = K[x, 0] * K[0, y] + K[x, 1] * K[1, y] + K[x, 2] * K[2, y]
-            E[x, y] = (1.0 if x == y else 0.0) + a * K[x, y] + b * kk
+    # [w]×² = w wᵀ - θ² I
+    E[0, 0] = 1.0 + b * (w0 * w0 - th2)
+    E[1, 1] = 1.0 + b * (w1 * w1 - th2)
+    E[2, 2] = 1.0 + b * (w2 * w2 - th2)
+    E[0, 1], E[1, 0] = -a * w2 + b * w0 * w1, a * w2 + b * w0 * w1
+    E[0, 2], E[2, 0] = a * w1 + b * w0 * w2, -a * w1 + b * w0 * w2
+    E[1, 2], E[2, 1] = -a * w0 + b * w1 * w2, a * w0 + b * w1 * w2
 
 
 @njit(cache=True)
-def _lu_solve(A, rhs):  # pragma: no cover
-    """``A⁻¹ rhs`` (``rhs`` ``(6, k)``) by Gaussian elimination with partial pivoting, in place
-    on copies; NaN where a pivot is 0 or the result is not finite."""
-    A = A.copy()
-    X = rhs.copy()
+def _lu_solve(A, rhs, Aw, X):  # pragma: no cover
+    """``A⁻¹ rhs`` (``rhs`` ``(6, k)``) by Gaussian elimination with partial pivoting, written
+    into ``X`` ``(6, k)`` (``Aw`` ``(6, 6)`` the work copy of ``A``); NaN where a pivot is 0 or
+    the result is not finite."""
     n, k = X.shape
+    for r in range(n):
+        for j in range(n):
+            Aw[r, j] = A[r, j]
+        for j in range(k):
+            X[r, j] = rhs[r, j]
     for col in range(n):
         piv = col
         for r in range(col + 1, n):
-            if abs(A[r, col]) > abs(A[piv, col]):
+            if abs(Aw[r, col]) > abs(Aw[piv, col]):
                 piv = r
-        if not A[piv, col] != 0.0:
+        if not Aw[piv, col] != 0.0:
             X[:, :] = np.nan
-            return X
+            return
         if piv != col:
             for j in range(n):
-                A[col, j], A[piv, j] = A[piv, j], A[col, j]
+                Aw[col, j], Aw[piv, j] = Aw[piv, j], Aw[col, j]
             for j in range(k):
                 X[col, j], X[piv, j] = X[piv, j], X[col, j]
         for r in range(col + 1, n):
-            f = A[r, col] / A[col, col]
+            f = Aw[r, col] / Aw[col, col]
             for j in range(col, n):
-                A[r, j] -= f * A[col, j]
+                Aw[r, j] -= f * Aw[col, j]
             for j in range(k):
                 X[r, j] -= f * X[col, j]
     for col in range(n - 1, -1, -1):
         for j in range(k):
             s = X[col, j]
             for c in range(col + 1, n):
-                s -= A[col, c] * X[c, j]
-            X[col, j] = s / A[col, col]
+                s -= Aw[col, c] * X[c, j]
+            X[col, j] = s / Aw[col, col]
     for r in range(n):
         for j in range(k):
             if not np.isfinite(X[r, j]):
                 X[:, :] = np.nan
-                return X
-    return X
+                return
 
 
 @njit(cache=True)
@@ -545,13 +582,13 @@ def _closure(pp, Rp, ap, Bp, qp, Ra, u, f):  # pragma: no cover
     returns the largest ``|f_i|`` (NaN if any is NaN)."""
     res = 0.0
     for i in range(6):
-        d = np.empty(3)
         for x in range(3):
             Ra[i, x] = Rp[x, 0] * ap[i, 0] + Rp[x, 1] * ap[i, 1] + Rp[x, 2] * ap[i, 2]
-            d[x] = pp[x] + Ra[i, x] - Bp[i, x]
-        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        for x in range(3):
-            u[i, x] = d[x] / length
+        d0 = pp[0] + Ra[i, 0] - Bp[i, 0]
+        d1 = pp[1] + Ra[i, 1] - Bp[i, 1]
+        d2 = pp[2] + Ra[i, 2] - Bp[i, 2]
+        length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        u[i, 0], u[i, 1], u[i, 2] = d0 / length, d1 / length, d2 / length
         f[i] = length - qp[i]
         a = abs(f[i])
         if np.isnan(a) or np.isnan(res):
@@ -588,7 +625,10 @@ def newton_kernel(pp, Rp, ap, Bp, qp, tol, size, max_iter):  # pragma: no cover
     f = np.empty(6)
     Jp = np.empty((6, 6))
     rhs = np.empty((6, 1))
+    X = np.empty((6, 1))
+    Aw = np.empty((6, 6))
     E = np.empty((3, 3))
+    Rn = np.empty((3, 3))
     eye = np.eye(6)
     for p in range(N):
         for _ in range(max_iter):
@@ -598,23 +638,26 @@ def newton_kernel(pp, Rp, ap, Bp, qp, tol, size, max_iter):  # pragma: no cover
             _jacobian(Ra, u, Jp)
             for i in range(6):
                 rhs[i, 0] = -f[i]
-            step = _lu_solve(Jp, rhs)[:, 0]
+            _lu_solve(Jp, rhs, Aw, X)
             big = 0.0
             for j in range(6):
-                big = max(big, abs(step[j]))
+                big = max(big, abs(X[j, 0]))
             if not big <= size:
-                step[:] = np.nan
+                X[:, 0] = np.nan
             for x in range(3):
-                pp[p, x] += step[x]
-            _exp_so3(step[3], step[4], step[5], E)
-            Rn = E @ Rp[p]
+                pp[p, x] += X[x, 0]
+            _exp_so3(X[3, 0], X[4, 0], X[5, 0], E)
+            for x in range(3):
+                for y in range(3):
+                    Rn[x, y] = (E[x, 0] * Rp[p, 0, y] + E[x, 1] * Rp[p, 1, y]
+                                + E[x, 2] * Rp[p, 2, y])
             Rp[p] = Rn
         res = _closure(pp[p], Rp[p], ap[p], Bp[p], qp[p], Ra, u, f)
         res_out[p] = res
         u_out[p] = u
         if res <= 10 * tol:
             _jacobian(Ra, u, Jp)
-            Jinv[p] = _lu_solve(Jp, eye)
+            _lu_solve(Jp, eye, Aw, Jinv[p])
     return res_out, u_out, Jinv
 
 
@@ -666,13 +709,29 @@ def contraction_kernel(E, delta, steps):  # pragma: no cover
 def strut_space_kernel(Jinv, Ra, w, tau, corners):  # pragma: no cover
     """The arrays of :func:`hexcert.nonlinear.strut_space` at N poses: ``N_i J⁻¹``, its part
     normal to the strut ``(N, 6, 3, 6)``, and the bounds on ``‖N_i J⁻¹ s‖`` over the ``s`` box
-    ``(N, 6)``: its box norm and its largest value at the 32 corners (before the pad)."""
+    ``(N, 6)``: its box norm and its largest value at the 32 corners (before the pad); the
+    largest ``‖J⁻¹_ω s‖`` at the corners ``(N,)`` (before the pad); and the rotation forms
+    ``(N, 6, 3, 3)`` (:func:`_rotation_form`)."""
     N = Jinv.shape[0]
     NJ = np.empty((N, 6, 3, 6))
     PNJ = np.empty((N, 6, 3, 6))
     box = np.empty((N, 6))
     at = np.empty((N, 6))
+    omega = np.empty(N)
+    S = np.empty((N, 6, 3, 3))
     for p in range(N):
+        for i in range(6):
+            _rotation_form(w[p, i], Ra[p, i], S[p, i])
+        best = 0.0
+        for c in range(32):
+            s2 = 0.0
+            for x in range(3, 6):
+                s = 0.0
+                for b in range(6):
+                    s += Jinv[p, x, b] * corners[c, b] * tau[p, b]
+                s2 += s * s
+            best = max(best, s2)
+        omega[p] = np.sqrt(best)
         for i in range(6):
             r0, r1, r2 = Ra[p, i, 0], Ra[p, i, 1], Ra[p, i, 2]
             for b in range(6):
@@ -701,29 +760,72 @@ def strut_space_kernel(Jinv, Ra, w, tau, corners):  # pragma: no cover
                     s2 += s * s
                 best = max(best, s2)
             at[p, i] = np.sqrt(best)
-    return NJ, PNJ, box, at
+    return NJ, PNJ, box, at, omega, S
 
 
 @njit(cache=True)
-def linear_parts_kernel(Jinv, Hy, R, w, Ra, q, tau, Pa, PB, t_own):  # pragma: no cover
-    """``(E_z, E_Δ)`` of :func:`hexcert.nonlinear.linear_parts` at N poses from the strut
-    Hessians ``Hy`` ``(N, 6, 6, 6)`` (:func:`hexcert.nonlinear.strut_hessians`)."""
+def _rotation_form(w, r, S):  # pragma: no cover
+    """``S = sym(w rᵀ) - (w·r) I`` ``(3, 3)``, written into ``S``: ``w·(ω × (ω × r)) = ωᵀ S ω``
+    (the rotation form of a strut, :class:`hexcert.nonlinear.StrutSpace`)."""
+    wr = w[0] * r[0] + w[1] * r[1] + w[2] * r[2]
+    for x in range(3):
+        for y in range(3):
+            S[x, y] = 0.5 * (w[x] * r[y] + r[x] * w[y]) - (wr if x == y else 0.0)
+
+
+@njit(cache=True)
+def _strut_hessian(r, q, S, H):  # pragma: no cover
+    """``H^y = [[I, -[r]×], [[r]×, q S - [r]×²]] / q`` ``(6, 6)``, written into ``H``: the
+    constant Hessian of ``Φ₂`` in ``y`` of a strut of length ``q``, platform vector ``r`` and
+    rotation form ``S`` (:func:`hexcert.nonlinear.linear_parts`; ``[r]×² = r rᵀ - ‖r‖² I``)."""
+    rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    for x in range(3):
+        for y in range(3):
+            H[x, y] = (1.0 if x == y else 0.0) / q
+            H[3 + x, 3 + y] = (q * S[x, y] - r[x] * r[y] + (rr if x == y else 0.0)) / q
+    # [r]× = [[0, -r2, r1], [r2, 0, -r0], [-r1, r0, 0]]
+    H[0, 3], H[0, 4], H[0, 5] = 0.0, r[2] / q, -r[1] / q
+    H[1, 3], H[1, 4], H[1, 5] = -r[2] / q, 0.0, r[0] / q
+    H[2, 3], H[2, 4], H[2, 5] = r[1] / q, -r[0] / q, 0.0
+    for x in range(3):
+        for y in range(3):
+            H[3 + x, y] = -H[x, 3 + y]
+
+
+@njit(cache=True)
+def strut_hessians_kernel(Ra, q, S):  # pragma: no cover
+    """:func:`_strut_hessian` of every strut at N poses: ``(N, 6, 6, 6)``."""
+    N = Ra.shape[0]
+    Hy = np.empty((N, 6, 6, 6))
+    for p in range(N):
+        for i in range(6):
+            _strut_hessian(Ra[p, i], q[p, i], S[p, i], Hy[p, i])
+    return Hy
+
+
+@njit(cache=True)
+def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own):  # pragma: no cover
+    """``(E_z, E_Δ)`` of :func:`hexcert.nonlinear.linear_parts` at N poses, with the strut
+    Hessians of :func:`_strut_hessian` from the rotation forms ``S`` ``(N, 6, 3, 3)``."""
     N = Jinv.shape[0]
     n_own = Pa.shape[2]
     Ez = np.zeros((N, 6, 6))
     Ed = np.empty((N, 6, 6, 6))
     T = np.empty((6, 6, 6))
+    Hy = np.empty((6, 6, 6))
     own_part = np.empty((6, 6))
     RPa = np.empty((3, n_own))
     C = np.empty((3, n_own))
     m = np.empty((6, n_own))
     for p in range(N):
+        for i in range(6):
+            _strut_hessian(Ra[p, i], q[p, i], S[p, i], Hy[i])
         for j in range(6):
             for l in range(6):
                 for a in range(6):
                     s = 0.0
                     for i in range(6):
-                        s += Jinv[p, j, i] * Hy[p, i, l, a]
+                        s += Jinv[p, j, i] * Hy[i, l, a]
                     T[j, l, a] = s
                     Ed[p, j, l, a] = abs(s)
         for j in range(6):

@@ -61,7 +61,7 @@ is the continued assembly.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import TYPE_CHECKING
 
@@ -191,9 +191,18 @@ class PartsMap:
 def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
     """``K`` ``(N, 6, m)`` in the merged variables: ``K_i z = δq_i + w_i·β_i - ŵ_i·α_i``
     (``ŵ_i = Rᵀ w_i``), the first-order closure ``J δΠ = K z``."""
+    return _loop(pm.Pq, pm.PB, pm.Pa, w, R)
+
+
+def _loop(Pq: FloatArray, PB: FloatArray, Pa: FloatArray, w: FloatArray, R: FloatArray
+          ) -> FloatArray:
+    """``Pq_i + w_i·PB_i - ŵ_i·Pa_i`` ``(N, 6, k)`` for the columns ``Pq`` ``(6, k)``, ``PB``,
+    ``Pa`` ``(6, 3, k)`` (:func:`loop_matrix`, :meth:`OwnColumns.loop`), strut by strut."""
     wh = np.matmul(w, R)                                       # ŵ_i = Rᵀ w_i, as rows
-    return (pm.Pq[None] + np.matmul(w[:, :, None, :], pm.PB[None])[:, :, 0]
-            - np.matmul(wh[:, :, None, :], pm.Pa[None])[:, :, 0])
+    K = np.empty(w.shape[:2] + Pq.shape[1:])
+    for i in range(6):
+        K[:, i] = Pq[i] + w[:, i] @ PB[i] - wh[:, i] @ Pa[i]
+    return K
 
 
 # -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
@@ -245,7 +254,7 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     ``(N, 6, 6, 6)``.
     """
     c = np.ascontiguousarray
-    return _kernels().linear_parts_kernel(c(Jinv), c(strut_hessians(Ra, q, ss.S)), c(R), c(w),
+    return _kernels().linear_parts_kernel(c(Jinv), c(ss.S), c(R), c(w),
                                           c(Ra), c(q), c(ss.tau), c(own.Pa), c(own.PB),
                                           c(own.t))
 
@@ -253,14 +262,8 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
 def strut_hessians(Ra: FloatArray, q: FloatArray, S: FloatArray) -> FloatArray:
     """``H_i^y`` ``(N, 6, 6, 6)``: the constant Hessians of ``Φ₂,i`` in ``y``,
     ``[[I, -[ρ_i]×], [[ρ_i]×, q_i S_i - [ρ_i]×²]] / q_i`` (:func:`linear_parts`)."""
-    sk = skew(Ra)
-    Hy = np.empty(Ra.shape[:2] + (6, 6))
-    Hy[..., :3, :3] = np.eye(3)
-    Hy[..., :3, 3:] = -sk
-    Hy[..., 3:, :3] = sk
-    Hy[..., 3:, 3:] = q[..., None, None] * S - sk @ sk
-    Hy /= q[..., None, None]
-    return Hy
+    c = np.ascontiguousarray
+    return _kernels().strut_hessians_kernel(c(Ra), c(q), c(S))
 
 
 def linear_coefficients(pm: PartsMap, Jinv: FloatArray, G: FloatArray, w: FloatArray,
@@ -363,14 +366,12 @@ def tail_weights(Jinv: FloatArray, S: FloatArray) -> FloatArray:
     return np.einsum("nki,ni->nk", np.abs(Jinv), np.abs(np.linalg.eigvalsh(S)).max(axis=2))
 
 
-def rotation_radius(Jinv: FloatArray, gamma: FloatArray, tau: FloatArray) -> FloatArray:
+def rotation_radius(gamma: FloatArray, ss: StrutSpace) -> FloatArray:
     """``(N,)`` a bound on ``‖ω‖ = ‖G_ω z‖`` over the box: the smaller of the box norm
     ``‖γ_ω‖`` and ``max ‖J⁻¹_ω s‖`` over the ``s`` box (``|s| ≤ τ`` contains ``K Z``), a convex
-    function, so its maximum is at one of the 32 corners (even) — exact where every merged
-    variable moves one strut (the 6-6 designs)."""
-    corners = CORNERS.T[None] * tau[:, :, None]                       # (N, 6, 32)
-    at = np.linalg.norm(np.matmul(Jinv[:, 3:], corners), axis=1).max(axis=1)
-    return np.minimum(np.linalg.norm(gamma[:, 3:], axis=1), at * (1 + 16 * EPS))
+    function, so its maximum is at one of the 32 corners (even; :attr:`StrutSpace.omega`) —
+    exact where every merged variable moves one strut (the 6-6 designs)."""
+    return np.minimum(np.linalg.norm(gamma[:, 3:], axis=1), ss.omega)
 
 
 def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArray:
@@ -423,7 +424,7 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
     """
     a, _, _ = radii
     absJi = np.abs(Jinv)
-    omega1 = rotation_radius(Jinv, gamma, ss.tau)
+    omega1 = rotation_radius(gamma, ss)
     floor = 1e-9 * np.maximum(b.max(axis=1, keepdims=True), gamma.max(axis=1, keepdims=True))
     floor = floor + np.finfo(float).tiny
     delta = np.maximum(b, floor)
@@ -609,9 +610,7 @@ class OwnColumns:
     def loop(self, w: FloatArray, R: FloatArray) -> FloatArray:
         """``k_i`` ``(N, 6, k)``: the columns of the loop matrix ``K`` (:func:`loop_matrix`)
         of strut *i*'s own variables, ``s_i = K_i z`` (0 in the padding)."""
-        wh = np.matmul(w, R)                                   # ŵ_i = Rᵀ w_i, as rows
-        return (self.Pq[None] + np.matmul(w[:, :, None, :], self.PB[None])[:, :, 0]
-                - np.matmul(wh[:, :, None, :], self.Pa[None])[:, :, 0])
+        return _loop(self.Pq, self.PB, self.Pa, w, R)
 
 
 @dataclass(frozen=True)
@@ -627,25 +626,29 @@ class StrutSpace:
     U: FloatArray
     Z: FloatArray
     S: FloatArray
-    """``(N, 6, 3, 3)`` the rotation forms ``S_i`` (:func:`_rotation_forms`)."""
+    """``(N, 6, 3, 3)`` the rotation forms ``S_i = sym(w_i ρ_iᵀ) - (w_i·ρ_i) I``:
+    ``w_i·(ω × (ω × ρ_i)) = ωᵀ S_i ω`` (:func:`hexcert._kernels._rotation_form`)."""
+    omega: FloatArray
+    """``(N,)`` ``max ‖J⁻¹_ω s‖`` over the ``s`` box (:func:`rotation_radius`)."""
 
     def at(self, idx: NDArray[np.int_]) -> StrutSpace:
         """The strut space at the poses ``idx`` (``Z``, the same at every pose, kept)."""
         return StrutSpace(self.tau[idx], self.NJ[idx], self.PNJ[idx], self.U[idx], self.Z,
-                          self.S[idx])
+                          self.S[idx], self.omega[idx])
 
 
 def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, Ra: FloatArray,
                 radii: tuple[FloatArray, FloatArray, FloatArray]) -> StrutSpace:
     """:class:`StrutSpace` at N poses (``ζ_i = R α_i - β_i``: ``‖ζ_i‖ ≤ ā_i + b̄_i``;
     ``‖N_i J⁻¹ s‖`` at most the smaller of its box norm and its largest value at the 32
-    corners of the ``s`` box, where the convex function peaks)."""
+    corners of the ``s`` box, where the convex function peaks; so is ``‖J⁻¹_ω s‖``)."""
     a, b, _ = radii
     tau = np.abs(K) @ t
     c = np.ascontiguousarray
-    NJ, PNJ, box, at = _kernels().strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau), CORNERS)
+    NJ, PNJ, box, at, omega, S = _kernels().strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau),
+                                                               CORNERS)
     U = np.minimum(box, at * (1 + 16 * EPS)) + a + b
-    return StrutSpace(tau, NJ, PNJ, U, a + b, _rotation_forms(w, Ra))
+    return StrutSpace(tau, NJ, PNJ, U, a + b, S, omega * (1 + 16 * EPS))
 
 
 @dataclass(frozen=True)
@@ -667,6 +670,16 @@ class QuadraticParts:
     :class:`OwnColumns`), linear in ``σ`` (the last axis)."""
     Yc: FloatArray
     """``(N, 6, 32)`` the strut forms' :attr:`StrutForms.Yc`."""
+    Q: FloatArray
+    """``(N, k, 6, 6)`` the forms ``Q̂_k``."""
+    quad: FloatArray
+    """``(N, k, 32)`` ``σ_cᵀQ̂_kσ_c`` at the corners of :data:`CORNERS`."""
+    qabs: FloatArray
+    """``(N, k)`` ``Σ_i |μ_ki| Σ |B̂_i|``, the magnitude of the terms of ``Q̂_k`` (and of
+    ``σᵀQ̂_kσ`` on the box) for the rounding pads."""
+    shift: tuple[FloatArray, FloatArray]
+    """``(N, k, 6)`` twice: Gershgorin's shifts ``D^±_a = [Σ_{b≠a} |Q̂_ab| ∓ Q̂_aa]₊``
+    (``±Q̂_k + diag D^± ⪰ 0``)."""
     lam: FloatArray | None = None
     """With ``eigen``: ``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k`` (ascending)."""
     V: FloatArray | None = None
@@ -677,7 +690,15 @@ class QuadraticParts:
         def cut(x):
             return None if x is None else x[:, sl]
         return QuadraticParts((self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
-                              self.mu[:, sl], self.Y, self.Yc, cut(self.lam), cut(self.V))
+                              self.mu[:, sl], self.Y, self.Yc, self.Q[:, sl], self.quad[:, sl],
+                              self.qabs[:, sl], (self.shift[0][:, sl], self.shift[1][:, sl]),
+                              cut(self.lam), cut(self.V))
+
+    def with_eigen(self) -> QuadraticParts:
+        """The same parts with the eigen-decompositions of the forms ``Q̂_k`` (``b`` as it
+        was: :func:`quadratic_parts` with ``eigen`` also lowers it)."""
+        lam, V = np.linalg.eigh(self.Q)
+        return replace(self, lam=lam, V=V)
 
 
 def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: FloatArray,
@@ -742,13 +763,14 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     N = mu.shape[0]
     c = np.ascontiguousarray
     mu = c(mu)
-    Qh, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
+    Qh, qabs, s_up, s_lo, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
         mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2)
     lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
         up, lo = _kernels().eigen_kernel(lam, c(V), CORNERS, quad, cross, up, lo, c_up, c_lo)
-    return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, lam, V)
+    return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, Qh, quad,
+                          qabs, (s_up, s_lo), lam, V)
 
 
 DUAL_SHARE = 0.02
@@ -830,15 +852,24 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     ell = (Fr @ Jr) * tau[:, None, :]                                # (N, 3, 6): ℓ_u, ℓ_e in σ
     if sig is None:
         sig = np.where(ell[:, 0] >= 0, 1.0, -1.0)                    # σ* (N, 6)
-    assert parts.lam is not None and parts.V is not None
+    if parts.lam is not None and parts.V is not None:   # N⁺ = Q̂⁻, N⁻ = Q̂⁺
+        lam = parts.lam[:, 0]
+        w_up, w_lo, V, basis = np.maximum(-lam, 0.0), np.maximum(lam, 0.0), parts.V[:, 0], True
+    else:                                                 # Gershgorin's diagonal shifts
+        w_up, w_lo, V, basis = parts.shift[0][:, 0], parts.shift[1][:, 0], _NO_BASIS, False
     has_rest = rest is not None
     c = np.ascontiguousarray
     return _kernels().along_values_kernel(
-        c(ell), c(pts), c(sig), c(parts.lam[:, 0]), c(parts.V[:, 0]), c(parts.const[0][:, 0]),
+        c(ell), c(pts), c(sig), c(parts.Q[:, 0]), c(parts.quad[:, 0]), c(parts.qabs[:, 0]),
+        c(w_up), c(w_lo), c(V), basis, c(parts.const[0][:, 0]),
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
         c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
         c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, at_corners,
         np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact)
+
+
+_NO_BASIS = np.zeros((1, 6, 6))
+"""The basis :func:`along_values` passes with Gershgorin's shifts (unread: the unit vectors)."""
 
 
 _G = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 2, *[[-1.0, 1.0]] * 3, indexing="ij")
@@ -898,27 +929,40 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if rest is None:
         rest = np.zeros((Fr.shape[0], 3))
     N = Fr.shape[0]
-    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, ss.Z, eigen=True)
-    qp = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, ss.Z)
-    b_perp = np.hypot(qp.b[:, 0], qp.b[:, 1]) * (1 + pad)
-    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
-    bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
-    top = F.reshape(N, -1).argmax(axis=1)
-    sig2 = np.vstack([CORNERS, -CORNERS])[top]
+    rows3 = quadratic_parts(-Fr @ Jr, forms, q, ss.Z)
+    parts = rows3.rows(slice(0, 1))
+    b_perp = np.hypot(rows3.b[:, 1], rows3.b[:, 2]) * (1 + pad)
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
     first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
+    # Gershgorin's shifts first: where their largest value is at ±σ* it is the value there,
+    # which no other split, sub-box or orthant goes below (the tangents are exact at σ*)
+    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
+    bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
+    sig2 = np.vstack([CORNERS, -CORNERS])[F.reshape(N, -1).argmax(axis=1)]
+    at_star = (sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1)
+    k = np.flatnonzero(~at_star | (bound > (1 + ORTHANT_ABOVE) * first))
+    if not k.size:
+        return bound
+    # elsewhere the eigenvalue split, the smaller bound kept, and the splits below from it
+    parts = _take(parts, k).with_eigen()
+    Fr, Jr, ss, forms, q, pad, k_own, rest, b_perp, first, sig1 = (
+        Fr[k], Jr[k], ss.at(k), _take(forms, k), q[k], pad[k], k_own[k], rest[k], b_perp[k],
+        first[k], sig1[k])
+    out, N = bound, k.size
+    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
+    bound = np.minimum(out[k], np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS))
+    sig2 = np.vstack([CORNERS, -CORNERS])[F.reshape(N, -1).argmax(axis=1)]
     tied = np.flatnonzero(~((sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1))
                           & (bound > (1 + SPLIT_ABOVE) * first))
     if tied.size:
         sub = _take(forms, tied)
         Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], ss.tau[tied] * sig2[tied]))
-        qp2 = quadratic_parts(-Fr2[:, :1] @ Jr[tied], sub, q[tied], ss.Z, eigen=True)
-        qe2 = quadratic_parts(-Fr2[:, 1:] @ Jr[tied], sub, q[tied], ss.Z)
+        qp2 = quadratic_parts(-Fr2 @ Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
-                             (Fr2, qp2)),
+                             (Fr2, qp2.rows(slice(0, 1)).with_eigen())),
                             ss.tau[tied], Jr[tied],
-                            (b_perp[tied], np.hypot(qe2.b[:, 0], qe2.b[:, 1]) * (1 + pad[tied])),
+                            (b_perp[tied], np.hypot(qp2.b[:, 1], qp2.b[:, 2]) * (1 + pad[tied])),
                             k_own[tied], own.t, pad[tied], rest[tied])
         bound[tied] = np.minimum(bound[tied], split)
     # still above the first-order value at σ* by ORTHANT_ABOVE: every corner its own frame
@@ -927,7 +971,8 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
         bound[hard] = np.minimum(bound[hard], along_orthants(
             Jr[hard], ss.tau[hard], _take(forms, hard), q[hard], ss.Z, k_own[hard], own.t,
             pad[hard], rest[hard], (Fr[hard], _take(parts, hard), b_perp[hard])))
-    return bound
+    out[k] = bound
+    return out
 
 
 SPLIT_ABOVE = 0.005
@@ -1013,10 +1058,10 @@ def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner):
     Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
     forms = _take(forms, rep)
     Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
-    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, Z, eigen=True)
-    qe = quadratic_parts(-Fr[:, 1:] @ Jr, forms, q, Z)
+    qp = quadratic_parts(-Fr @ Jr, forms, q, Z)
+    parts = qp.rows(slice(0, 1)).with_eigen()
     pts = ORTHANTS[None] * sig[:, None, :]                           # (n, 64, 6)
-    F = along_values(Fr, Jr, tau, parts, np.hypot(qe.b[:, 0], qe.b[:, 1]) * (1 + pad),
+    F = along_values(Fr, Jr, tau, parts, np.hypot(qp.b[:, 1], qp.b[:, 2]) * (1 + pad),
                      k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep])
     return F.max(axis=(1, 2))
 
@@ -1050,13 +1095,6 @@ def frame_of(v: FloatArray) -> FloatArray:
     e1 = cross(u, a)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     return np.stack([u, e1, cross(u, e1)], axis=1)
-
-
-def _rotation_forms(w: FloatArray, Ra: FloatArray) -> FloatArray:
-    """``S_i = sym(w_i ρ_iᵀ) - (w_i·ρ_i) I`` ``(N, 6, 3, 3)``: ``w_i·(ω × (ω × ρ_i)) =
-    ωᵀ S_i ω``."""
-    return (0.5 * (w[..., :, None] * Ra[..., None, :] + Ra[..., :, None] * w[..., None, :])
-            - np.einsum("nix,nix->ni", w, Ra)[..., None, None] * np.eye(3))
 
 
 # -- the true robot ----------------------------------------------------------------------------
@@ -1209,9 +1247,10 @@ SMALLEST_TOLERANCE = 1e-120
 """Half-widths below this fraction of the design's size (all of them) are refused: squares of
 the errors would leave the normal float range (the first-order model has no such limit)."""
 
-CHUNK = 256
-"""Poses bounded together (the second-order bound's arrays, ``256 × 6 × 36 × 32``, stay in
-cache; 2048 is 1.7× slower per pose)."""
+CHUNK = 2048
+"""Poses bounded together: the compiled loops keep no large temporaries, so a larger chunk
+only spreads the numpy calls between them over more poses (measured on the main job's map:
+256 → 512 poses 15 % less time, no change from 512 to 8192)."""
 
 SHARP_REST_RATIO = 1.015
 """Above this ratio of the bound to the first-order one at a proved pose, its rest beyond second
@@ -1330,7 +1369,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
         ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii)
         # the six rows of h for the existence test, and the target's rows in the frame of the
         # first-order worst case for the bound along it
-        Fr = frame_of(np.einsum("nkm,nm->nk", G[:, rows], _merged_corner(pm, witness_fo)))
+        Fr = frame_of(np.matmul(G[:, rows], _merged_corner(pm, witness_fo)[..., None])[..., 0])
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
         k_own = own.loop(lg.w, R)
         b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
@@ -1429,7 +1468,7 @@ def with_second_order(U1: FloatArray, b: FloatArray, G: FloatArray, t: FloatArra
     triangle inequality ``U1 + ‖b‖``; it is below it where the worst first-order error and the
     second-order term point along different axes."""
     eb = SIGNS3[None, :, :b.shape[1]] * b[:, None, :]            # (N, 4, k)
-    C = (np.abs(np.einsum("nek,nkm->nem", eb, G)) @ t).max(axis=1)
+    C = (np.abs(np.matmul(eb, G)) @ t).max(axis=1)
     C = C * (1 + 8 * (G.shape[2] + 3) * EPS)
     nb = np.linalg.norm(b, axis=1)
     # in units of the larger of U1 and ‖b‖, so that no square under- or overflows
@@ -1486,7 +1525,7 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
     # the second-order term h is even in z: the witness and its opposite have the same first-
     # order value, and ‖±G z + h‖ is the larger for the sign of ⟨G z, h⟩ — solve that one
     dq, beta, alpha = pm.move(z)
-    y1 = np.einsum("nim,nm->ni", G, z)
+    y1 = np.matmul(G, z[..., None])[..., 0]
     h = -np.einsum("nij,nj->ni", Jinv, second_order_phi(
         y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
     side = np.where(np.einsum("nk,nk->n", y1[:, rows], h[:, rows]) >= 0, 1.0, -1.0)
@@ -1519,7 +1558,7 @@ def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta, first=None):
     ``‖J'⁻¹‖ ‖r‖`` to first order). ``first``: ``(G z, h(z))`` where already computed."""
     if first is None:
         dq, beta, alpha = pm.move(z)
-        y1 = np.einsum("nim,nm->ni", G, z)
+        y1 = np.matmul(G, z[..., None])[..., 0]
         h = -np.einsum("nij,nj->ni", Jinv, second_order_phi(
             y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
     else:

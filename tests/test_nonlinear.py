@@ -717,7 +717,7 @@ def test_rotation_and_joint_radii_hold_over_the_box(designs, name):
     d = designs[name]
     p, R = map_poses(d, 5, seed=25)
     s = Setup(d, p, R, hc.Tolerances.uniform(1e-3 * d.size))
-    om = nl.rotation_radius(s.Jinv, s.gamma, s.ss.tau)
+    om = nl.rotation_radius(s.gamma, s.ss)
     rng = np.random.default_rng(26)
     for i in range(len(p)):
         Z = s.corners(2000, rng)
@@ -887,7 +887,7 @@ def test_rotation_tail_and_the_split_remainder(designs, name):
     s = Setup(d, p, R, hc.Tolerances.uniform(3e-3 * d.size))
     rng = np.random.default_rng(35)
     delta = 0.3 * s.gamma
-    omega1 = nl.rotation_radius(s.Jinv, s.gamma, s.ss.tau)
+    omega1 = nl.rotation_radius(s.gamma, s.ss)
     a = s.pm.part_radii[0]
     A, D_r, D_w, th = nl._higher(delta, omega1, s.ss, s.rho, s.lg.q, a, split=True)
     v, M = nl.rotation_tail(delta, th, s.gamma, s.Jinv, s.ss.S)
