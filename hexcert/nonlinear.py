@@ -67,6 +67,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
@@ -530,6 +531,11 @@ def enclose_sharp(enc: Enclosure, todo: NDArray[np.int_], b: FloatArray, Jinv: F
     other terms, ``(1 + pad)``, plus ``pad · E_z v`` for the cancellation inside the sign
     sums (their rounding is at most ``pad`` times the sum of absolute values, ``≤ E_z v``)."""
     if todo.size == 0:
+        return enc
+    if todo.size > SHARP_CHUNK:   # pose by pose the same; its (n, 6, 6, m) arrays stay small
+        for a in range(0, todo.size, SHARP_CHUNK):
+            enc = enclose_sharp(enc, todo[a:a + SHARP_CHUNK], b, Jinv, G, gamma, ss, Ez, Ed,
+                                rho, q, w, Ra, R, pm, pad)
         return enc
     C = linear_coefficients(pm, Jinv[todo], G[todo], w[todo], Ra[todo], q[todo], R[todo],
                             ss.S[todo])
@@ -1250,7 +1256,13 @@ the errors would leave the normal float range (the first-order model has no such
 CHUNK = 2048
 """Poses bounded together: the compiled loops keep no large temporaries, so a larger chunk
 only spreads the numpy calls between them over more poses (measured on the main job's map:
-256 → 512 poses 15 % less time, no change from 512 to 8192)."""
+256 → 512 poses 15 % less time, no change from 512 to 8192; with BLAS on one thread,
+:func:`certify_nonlinear`)."""
+
+SHARP_CHUNK = 256
+"""Poses :func:`enclose_sharp` takes together (its ``(n, 6, 6, m + 6)`` coefficients; at the
+chunk's 2048 they leave the cache: measured at t/size 1e-2 on the main job's map, 15 % more
+time)."""
 
 SHARP_REST_RATIO = 1.015
 """Above this ratio of the bound to the first-order one at a proved pose, its rest beyond second
@@ -1332,11 +1344,15 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
         out.proved[idx_all] = True
         out.excess[idx_all] = 0.0
         return out
-    for a in range(0, idx_all.size, CHUNK):
-        idx = idx_all[a:a + CHUNK]
-        _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
-               out, idx, lower_first_order[idx], None if cond is None else cond[idx],
-               None if geometry is None else (geometry[0].take(idx), geometry[1][idx]))
+    # one BLAS thread: the products here are small, and at a chunk's size OpenBLAS would
+    # start its threads, which then spin on the other cores for no gain in time (measured on
+    # the main job's map: the same wall time, twice the CPU time)
+    with threadpool_limits(1, "blas"):
+        for a in range(0, idx_all.size, CHUNK):
+            idx = idx_all[a:a + CHUNK]
+            _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
+                   out, idx, lower_first_order[idx], None if cond is None else cond[idx],
+                   None if geometry is None else (geometry[0].take(idx), geometry[1][idx]))
     return out
 
 
