@@ -802,11 +802,12 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     ``ℓ = τ ⊙ J⁻ᵀu`` and ``h_u = σᵀQ̂σ + Σ_i X_i + Σ_i c_i ‖P⊥_i ζ_i‖²``
     (:func:`second_order_bound`). Two sharper steps than there:
 
-    - with ``Q̂ = Q̂⁺ - Q̂⁻`` by eigenvalues (``Q̂^± ⪰ 0``, ``parts.lam``, ``parts.V``), the
-      concave ``-σᵀQ̂⁻σ`` is below its tangent plane at any ``σ*``:
-      ``σᵀQ̂σ ≤ σᵀQ̂⁺σ + σ*ᵀQ̂⁻σ* - 2 σ*ᵀQ̂⁻σ``, convex, equal to ``σᵀQ̂σ`` at ``σ*`` (it exceeds
-      it by ``(σ - σ*)ᵀQ̂⁻(σ - σ*)``, paid only as ``σ`` leaves ``σ*``); for ``-h_u`` the same
-      with ``Q̂⁺`` and the tangent at ``-σ*``;
+    - for ``N ⪰ 0`` with ``Q̂ + N ⪰ 0``, ``σᵀQ̂σ ≤ σᵀQ̂σ + (σ - σ*)ᵀN(σ - σ*)``, convex,
+      equal at ``σ*`` (the excess is paid only as ``σ`` leaves ``σ*``): with the eigenvalue
+      split ``Q̂ = Q̂⁺ - Q̂⁻`` (``parts.lam``, ``parts.V``) ``N = Q̂⁻``, the tangent plane of the
+      concave ``-σᵀQ̂⁻σ`` at ``σ*``; without it Gershgorin's ``N = diag D⁺``
+      (``parts.shift``, ``Q̂ + diag D⁺`` diagonally dominant); for ``-h_u`` the same with
+      ``-Q̂`` at ``-σ*`` (``N = Q̂⁺`` or ``diag D⁻``);
     - ``X_i = Σ_j z_ij X'_ij(s)`` is linear in strut *i*'s own variables, which are tied to
       ``s_i = Σ_j k_ij z_ij`` (over all of strut *i*'s variables; the others, ``δq_i``, add
       ``τ_i^rest = τ_i - Σ_j |k_ij| t_j``): for any multiplier ``λ_i`` (weak duality),
@@ -825,11 +826,12 @@ def along_direction(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quad
     direction of the first-order worst case and ``σ* = sign ℓ`` (its corner) the tangents are
     exact at ``σ*`` and ``P⊥ J⁻¹ s* = 0``: there ``h`` is counted at the first-order worst
     corner, not at its own. Rounding: every term of ``g^±`` is a sum of products of entries
-    of ``J⁻¹``, ``K`` and of the eigen-decomposition (``|ℓᵀσ| ≤ Σ|ℓ|``, each of the quadratic
-    terms at most ``6 Σ_a |λ_a|`` on the box), so ``g^±`` is raised by ``pad`` times
-    ``M = Σ|ℓ| + 12 Σ_a |λ_a| + max |Σ_i λ_i s_i| + max Σ_i |λ_i| τ_i^rest + max dev + C⁺ + C⁻``
-    (``dev`` the own variables' terms, at every point evaluated or bounded), and
-    ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|``.
+    of ``J⁻¹``, ``K`` and of the eigen-decomposition (``|ℓᵀσ| ≤ Σ|ℓ|``,
+    ``|σᵀQ̂σ| ≤ Σ_i |μ_i| Σ|B̂_i|`` = ``parts.qabs``, the excess ``≤ κ Σ_a w_a`` for its
+    weights ``w`` with ``κ = 24`` for the eigenvectors and 4 for the unit vectors), so ``g^±``
+    is raised by ``pad`` times ``M = Σ|ℓ| + qabs + κ Σ_a (w⁺_a + w⁻_a) + max |Σ_i λ_i s_i|
+    + max Σ_i |λ_i| τ_i^rest + max dev + C⁺ + C⁻`` (``dev`` the own variables' terms, at every
+    point evaluated or bounded), and ``‖P⊥ J⁻¹ s‖`` by ``pad Σ|ℓ⊥|`` (docs/nonlinear.md §5).
     """
     F = along_values(Fr, Jr, tau, parts, b_perp, k_own, t_own, pad)
     return np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
@@ -926,7 +928,10 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
                 forms: StrutForms, q: FloatArray, pad: FloatArray, k_own: FloatArray,
                 rest: FloatArray | None = None) -> FloatArray:
     """``(N,)`` ``≥ max ‖G z + h(z)‖`` over the box (the target's rows ``Jr = J⁻¹[rows]``): the
-    bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`) and,
+    bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`, with
+    Gershgorin's shifts, then the eigenvalue split where their largest value is off ``±σ*`` or
+    more than :data:`SPLIT_ABOVE` above the first-order value: at ``±σ*`` and so close to it
+    the value is the exact tangents' and final) and,
     where its largest value is at another corner ``σ₂``, the smaller of it and the split
     between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`), and where that is still
     above the first-order value by :data:`ORTHANT_ABOVE`, the split into orthants
@@ -940,13 +945,14 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     b_perp = np.hypot(rows3.b[:, 1], rows3.b[:, 2]) * (1 + pad)
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
     first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
-    # Gershgorin's shifts first: where their largest value is at ±σ* it is the value there,
-    # which no other split, sub-box or orthant goes below (the tangents are exact at σ*)
+    # Gershgorin's shifts first: where their largest value is at ±σ* and within SPLIT_ABOVE
+    # of the first-order value, it is the value of the exact tangents there (the other
+    # branch of max(g⁺, g⁻) is far below), which no split, sub-box or orthant goes below
     F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
     bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
     sig2 = np.vstack([CORNERS, -CORNERS])[F.reshape(N, -1).argmax(axis=1)]
     at_star = (sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1)
-    k = np.flatnonzero(~at_star | (bound > (1 + ORTHANT_ABOVE) * first))
+    k = np.flatnonzero(~at_star | (bound > (1 + SPLIT_ABOVE) * first))
     if not k.size:
         return bound
     # elsewhere the eigenvalue split, the smaller bound kept, and the splits below from it

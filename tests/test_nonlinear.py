@@ -5,7 +5,9 @@ against adversarial searches on the real robot."""
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from functools import cache
+from itertools import product
 
 import numpy as np
 import pytest
@@ -204,8 +206,9 @@ def test_second_order_bound_holds_over_the_box(designs, name):
 
 
 def _along_bounds(s, Fr, rows, R, rng):
-    """The bound along the frame ``Fr`` alone (:func:`along_direction`), split with a second
-    frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), as the
+    """The bound along the frame ``Fr`` alone (:func:`along_direction`; the smaller of the
+    eigenvalue split's and Gershgorin's shifts', so that a test against it holds for both),
+    split with a second frame at a random corner ``σ₂ ≠ ±σ*`` at every pose (:func:`along_split`), as the
     certificate takes it (:func:`along_bound`), and split into orthants
     (:func:`along_orthants`, with the frame ``Fr`` bounding every orthant as well; never
     above the orthants alone)."""
@@ -220,6 +223,9 @@ def _along_bounds(s, Fr, rows, R, rng):
 
     parts, b_perp = frame(Fr)
     single = nl.along_direction(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad)
+    shifts = replace(parts, lam=None, V=None)
+    single = np.minimum(single, nl.along_direction(Fr, Jr, s.ss.tau, shifts, b_perp, k_own,
+                                                   s.own.t, pad))
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * s.ss.tau >= 0, 1.0, -1.0)
     sig2 = sig1.copy()
     n = len(sig1)
@@ -261,27 +267,63 @@ def test_pruned_points_keep_the_largest_value(designs, name):
     k_own = s.own.loop(s.lg.w, R)
     fo = hc.certify_poses(d, p, R, tol)
     Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
-    parts = nl.quadratic_parts(-Fr[:, :1] @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
+    eigen = nl.quadratic_parts(-Fr[:, :1] @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
     b_perp = np.full(N, 0.1 * float(np.median(fo.upper)))
     rng = np.random.default_rng(3)
     rest = np.abs(rng.normal(size=(N, 3))) * 1e-3 * fo.upper[:, None]
     split = np.broadcast_to(nl.SPLIT_POINTS, (N,) + nl.SPLIT_POINTS.shape)
     mask = rng.random((N, 2, split.shape[1])) < 0.5
-    for r in (None, rest):
-        for pts, m in ((None, None), (split, mask)):
-            got = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
-                                  pts=pts, rest=r, mask=m)
-            every = nl.CORNERS[None] if pts is None else pts
-            exact = np.concatenate([nl.along_values(
-                Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
-                pts=np.broadcast_to(every[:, c:c + 1], (N, 1, 6)), rest=r)
-                for c in range(every.shape[1])], axis=2)
-            if m is not None:
-                exact = np.where(m, exact, 0.0)
-            top_g, top_e = got.max(axis=(1, 2)), exact.max(axis=(1, 2))
-            assert np.allclose(top_g, top_e, rtol=1e-8, atol=0)
-            assert (got >= exact * (1 - 1e-8)).all()
-            assert (got > exact * (1 + 1e-11)).mean() > 0.3      # most points were skipped
+    for r, (pts, m), parts in product((None, rest), ((None, None), (split, mask)),
+                                      (eigen, replace(eigen, lam=None, V=None))):
+        got = nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+                              pts=pts, rest=r, mask=m)
+        every = nl.CORNERS[None] if pts is None else pts
+        exact = np.concatenate([nl.along_values(
+            Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+            pts=np.broadcast_to(every[:, c:c + 1], (N, 1, 6)), rest=r)
+            for c in range(every.shape[1])], axis=2)
+        if m is not None:
+            exact = np.where(m, exact, 0.0)
+        top_g, top_e = got.max(axis=(1, 2)), exact.max(axis=(1, 2))
+        assert np.allclose(top_g, top_e, rtol=1e-8, atol=0)
+        assert (got >= exact * (1 - 1e-8)).all()
+        assert (got > exact * (1 + 1e-11)).mean() > 0.3      # most points were skipped
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_gershgorin_and_eigen_tangents_agree_at_the_worst_corner(designs, name):
+    """The excess ``(σ - σ*)ᵀN(σ - σ*)`` of either split vanishes at ``σ*``: where ``F(±σ*)``
+    of :func:`along_values` is within :data:`SPLIT_ABOVE` of first order (the other branch of
+    ``max(g⁺, g⁻)`` far below) it is the same with Gershgorin's shifts and with the
+    eigenvalue split (to the pads), and :func:`along_bound`, which keeps the former where its
+    largest value is there, is never above the eigenvalue split's single frame by more than
+    the pads."""
+    d = designs[name]
+    p, R = map_poses(d, 60, seed=31)
+    tol = hc.Tolerances.uniform(2e-4 * d.size)
+    s = Setup(d, p, R, tol)
+    rows = TARGETS["position"].rows
+    Jr = s.Jinv[:, rows]
+    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
+    pad = nl.rounding_pad(s.pm.m, s.cond)
+    k_own = s.own.loop(s.lg.w, R)
+    fo = hc.certify_poses(d, p, R, tol)
+    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
+    qp = nl.quadratic_parts(-Fr @ Jr, forms, s.lg.q, s.ss.Z)
+    shifts = qp.rows(slice(0, 1))
+    eigen = shifts.with_eigen()
+    b_perp = np.hypot(qp.b[:, 1], qp.b[:, 2])
+    sig = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * s.ss.tau >= 0, 1.0, -1.0)
+    at = sig[:, None, :]
+    F_s, F_e = (nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad, pts=at,
+                                exact=True).max(axis=(1, 2)) for parts in (shifts, eigen))
+    first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, s.ss.tau * sig), axis=1)
+    close = F_s <= ((1 + nl.SPLIT_ABOVE) * first) ** 2      # the other branch far below
+    assert close.mean() > 0.3
+    assert np.allclose(F_s[close], F_e[close], rtol=1e-7, atol=0)
+    single = nl.along_direction(Fr, Jr, s.ss.tau, eigen, b_perp, k_own, s.own.t, pad)
+    along = nl.along_bound(Fr, Jr, s.ss, s.own, forms, s.lg.q, pad, k_own)
+    assert (along <= single * (1 + 1e-8)).all()
 
 
 @pytest.mark.parametrize("name", DESIGNS)
