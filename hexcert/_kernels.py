@@ -39,7 +39,7 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 @njit(cache=True)
 def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, const_up,
                         const_lo, mu, Y, Yc, k_own, t_own, tau, pad, b_perp, fr0, rest, has_rest,
-                        dual_share, at_corners, mask, exact):  # pragma: no cover
+                        dual_share, at_corners, mask, exact, floor, ceiling):  # pragma: no cover
     """``F`` ``(N, 2, n)`` of :func:`hexcert.nonlinear.along_values`, written out per pose:
     ``ell`` ``(N, 3, 6)`` the rows ``ℓ`` in the ``σ`` box, ``pts`` ``(N, n, 6)``, ``sig``
     ``(N, 6)`` the corner ``σ*``, ``Q`` ``(N, 6, 6)`` the form ``Q̂_u``, ``quad`` ``(N, 32)``
@@ -61,7 +61,13 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
     ``F̄ ≥ F`` at every point; the exact ``F`` is computed at the points in decreasing order of
     ``F̄`` until ``F̄`` falls below the largest exact value, and the others keep ``F̄`` (raised
     by 10⁻¹² for its rounding): every wanted entry is still at least ``F``, and the largest is
-    exact, at the same point. With ``exact``, every wanted entry is computed exactly."""
+    exact, at the same point. With ``exact``, every wanted entry is computed exactly.
+
+    ``floor``, ``ceiling`` ``(N,)`` (not with ``exact``; ``-inf``, ``inf`` for none): a value the
+    caller's maximum already reaches, so that points whose ``F̄`` is below it are left with
+    ``F̄``; and one above which the caller keeps another bound, so that once an exact value
+    reaches it the others are left with ``F̄``. The largest entry is then exact where it is
+    above ``floor`` and below ``ceiling``, and every entry is at least ``F``."""
     N, n = pts.shape[0], pts.shape[1]
     n_own = Y.shape[2]
     out = np.empty((N, 2, n))
@@ -248,7 +254,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             go = max(max(e_op[0, c] + dev[2, c], e_op[1, c] + dev[3, c]), 0.0) + slack
             out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
             out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
-        top = -np.inf
+        top = -np.inf if exact else floor[p]
         for r in range(n):
             c = -1
             bar = -np.inf
@@ -280,6 +286,12 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
             done[c] = True
             top = max(top, out[p, 0, c], out[p, 1, c])
+            if not exact and top >= ceiling[p]:   # the caller keeps its other bound
+                for k in range(n):
+                    if not done[k]:
+                        out[p, 0, k] *= 1 + 1e-12
+                        out[p, 1, k] *= 1 + 1e-12
+                break
     return out
 
 
@@ -962,3 +974,48 @@ def linear_sup_kernel(C, t, v):  # pragma: no cover
                 best = max(best, acc[c])
             out[p, j] = best
     return out
+
+
+@njit(cache=True)
+def loop_kernel(Pq, PB, Pa, w, R):  # pragma: no cover
+    """``Pq_i + w_i·PB_i - ŵ_i·Pa_i`` ``(N, 6, k)`` (``ŵ_i = Rᵀ w_i``) of
+    :func:`hexcert.nonlinear.loop_matrix` for the columns ``Pq`` ``(6, k)``, ``PB``, ``Pa``
+    ``(6, 3, k)``."""
+    N, k = w.shape[0], Pq.shape[1]
+    K = np.empty((N, 6, k))
+    for p in range(N):
+        for i in range(6):
+            w0, w1, w2 = w[p, i, 0], w[p, i, 1], w[p, i, 2]
+            h0 = w0 * R[p, 0, 0] + w1 * R[p, 1, 0] + w2 * R[p, 2, 0]
+            h1 = w0 * R[p, 0, 1] + w1 * R[p, 1, 1] + w2 * R[p, 2, 1]
+            h2 = w0 * R[p, 0, 2] + w1 * R[p, 1, 2] + w2 * R[p, 2, 2]
+            for m in range(k):
+                K[p, i, m] = (Pq[i, m] + (w0 * PB[i, 0, m] + w1 * PB[i, 1, m] + w2 * PB[i, 2, m])
+                              - (h0 * Pa[i, 0, m] + h1 * Pa[i, 1, m] + h2 * Pa[i, 2, m]))
+    return K
+
+
+@njit(cache=True)
+def sensitivity_kernel(Jinv, K, t):  # pragma: no cover
+    """``G = J⁻¹ K`` ``(N, 6, m)``, its box widths ``|G| t`` and the struts' ``τ = |K| t``
+    ``(N, 6)`` (before any pad)."""
+    N, m = K.shape[0], K.shape[2]
+    G = np.empty((N, 6, m))
+    gamma = np.empty((N, 6))
+    tau = np.empty((N, 6))
+    for p in range(N):
+        for i in range(6):
+            s = 0.0
+            for c in range(m):
+                s += abs(K[p, i, c]) * t[c]
+            tau[p, i] = s
+        for j in range(6):
+            s = 0.0
+            for c in range(m):
+                g = 0.0
+                for i in range(6):
+                    g += Jinv[p, j, i] * K[p, i, c]
+                G[p, j, c] = g
+                s += abs(g) * t[c]
+            gamma[p, j] = s
+    return G, gamma, tau

@@ -198,12 +198,19 @@ def loop_matrix(pm: PartsMap, w: FloatArray, R: FloatArray) -> FloatArray:
 def _loop(Pq: FloatArray, PB: FloatArray, Pa: FloatArray, w: FloatArray, R: FloatArray
           ) -> FloatArray:
     """``Pq_i + w_i·PB_i - ŵ_i·Pa_i`` ``(N, 6, k)`` for the columns ``Pq`` ``(6, k)``, ``PB``,
-    ``Pa`` ``(6, 3, k)`` (:func:`loop_matrix`, :meth:`OwnColumns.loop`), strut by strut."""
-    wh = np.matmul(w, R)                                       # ŵ_i = Rᵀ w_i, as rows
-    K = np.empty(w.shape[:2] + Pq.shape[1:])
-    for i in range(6):
-        K[:, i] = Pq[i] + w[:, i] @ PB[i] - wh[:, i] @ Pa[i]
-    return K
+    ``Pa`` ``(6, 3, k)`` (:func:`loop_matrix`, :meth:`OwnColumns.loop`)."""
+    c = np.ascontiguousarray
+    return _kernels().loop_kernel(c(Pq, dtype=float), c(PB, dtype=float), c(Pa, dtype=float),
+                                  c(w, dtype=float), c(R, dtype=float))
+
+
+def sensitivities(Jinv: FloatArray, K: FloatArray, t: FloatArray
+                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``G = J⁻¹ K`` ``(N, 6, m)``, ``|G| t`` and ``τ = |K| t`` ``(N, 6)`` (the first-order
+    model, its box widths and the struts' widths; before the rounding pads)."""
+    c = np.ascontiguousarray
+    return _kernels().sensitivity_kernel(c(Jinv, dtype=float), c(K, dtype=float),
+                                         c(t, dtype=float))
 
 
 # -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
@@ -644,12 +651,14 @@ class StrutSpace:
 
 
 def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, Ra: FloatArray,
-                radii: tuple[FloatArray, FloatArray, FloatArray]) -> StrutSpace:
+                radii: tuple[FloatArray, FloatArray, FloatArray],
+                tau: FloatArray | None = None) -> StrutSpace:
     """:class:`StrutSpace` at N poses (``ζ_i = R α_i - β_i``: ``‖ζ_i‖ ≤ ā_i + b̄_i``;
     ``‖N_i J⁻¹ s‖`` at most the smaller of its box norm and its largest value at the 32
     corners of the ``s`` box, where the convex function peaks; so is ``‖J⁻¹_ω s‖``)."""
     a, b, _ = radii
-    tau = np.abs(K) @ t
+    if tau is None:   # τ = |K| t, or as :func:`sensitivities` computed it
+        tau = np.abs(K) @ t
     c = np.ascontiguousarray
     NJ, PNJ, box, at, omega, S = _kernels().strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau),
                                                                CORNERS)
@@ -841,7 +850,8 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
                  b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
                  pts: FloatArray | None = None, sig: FloatArray | None = None,
                  rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None,
-                 exact: bool = False) -> FloatArray:
+                 exact: bool = False, floor: FloatArray | None = None,
+                 ceiling: FloatArray | None = None) -> FloatArray:
     """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
     square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
     (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
@@ -852,7 +862,10 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     entries (the others 0). An entry below the largest may be an upper bound of ``F`` there
     instead of ``F`` (the own variables' terms by the triangle inequality,
     :func:`hexcert._kernels.along_values_kernel`); the largest is exact, and with ``exact``
-    every entry is."""
+    every entry is. ``floor``, ``ceiling`` ``(N,)``: the caller's maximum is at least
+    ``floor`` and it keeps another bound above ``ceiling`` (values of ``F``): the largest entry
+    is exact only where it lies between them (the kernel's early stops; every entry is still
+    at least ``F``)."""
     N = Fr.shape[0]
     at_corners = pts is None
     if pts is None:
@@ -873,7 +886,9 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
         c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
         c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, at_corners,
-        np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact)
+        np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact,
+        np.full(N, -np.inf) if floor is None else c(floor, dtype=float),
+        np.full(N, np.inf) if ceiling is None else c(ceiling, dtype=float))
 
 
 _NO_BASIS = np.zeros((1, 6, 6))
@@ -891,7 +906,7 @@ SPLIT_POINTS = np.column_stack([_G[:, :2], np.ones(len(_G)), _G[:, 2:]])
 def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
                 tau: FloatArray, Jr: FloatArray, b_perp: tuple[FloatArray, FloatArray],
                 k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
-                rest: FloatArray | None = None) -> FloatArray:
+                rest: FloatArray | None = None, above: FloatArray | None = None) -> FloatArray:
     """The bound of :func:`along_direction` with the box split between two directions, where
     the largest value of one frame is at a corner ``σ₂ ≠ ±σ*`` (a near tie of the first-order
     problem along another direction): ``(N,)``.
@@ -901,7 +916,10 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     holds one of ``±σ*``, ``±σ₂``. On each, the ``F`` of the frame of its point (``frames`` =
     ``((Fr₁, parts₁), (Fr₂, parts₂))``, :func:`along_values`) is convex and ``≥ ‖v‖²``, so its
     maximum there is at the sub-box's vertices: ``σ_l ∈ {0, a}``, ``σ_m ∈ {0, b}``, the others
-    ``±1`` (:data:`SPLIT_POINTS` and their opposites). The bound is the largest of the four."""
+    ``±1`` (:data:`SPLIT_POINTS` and their opposites). The bound is the largest of the four.
+    With ``above`` ``(N,)``, a bound the caller keeps where this one is not below it: the
+    points are evaluated exactly only as far as it decides that (:func:`along_values`'s
+    ``ceiling``; the second frame's from the first's ``floor``)."""
     N = sig1.shape[0]
     differ = sig1 != sig2
     l = differ.argmax(axis=1)
@@ -919,7 +937,8 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     second = ((s_l <= 0) & (s_m >= 0)) | ((s_l >= 0) & (s_m <= 0))  # those of ±σ₂
     best = np.zeros(N)
     for (Fr, parts), mask, bp in zip(frames, (first, second), b_perp):
-        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest, mask=mask)
+        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest, mask=mask,
+                         floor=best, ceiling=None if above is None else above**2)
         best = np.maximum(best, F.max(axis=(1, 2)))
     return np.sqrt(best) * (1 + 8 * EPS)
 
@@ -957,31 +976,30 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
         return bound
     # elsewhere the eigenvalue split, the smaller bound kept, and the splits below from it
     parts = _take(parts, k).with_eigen()
-    Fr, Jr, ss, forms, q, pad, k_own, rest, b_perp, first, sig1 = (
-        Fr[k], Jr[k], ss.at(k), _take(forms, k), q[k], pad[k], k_own[k], rest[k], b_perp[k],
-        first[k], sig1[k])
+    Fr, Jr, tau, q, pad, k_own, rest, b_perp, first, sig1 = (
+        Fr[k], Jr[k], ss.tau[k], q[k], pad[k], k_own[k], rest[k], b_perp[k], first[k], sig1[k])
     out, N = bound, k.size
-    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
+    F = along_values(Fr, Jr, tau, parts, b_perp, k_own, own.t, pad, rest=rest)
     bound = np.minimum(out[k], np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS))
     sig2 = np.vstack([CORNERS, -CORNERS])[F.reshape(N, -1).argmax(axis=1)]
     tied = np.flatnonzero(~((sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1))
                           & (bound > (1 + SPLIT_ABOVE) * first))
     if tied.size:
-        sub = _take(forms, tied)
-        Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], ss.tau[tied] * sig2[tied]))
+        sub = _take(forms, k[tied])
+        Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], tau[tied] * sig2[tied]))
         qp2 = quadratic_parts(-Fr2 @ Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
                              (Fr2, qp2.rows(slice(0, 1)).with_eigen())),
-                            ss.tau[tied], Jr[tied],
+                            tau[tied], Jr[tied],
                             (b_perp[tied], np.hypot(qp2.b[:, 1], qp2.b[:, 2]) * (1 + pad[tied])),
-                            k_own[tied], own.t, pad[tied], rest[tied])
+                            k_own[tied], own.t, pad[tied], rest[tied], above=bound[tied])
         bound[tied] = np.minimum(bound[tied], split)
     # still above the first-order value at σ* by ORTHANT_ABOVE: every corner its own frame
     hard = np.flatnonzero(bound > (1 + ORTHANT_ABOVE) * first)
     if hard.size:
         bound[hard] = np.minimum(bound[hard], along_orthants(
-            Jr[hard], ss.tau[hard], _take(forms, hard), q[hard], ss.Z, k_own[hard], own.t,
+            Jr[hard], tau[hard], _take(forms, k[hard]), q[hard], ss.Z, k_own[hard], own.t,
             pad[hard], rest[hard], (Fr[hard], _take(parts, hard), b_perp[hard])))
     out[k] = bound
     return out
@@ -1058,14 +1076,17 @@ def along_orthants(Jr: FloatArray, tau: FloatArray, forms: StrutForms, q: FloatA
         need = np.flatnonzero(mc > best)
         if not need.size:
             break
-        own = _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, need, c[need])
+        own = _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, need, c[need],
+                              floor=best[need], ceiling=mc[need])
         best[need] = np.maximum(best[need], np.minimum(mc[need], own))
     return np.sqrt(best) * (1 + 8 * EPS)
 
 
-def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner):
+def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner, floor=None,
+                    ceiling=None):
     """The largest ``F`` over the orthants ``±σ_c`` in their own frame, for the poses ``rep``
-    and the corners ``corner`` (indices into :data:`CORNERS`): ``(len(rep),)``."""
+    and the corners ``corner`` (indices into :data:`CORNERS`): ``(len(rep),)`` (exact between
+    ``floor`` and ``ceiling``, :func:`along_values`)."""
     sig = CORNERS[corner]                                            # (n, 6)
     Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
     forms = _take(forms, rep)
@@ -1074,7 +1095,8 @@ def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner):
     parts = qp.rows(slice(0, 1)).with_eigen()
     pts = ORTHANTS[None] * sig[:, None, :]                           # (n, 64, 6)
     F = along_values(Fr, Jr, tau, parts, np.hypot(qp.b[:, 1], qp.b[:, 2]) * (1 + pad),
-                     k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep])
+                     k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep],
+                     floor=floor, ceiling=ceiling)
     return F.max(axis=(1, 2))
 
 
@@ -1385,13 +1407,14 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
     rho = np.linalg.norm(lg.Ra, axis=2)
     pad = rounding_pad(pm.m, cond)[:, None]
     K = loop_matrix(pm, lg.w, R)
-    G = Jinv @ K
+    G, gamma, tau = sensitivities(Jinv, K, pm.t)
     with np.errstate(all="ignore"):
-        gamma = (np.abs(G) @ pm.t) * (1 + pad)
-        ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii)
+        gamma = gamma * (1 + pad)
+        ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii, tau)
         # the six rows of h for the existence test, and the target's rows in the frame of the
         # first-order worst case for the bound along it
-        Fr = frame_of(np.matmul(G[:, rows], _merged_corner(pm, witness_fo)[..., None])[..., 0])
+        z_fo = _merged_corner(pm, witness_fo)      # the first-order witness, merged
+        Fr = frame_of(np.matmul(G[:, rows], z_fo[..., None])[..., 0])
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
         k_own = own.loop(lg.w, R)
         b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
@@ -1461,7 +1484,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
         excess = np.maximum(np.minimum(box, along) - U1, 0.0)
     proved = enc.proved & ok & np.isfinite(excess)
     upper = np.where(proved, (U1 + excess) * (1 + 4 * EPS), np.inf)
-    lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, enc.delta)
+    lower, z = _true_lower(design, pm, lg, p, R, G, Jinv, rows, z_fo, proved, enc.delta)
     with np.errstate(all="ignore"):
         proof = (L1 - (np.linalg.norm(b[:, rows], axis=1) + np.linalg.norm(enc.rest[:, rows],
                                                                              axis=1))
@@ -1469,7 +1492,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
     better = proved & (proof > lower)
     if better.any():
         lower = np.where(better, proof, lower)
-        z = np.where(better[:, None], _merged_corner(pm, witness_fo), z)
+        z = np.where(better[:, None], z_fo, z)
     out.lower[idx], out.upper[idx], out.proved[idx] = lower, upper, proved
     out.witness[idx] = _source_corner(pm, z, witness_fo)
     out.excess[idx] = np.where(proved, excess, np.inf)
@@ -1520,8 +1543,9 @@ STRONG = 0.02
 model at both ``z`` and ``-z`` instead of the one the second-order model prefers."""
 
 
-def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
-    """The best true error found and its merged corner. Of the first-order witness ``z`` and
+def _true_lower(design, pm, lg, p, R, G, Jinv, rows, z_fo, proved, delta):
+    """The best true error found and its merged corner. Of the first-order witness ``z``
+    (``z_fo``, merged) and
     ``-z`` (the same first-order value; the second-order term ``h`` is even, so either may be
     larger on the real robot), the one the second-order model ``‖G z + h‖`` prefers — the sign
     of ``⟨G z, h(z)⟩``, and both where the second-order term is large (:data:`STRONG`) — then
@@ -1529,7 +1553,7 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, witness_fo, proved, delta):
     of ``G'ᵀ e``, ``G'`` the perturbed robot's sensitivity). A solution counts only where it is
     the continued assembly: inside the proved enclosure ``|y - G z| ≤ δ``, or, where the test
     failed, reached by continuation ``z/4, z/2, 3z/4, z``."""
-    z = _merged_corner(pm, witness_fo)
+    z = z_fo
     N = z.shape[0]
     best = np.zeros(N)
     best_z = np.zeros_like(z)
