@@ -67,10 +67,15 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
     caller's maximum already reaches, so that points whose ``F̄`` is below it are left with
     ``F̄``; and one above which the caller keeps another bound, so that once an exact value
     reaches it the others are left with ``F̄``. The largest entry is then exact where it is
-    above ``floor`` and below ``ceiling``, and every entry is at least ``F``."""
+    above ``floor`` and below ``ceiling``, and every entry is at least ``F``.
+
+    Also ``star`` ``(N,)``: the largest entry is that of a branch exact at ``±σ*`` (``g⁺`` at
+    ``σ*``, ``g⁻`` at ``-σ*``, whose tangent excess vanishes there), so that it is the same
+    for every choice of the excess forms ``N^±`` (but for the pad)."""
     N, n = pts.shape[0], pts.shape[1]
     n_own = Y.shape[2]
     out = np.empty((N, 2, n))
+    star = np.zeros(N, dtype=np.bool_)
     ps = np.empty(6)
     lp = np.empty(6)
     lm = np.empty(6)
@@ -255,6 +260,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
             out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
         top = -np.inf if exact else floor[p]
+        star_val = -np.inf
         for r in range(n):
             c = -1
             bar = -np.inf
@@ -286,13 +292,26 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
             done[c] = True
             top = max(top, out[p, 0, c], out[p, 1, c])
+            # at ±σ*, the branches whose excess vanishes there: g⁺ at σ*, g⁻ at -σ*
+            same = True
+            opp = True
+            for j in range(6):
+                same = same and pts[p, c, j] == sig[p, j]
+                opp = opp and pts[p, c, j] == -sig[p, j]
+            if same or opp:
+                x0 = e_at[0, c] + d0 if same else e_at[1, c] + d1
+                x1 = e_op[1, c] + d3 if same else e_op[0, c] + d2
+                v0 = (max(x0, 0.0) + slack) ** 2 + sd if mask[p, 0, c] else 0.0
+                v1 = (max(x1, 0.0) + slack) ** 2 + sd if mask[p, 1, c] else 0.0
+                star_val = max(star_val, v0, v1)
             if not exact and top >= ceiling[p]:   # the caller keeps its other bound
                 for k in range(n):
                     if not done[k]:
                         out[p, 0, k] *= 1 + 1e-12
                         out[p, 1, k] *= 1 + 1e-12
                 break
-    return out
+        star[p] = star_val >= top
+    return out, star
 
 
 @njit(cache=True)

@@ -851,7 +851,8 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
                  pts: FloatArray | None = None, sig: FloatArray | None = None,
                  rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None,
                  exact: bool = False, floor: FloatArray | None = None,
-                 ceiling: FloatArray | None = None) -> FloatArray:
+                 ceiling: FloatArray | None = None, star: bool = False
+                 ) -> FloatArray | tuple[FloatArray, NDArray[np.bool_]]:
     """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
     square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
     (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
@@ -865,7 +866,8 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     every entry is. ``floor``, ``ceiling`` ``(N,)``: the caller's maximum is at least
     ``floor`` and it keeps another bound above ``ceiling`` (values of ``F``): the largest entry
     is exact only where it lies between them (the kernel's early stops; every entry is still
-    at least ``F``)."""
+    at least ``F``). With ``star``, also whether the largest entry is that of a branch exact
+    at ``±σ*`` (:func:`hexcert._kernels.along_values_kernel`), as ``(F, star)``."""
     N = Fr.shape[0]
     at_corners = pts is None
     if pts is None:
@@ -880,7 +882,7 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         w_up, w_lo, V, basis = parts.shift[0][:, 0], parts.shift[1][:, 0], _NO_BASIS, False
     has_rest = rest is not None
     c = np.ascontiguousarray
-    return _kernels().along_values_kernel(
+    F, at_star = _kernels().along_values_kernel(
         c(ell), c(pts), c(sig), c(parts.Q[:, 0]), c(parts.quad[:, 0]), c(parts.qabs[:, 0]),
         c(w_up), c(w_lo), c(V), basis, c(parts.const[0][:, 0]),
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
@@ -889,6 +891,7 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact,
         np.full(N, -np.inf) if floor is None else c(floor, dtype=float),
         np.full(N, np.inf) if ceiling is None else c(ceiling, dtype=float))
+    return (F, at_star) if star else F
 
 
 _NO_BASIS = np.zeros((1, 6, 6))
@@ -948,9 +951,9 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
                 rest: FloatArray | None = None) -> FloatArray:
     """``(N,)`` ``≥ max ‖G z + h(z)‖`` over the box (the target's rows ``Jr = J⁻¹[rows]``): the
     bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`, with
-    Gershgorin's shifts, then the eigenvalue split where their largest value is off ``±σ*`` or
-    more than :data:`SPLIT_ABOVE` above the first-order value: at ``±σ*`` and so close to it
-    the value is the exact tangents' and final) and,
+    Gershgorin's shifts, then the eigenvalue split where their largest value is not that of
+    a branch exact at ``±σ*`` or above the orthant mark: there it is the same for both and
+    final) and,
     where its largest value is at another corner ``σ₂``, the smaller of it and the split
     between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`), and where that is still
     above the first-order value by :data:`ORTHANT_ABOVE`, the split into orthants
@@ -964,14 +967,13 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     b_perp = np.hypot(rows3.b[:, 1], rows3.b[:, 2]) * (1 + pad)
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
     first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
-    # Gershgorin's shifts first: where their largest value is at ±σ* and within SPLIT_ABOVE
-    # of the first-order value, it is the value of the exact tangents there (the other
-    # branch of max(g⁺, g⁻) is far below), which no split, sub-box or orthant goes below
-    F = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
+    # Gershgorin's shifts first: where their largest value is that of a branch exact at ±σ*
+    # (and below the orthant mark) it is the same for the eigenvalue split, and no split
+    # below goes under it (the sub-box of σ* keeps the frame)
+    F, star = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest,
+                           star=True)
     bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
-    sig2 = np.vstack([CORNERS, -CORNERS])[F.reshape(N, -1).argmax(axis=1)]
-    at_star = (sig2 == sig1).all(axis=1) | (sig2 == -sig1).all(axis=1)
-    k = np.flatnonzero(~at_star | (bound > (1 + SPLIT_ABOVE) * first))
+    k = np.flatnonzero(~star | (bound > (1 + ORTHANT_ABOVE) * first))
     if not k.size:
         return bound
     # elsewhere the eigenvalue split, the smaller bound kept, and the splits below from it

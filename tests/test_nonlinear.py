@@ -292,12 +292,11 @@ def test_pruned_points_keep_the_largest_value(designs, name):
 
 @pytest.mark.parametrize("name", DESIGNS)
 def test_gershgorin_and_eigen_tangents_agree_at_the_worst_corner(designs, name):
-    """The excess ``(σ - σ*)ᵀN(σ - σ*)`` of either split vanishes at ``σ*``: where ``F(±σ*)``
-    of :func:`along_values` is within :data:`SPLIT_ABOVE` of first order (the other branch of
-    ``max(g⁺, g⁻)`` far below) it is the same with Gershgorin's shifts and with the
-    eigenvalue split (to the pads), and :func:`along_bound`, which keeps the former where its
-    largest value is there, is never above the eigenvalue split's single frame by more than
-    the pads."""
+    """The excess ``(σ - σ*)ᵀN(σ - σ*)`` of either split vanishes at ``σ*``: where the largest
+    value of :func:`along_values` is that of a branch exact at ``±σ*`` (``star``), it is the
+    same with Gershgorin's shifts and with the eigenvalue split (to the pads), so never above
+    the eigenvalue split's largest value; and :func:`along_bound`, which keeps the former
+    there, is never above the eigenvalue split's single frame by more than the pads."""
     d = designs[name]
     p, R = map_poses(d, 60, seed=31)
     tol = hc.Tolerances.uniform(2e-4 * d.size)
@@ -313,14 +312,21 @@ def test_gershgorin_and_eigen_tangents_agree_at_the_worst_corner(designs, name):
     shifts = qp.rows(slice(0, 1))
     eigen = shifts.with_eigen()
     b_perp = np.hypot(qp.b[:, 1], qp.b[:, 2])
+    F_s, star = nl.along_values(Fr, Jr, s.ss.tau, shifts, b_perp, k_own, s.own.t, pad,
+                                star=True)
+    F_e = nl.along_values(Fr, Jr, s.ss.tau, eigen, b_perp, k_own, s.own.t, pad)
+    assert star.mean() > 0.3
+    top_s, top_e = F_s.max(axis=(1, 2)), F_e.max(axis=(1, 2))
+    assert (top_s[star] <= top_e[star] * (1 + 1e-7)).all()
+    # at σ* itself, the exact branch: the same value for both (to the pads)
     sig = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * s.ss.tau >= 0, 1.0, -1.0)
-    at = sig[:, None, :]
-    F_s, F_e = (nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad, pts=at,
-                                exact=True).max(axis=(1, 2)) for parts in (shifts, eigen))
-    first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, s.ss.tau * sig), axis=1)
-    close = F_s <= ((1 + nl.SPLIT_ABOVE) * first) ** 2      # the other branch far below
-    assert close.mean() > 0.3
-    assert np.allclose(F_s[close], F_e[close], rtol=1e-7, atol=0)
+    at_s, at_e = (nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+                                  pts=sig[:, None, :], exact=True, star=True)
+                  for parts in (shifts, eigen))
+    both = at_s[1] & at_e[1]
+    assert both.mean() > 0.3
+    assert np.allclose(at_s[0].max(axis=(1, 2))[both], at_e[0].max(axis=(1, 2))[both],
+                       rtol=1e-7, atol=0)
     single = nl.along_direction(Fr, Jr, s.ss.tau, eigen, b_perp, k_own, s.own.t, pad)
     along = nl.along_bound(Fr, Jr, s.ss, s.own, forms, s.lg.q, pad, k_own)
     assert (along <= single * (1 + 1e-8)).all()
