@@ -327,6 +327,9 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
     shift_up = np.empty((N, k, 6))
     shift_lo = np.empty((N, k, 6))
     babs = np.empty(6)
+    Qe = np.empty(36)
+    qc = np.empty(32)
+    xc = np.empty(32)
     quad = np.empty((N, k, 32))
     cross = np.empty((N, k, 32))
     up = np.empty((N, k))
@@ -341,10 +344,13 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
             babs[i] = s
         for r in range(k):
             for e in range(36):
-                s = 0.0
-                for i in range(6):
-                    s += mu[p, r, i] * B[p, i, e]
-                Qh[p, r, e // 6, e % 6] = s
+                Qe[e] = mu[p, r, 0] * B[p, 0, e]
+            for i in range(1, 6):
+                a = mu[p, r, i]
+                for e in range(36):
+                    Qe[e] += a * B[p, i, e]
+            for e in range(36):
+                Qh[p, r, e // 6, e % 6] = Qe[e]
             s = 0.0
             for i in range(6):
                 s += abs(mu[p, r, i]) * babs[i]
@@ -364,11 +370,17 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
             best_up = -np.inf
             best_lo = -np.inf
             for c in range(32):
-                s = 0.0
-                x = 0.0
-                for i in range(6):
-                    s += mu[p, r, i] * Bc[p, i, c]
-                    x += abs(mu[p, r, i]) * Yc[p, i, c]
+                qc[c] = mu[p, r, 0] * Bc[p, 0, c]
+                xc[c] = abs(mu[p, r, 0]) * Yc[p, 0, c]
+            for i in range(1, 6):
+                a = mu[p, r, i]
+                b = abs(a)
+                for c in range(32):
+                    qc[c] += a * Bc[p, i, c]
+                    xc[c] += b * Yc[p, i, c]
+            for c in range(32):
+                s = qc[c]
+                x = xc[c]
                 quad[p, r, c] = s
                 cross[p, r, c] = x
                 best_up = max(best_up, s + x)
@@ -1029,12 +1041,14 @@ def sensitivity_kernel(Jinv, K, t):  # pragma: no cover
                 s += abs(K[p, i, c]) * t[c]
             tau[p, i] = s
         for j in range(6):
+            for c in range(m):
+                G[p, j, c] = Jinv[p, j, 0] * K[p, 0, c]
+            for i in range(1, 6):
+                a = Jinv[p, j, i]
+                for c in range(m):
+                    G[p, j, c] += a * K[p, i, c]
             s = 0.0
             for c in range(m):
-                g = 0.0
-                for i in range(6):
-                    g += Jinv[p, j, i] * K[p, i, c]
-                G[p, j, c] = g
-                s += abs(g) * t[c]
+                s += abs(G[p, j, c]) * t[c]
             gamma[p, j] = s
     return G, gamma, tau
