@@ -170,6 +170,9 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
         max_dev = 0.0
         max_lam_lin = 0.0
         for c in range(n):
+            done[c] = not (mask[p, 0, c] or mask[p, 1, c])
+            if done[c]:         # neither the point nor its opposite wanted
+                continue
             lin = 0.0
             for j in range(6):
                 lin += ell[p, 0, j] * pts[p, c, j]
@@ -223,7 +226,6 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             x *= 1 + 1e-12
             dev[0, c] = dev[2, c] = x + lam_k0
             dev[1, c] = dev[3, c] = x + lam_k1
-            done[c] = not (mask[p, 0, c] or mask[p, 1, c])
             max_dev = max(max_dev, dev[0, c], dev[1, c], dev[2, c], dev[3, c])
             q1 = 0.0
             q2 = 0.0
@@ -252,6 +254,9 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             rn = np.sqrt(rn)
         width = b_perp[p] + pad[p] * perp_abs
         for c in range(n):
+            if done[c]:
+                out[p, 0, c] = out[p, 1, c] = 0.0
+                continue
             sd = (side[c] + width) ** 2
             if has_rest:
                 sd = (np.sqrt(sd) + rn) ** 2
