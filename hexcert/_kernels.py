@@ -852,9 +852,10 @@ def strut_hessians_kernel(Ra, q, S):  # pragma: no cover
 
 
 @njit(cache=True)
-def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own):  # pragma: no cover
+def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own, pad):  # pragma: no cover
     """``(E_z, E_Δ)`` of :func:`hexcert.nonlinear.linear_parts` at N poses, with the strut
-    Hessians of :func:`_strut_hessian` from the rotation forms ``S`` ``(N, 6, 3, 3)``."""
+    Hessians of :func:`_strut_hessian` from the rotation forms ``S`` ``(N, 6, 3, 3)``, both
+    multiplied by ``1 + pad`` ``(N,)``."""
     N = Jinv.shape[0]
     n_own = Pa.shape[2]
     Ez = np.zeros((N, 6, 6))
@@ -915,6 +916,13 @@ def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own):  # pragma: no
                 for i in range(6):
                     s += abs(Jinv[p, j, i]) * own_part[i, l]
                 Ez[p, j, l] += s
+    for p in range(N):
+        f = 1 + pad[p]
+        for j in range(6):
+            for l in range(6):
+                Ez[p, j, l] = Ez[p, j, l] * f
+                for a in range(6):
+                    Ed[p, j, l, a] = Ed[p, j, l, a] * f
     return Ez, Ed
 
 
@@ -1057,3 +1065,28 @@ def sensitivity_kernel(Jinv, K, t):  # pragma: no cover
                 s += abs(G[p, j, c]) * t[c]
             gamma[p, j] = s
     return G, gamma, tau
+
+
+@njit(cache=True)
+def sign_sup_kernel(b, G, t):  # pragma: no cover
+    """``C`` ``(N,)`` of :func:`hexcert.nonlinear.with_second_order`: the largest
+    ``Σ_m |Σ_k ε_k b_k G_km| t_m`` over the sign patterns ``ε = (1, ±1, ±1)`` of the rows
+    ``b`` ``(N, k)``, ``G`` ``(N, k, m)`` (``k ≤ 3``)."""
+    N, k, m = G.shape
+    C = np.empty(N)
+    for p in range(N):
+        best = 0.0
+        for e in range(4):
+            e1 = 1.0 if e & 1 else -1.0
+            e2 = 1.0 if e & 2 else -1.0
+            s = 0.0
+            for c in range(m):
+                v = b[p, 0] * G[p, 0, c]
+                if k > 1:
+                    v += e1 * b[p, 1] * G[p, 1, c]
+                if k > 2:
+                    v += e2 * b[p, 2] * G[p, 2, c]
+                s += abs(v) * t[c]
+            best = max(best, s)
+        C[p] = best
+    return C

@@ -247,8 +247,10 @@ def _expm1(theta):
 
 
 def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArray,
-                 q: FloatArray, R: FloatArray, ss: StrutSpace) -> tuple[FloatArray, FloatArray]:
-    """``(E_z, E_Δ)``: entrywise bounds on ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z + Δ``.
+                 q: FloatArray, R: FloatArray, ss: StrutSpace, pad: FloatArray | None = None
+                 ) -> tuple[FloatArray, FloatArray]:
+    """``(E_z, E_Δ)``: entrywise bounds on ``J⁻¹ ∂Φ₂/∂y`` at ``y = G z + Δ`` (multiplied by
+    ``1 + pad`` ``(N,)`` where given).
 
     ``∂Φ₂,i/∂y = M_i(y, z) = [u_i¹ / q_i ; S_i ω + R α_i × w_i + ρ_i × u_i¹ / q_i]`` is linear
     in ``y`` and the strut's own joint variables: ``M_i = H_i^y y + m_i`` with the constant
@@ -264,7 +266,8 @@ def linear_parts(own: OwnColumns, Jinv: FloatArray, w: FloatArray, Ra: FloatArra
     c = np.ascontiguousarray
     return _kernels().linear_parts_kernel(c(Jinv), c(ss.S), c(R), c(w),
                                           c(Ra), c(q), c(ss.tau), c(own.Pa), c(own.PB),
-                                          c(own.t))
+                                          c(own.t), np.zeros(Jinv.shape[0]) if pad is None
+                                          else c(pad, dtype=float))
 
 
 def strut_hessians(Ra: FloatArray, q: FloatArray, S: FloatArray) -> FloatArray:
@@ -1420,8 +1423,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
         k_own = own.loop(lg.w, R)
         b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
-        Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss)
-        Ez, Ed = Ez * (1 + pad[..., None]), Ed * (1 + pad[..., None, None])
+        Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss, pad[:, 0])
         enc = enclose(b, Jinv, gamma, ss, Ez, Ed, rho, lg.q, pm.part_radii)
         rest = enc.rest[:, rows] * (1 + pad)
         along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0], k_own, rest)
@@ -1501,10 +1503,6 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
     out.contraction[idx] = enc.contraction
 
 
-SIGNS3 = np.array([[1.0, a, c] for a in (1.0, -1.0) for c in (1.0, -1.0)])
-"""Sign patterns of three rows up to a common sign."""
-
-
 def with_second_order(U1: FloatArray, b: FloatArray, G: FloatArray, t: FloatArray) -> FloatArray:
     """A bound on ``max ‖G z + h(z)‖`` over the box from ``max ‖G z‖ ≤ U1`` and ``|h_k| ≤ b_k``:
 
@@ -1514,8 +1512,7 @@ def with_second_order(U1: FloatArray, b: FloatArray, G: FloatArray, t: FloatArra
     (exact: a linear function's maximum over a box). ``C ≤ ‖b‖ U1``, so this is never above the
     triangle inequality ``U1 + ‖b‖``; it is below it where the worst first-order error and the
     second-order term point along different axes."""
-    eb = SIGNS3[None, :, :b.shape[1]] * b[:, None, :]            # (N, 4, k)
-    C = (np.abs(np.matmul(eb, G)) @ t).max(axis=1)
+    C = _kernels().sign_sup_kernel(*(np.ascontiguousarray(x, dtype=float) for x in (b, G, t)))
     C = C * (1 + 8 * (G.shape[2] + 3) * EPS)
     nb = np.linalg.norm(b, axis=1)
     # in units of the larger of U1 and ‖b‖, so that no square under- or overflows
