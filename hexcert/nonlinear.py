@@ -62,12 +62,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from functools import cached_property
+from functools import cache, cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
@@ -90,6 +90,18 @@ def _kernels():
     costs a first-order run nothing."""
     from . import _kernels as kernels
     return kernels
+
+
+@cache
+def _threadpools() -> ThreadpoolController:
+    """The process's thread pools (BLAS), found once: a scan of the loaded libraries costs
+    about a millisecond."""
+    return ThreadpoolController()
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread (:func:`certify_nonlinear`)."""
+    return _threadpools().limit(limits=1, user_api="blas")
 
 MODELS = ("first-order", "nonlinear")
 """The error models a certificate can be for: ``G x`` or the real robot."""
@@ -854,8 +866,7 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
                  pts: FloatArray | None = None, sig: FloatArray | None = None,
                  rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None,
                  exact: bool = False, floor: FloatArray | None = None,
-                 ceiling: FloatArray | None = None, star: bool = False
-                 ) -> FloatArray | tuple[FloatArray, NDArray[np.bool_]]:
+                 ceiling: FloatArray | None = None) -> FloatArray:
     """``F`` ``(N, 2, n)`` of :func:`along_direction` (rounding pads included, before the
     square root) at the points ``pts`` ``(N, n, 6)`` of the ``σ`` box and at their opposites
     (``[:, 0]``, ``[:, 1]``); ``pts`` defaults to the 32 corners of :data:`CORNERS`; ``sig``
@@ -869,8 +880,21 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
     every entry is. ``floor``, ``ceiling`` ``(N,)``: the caller's maximum is at least
     ``floor`` and it keeps another bound above ``ceiling`` (values of ``F``): the largest entry
     is exact only where it lies between them (the kernel's early stops; every entry is still
-    at least ``F``). With ``star``, also whether the largest entry is that of a branch exact
-    at ``±σ*`` (:func:`hexcert._kernels.along_values_kernel`), as ``(F, star)``."""
+    at least ``F``)."""
+    return along_values_star(Fr, Jr, tau, parts, b_perp, k_own, t_own, pad, pts, sig, rest,
+                             mask, exact, floor, ceiling)[0]
+
+
+def along_values_star(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: QuadraticParts,
+                      b_perp: FloatArray, k_own: FloatArray, t_own: FloatArray, pad: FloatArray,
+                      pts: FloatArray | None = None, sig: FloatArray | None = None,
+                      rest: FloatArray | None = None, mask: NDArray[np.bool_] | None = None,
+                      exact: bool = False, floor: FloatArray | None = None,
+                      ceiling: FloatArray | None = None
+                      ) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`along_values` and ``(N,)`` whether the largest entry is that of a branch exact
+    at ``±σ*`` (``g⁺`` at ``σ*``, ``g⁻`` at ``-σ*``: the same for every choice of the excess
+    forms, :func:`hexcert._kernels.along_values_kernel`)."""
     N = Fr.shape[0]
     at_corners = pts is None
     if pts is None:
@@ -885,7 +909,7 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         w_up, w_lo, V, basis = parts.shift[0][:, 0], parts.shift[1][:, 0], _NO_BASIS, False
     has_rest = rest is not None
     c = np.ascontiguousarray
-    F, at_star = _kernels().along_values_kernel(
+    return _kernels().along_values_kernel(
         c(ell), c(pts), c(sig), c(parts.Q[:, 0]), c(parts.quad[:, 0]), c(parts.qabs[:, 0]),
         c(w_up), c(w_lo), c(V), basis, c(parts.const[0][:, 0]),
         c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
@@ -894,7 +918,6 @@ def along_values(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Quadrat
         np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact,
         np.full(N, -np.inf) if floor is None else c(floor, dtype=float),
         np.full(N, np.inf) if ceiling is None else c(ceiling, dtype=float))
-    return (F, at_star) if star else F
 
 
 _NO_BASIS = np.zeros((1, 6, 6))
@@ -973,8 +996,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     # Gershgorin's shifts first: where their largest value is that of a branch exact at ±σ*
     # (and below the orthant mark) it is the same for the eigenvalue split, and no split
     # below goes under it (the sub-box of σ* keeps the frame)
-    F, star = along_values(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest,
-                           star=True)
+    F, star = along_values_star(Fr, Jr, ss.tau, parts, b_perp, k_own, own.t, pad, rest=rest)
     bound = np.sqrt(F.max(axis=(1, 2))) * (1 + 8 * EPS)
     k = np.flatnonzero(~star | (bound > (1 + ORTHANT_ABOVE) * first))
     if not k.size:
@@ -1380,7 +1402,7 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     # one BLAS thread: the products here are small, and at a chunk's size OpenBLAS would
     # start its threads, which then spin on the other cores for no gain in time (measured on
     # the main job's map: the same wall time, twice the CPU time)
-    with threadpool_limits(1, "blas"):
+    with _one_blas_thread():
         for a in range(0, idx_all.size, CHUNK):
             idx = idx_all[a:a + CHUNK]
             _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],

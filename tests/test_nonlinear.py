@@ -312,16 +312,15 @@ def test_gershgorin_and_eigen_tangents_agree_at_the_worst_corner(designs, name):
     shifts = qp.rows(slice(0, 1))
     eigen = shifts.with_eigen()
     b_perp = np.hypot(qp.b[:, 1], qp.b[:, 2])
-    F_s, star = nl.along_values(Fr, Jr, s.ss.tau, shifts, b_perp, k_own, s.own.t, pad,
-                                star=True)
+    F_s, star = nl.along_values_star(Fr, Jr, s.ss.tau, shifts, b_perp, k_own, s.own.t, pad)
     F_e = nl.along_values(Fr, Jr, s.ss.tau, eigen, b_perp, k_own, s.own.t, pad)
     assert star.mean() > 0.3
     top_s, top_e = F_s.max(axis=(1, 2)), F_e.max(axis=(1, 2))
     assert (top_s[star] <= top_e[star] * (1 + 1e-7)).all()
     # at σ* itself, the exact branch: the same value for both (to the pads)
     sig = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * s.ss.tau >= 0, 1.0, -1.0)
-    at_s, at_e = (nl.along_values(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
-                                  pts=sig[:, None, :], exact=True, star=True)
+    at_s, at_e = (nl.along_values_star(Fr, Jr, s.ss.tau, parts, b_perp, k_own, s.own.t, pad,
+                                       pts=sig[:, None, :], exact=True)
                   for parts in (shifts, eigen))
     both = at_s[1] & at_e[1]
     assert both.mean() > 0.3
