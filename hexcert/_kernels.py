@@ -1090,3 +1090,27 @@ def sign_sup_kernel(b, G, t):  # pragma: no cover
             best = max(best, s)
         C[p] = best
     return C
+
+
+@njit(cache=True)
+def second_order_phi_kernel(y, dq, beta, alpha_base, w, rho, q):  # pragma: no cover
+    """:func:`hexcert.nonlinear.second_order_phi` ``(N, 6)``, strut by strut:
+    ``½ w·(ω × (ω × ρ)) + w·(ω × Rα) + (‖u¹‖² - δq²) / (2 q)``,
+    ``u¹ = δr + ω × ρ + Rα - β``."""
+    N = y.shape[0]
+    out = np.empty((N, 6))
+    for p in range(N):
+        o0, o1, o2 = y[p, 3], y[p, 4], y[p, 5]
+        for i in range(6):
+            r0, r1, r2 = rho[p, i, 0], rho[p, i, 1], rho[p, i, 2]
+            a0, a1, a2 = alpha_base[p, i, 0], alpha_base[p, i, 1], alpha_base[p, i, 2]
+            c0, c1, c2 = o1 * r2 - o2 * r1, o2 * r0 - o0 * r2, o0 * r1 - o1 * r0   # ω × ρ
+            d0, d1, d2 = o1 * c2 - o2 * c1, o2 * c0 - o0 * c2, o0 * c1 - o1 * c0   # ω × (ω × ρ)
+            e0, e1, e2 = o1 * a2 - o2 * a1, o2 * a0 - o0 * a2, o0 * a1 - o1 * a0   # ω × Rα
+            u0 = y[p, 0] + c0 + a0 - beta[p, i, 0]
+            u1 = y[p, 1] + c1 + a1 - beta[p, i, 1]
+            u2 = y[p, 2] + c2 + a2 - beta[p, i, 2]
+            w0, w1, w2 = w[p, i, 0], w[p, i, 1], w[p, i, 2]
+            out[p, i] = (0.5 * (w0 * d0 + w1 * d1 + w2 * d2) + (w0 * e0 + w1 * e1 + w2 * e2)
+                         + (u0 * u0 + u1 * u1 + u2 * u2 - dq[p, i] * dq[p, i]) / (2 * q[p, i]))
+    return out

@@ -597,12 +597,9 @@ def second_order_phi(y: FloatArray, dq: FloatArray, beta: FloatArray, alpha_base
     """``Φ₂(y, z)`` ``(N, 6)``: the quadratic part of ``Φ`` (``α`` in the base frame,
     ``R α``): ``½ ωᵀ S_i ω - ωᵀ [w_i]× Rα_i + (‖u_i¹‖² - δq_i²) / (2 q_i)`` with
     ``S_i = sym(w_i ρ_iᵀ) - (w_i·ρ_i) I`` and ``u_i¹ = δr + ω × ρ_i + R α_i - β_i``."""
-    dr, om = y[:, None, :3], y[:, None, 3:]
-    wxw = cross(om, cross(om, rho))
-    u1 = dr + cross(om, rho) + alpha_base - beta
-    return (0.5 * np.einsum("nik,nik->ni", w, wxw)
-            + np.einsum("nik,nik->ni", w, cross(om, alpha_base))
-            + (np.einsum("nik,nik->ni", u1, u1) - dq**2) / (2 * q))
+    c = np.ascontiguousarray
+    return _kernels().second_order_phi_kernel(*(c(x, dtype=float) for x in (
+        y, dq, beta, alpha_base, w, rho, q)))
 
 
 CORNERS = np.array([[1.0] + [1.0 if (c >> k) & 1 else -1.0 for k in range(5)]
