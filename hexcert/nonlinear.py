@@ -953,9 +953,8 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     others = np.argsort(np.where((np.arange(6) == l[:, None]) | (np.arange(6) == m[:, None]),
                                  -1, np.arange(6)), axis=1, kind="stable")[:, 2:]
     order = np.concatenate([l[:, None], m[:, None], others], axis=1)   # canonical → actual
-    pts = np.empty((N, SPLIT_POINTS.shape[0], 6))
-    np.put_along_axis(pts, np.broadcast_to(order[:, None, :], pts.shape),
-                      np.broadcast_to(SPLIT_POINTS, pts.shape), axis=2)
+    # pts[n, k, order[n, j]] = SPLIT_POINTS[k, j]: the canonical coordinates put in place
+    pts = np.ascontiguousarray(SPLIT_POINTS[:, np.argsort(order, axis=1)].transpose(1, 0, 2))
     rows = np.arange(N)
     s_l = (sig1[rows, l][:, None] * pts[rows, :, l])[:, None] * np.array([1.0, -1.0])[:, None]
     s_m = (sig1[rows, m][:, None] * pts[rows, :, m])[:, None] * np.array([1.0, -1.0])[:, None]
