@@ -320,28 +320,32 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
 
 
 @njit(cache=True)
-def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
+def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
     """The Gershgorin bound of :func:`hexcert.nonlinear.quadratic_parts` for the rows ``mu``
     ``(N, k, 6)``: ``Q̂_k = Σ_i μ_ki B̂_i`` ``(N, k, 6, 6)`` and the magnitude of its terms
     ``Σ_i |μ_ki| Σ |B̂_i|`` ``(N, k)``, Gershgorin's shifts ``D^±`` ``(N, k, 6)`` of ``±Q̂_k``,
     at the 32 corners ``σ_cᵀQ̂_kσ_c`` and ``Σ_i |μ_ki| Yc_i`` ``(N, k, 32)``, the bounds
-    ``up``, ``lo`` of ``±h_k`` and the constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``."""
+    ``up``, ``lo`` of ``±h_k`` and the constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``. Without
+    ``store`` the arrays a pose and row (``Q̂``, the shifts, the corner values) are kept for
+    the last pose only (the caller wants the bounds: less memory written)."""
     N, k = mu.shape[0], mu.shape[1]
-    Qh = np.empty((N, k, 6, 6))
+    M = N if store else 1
+    Qh = np.empty((M, k, 6, 6))
     qabs = np.empty((N, k))
-    shift_up = np.empty((N, k, 6))
-    shift_lo = np.empty((N, k, 6))
+    shift_up = np.empty((M, k, 6))
+    shift_lo = np.empty((M, k, 6))
     babs = np.empty(6)
     Qe = np.empty(36)
     qc = np.empty(32)
     xc = np.empty(32)
-    quad = np.empty((N, k, 32))
-    cross = np.empty((N, k, 32))
+    quad = np.empty((M, k, 32))
+    cross = np.empty((M, k, 32))
     up = np.empty((N, k))
     lo = np.empty((N, k))
     c_up = np.empty((N, k))
     c_lo = np.empty((N, k))
     for p in range(N):
+        o = p if store else 0
         for i in range(6):
             s = 0.0
             for e in range(36):
@@ -355,7 +359,7 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
                 for e in range(36):
                     Qe[e] += a * B[p, i, e]
             for e in range(36):
-                Qh[p, r, e // 6, e % 6] = Qe[e]
+                Qh[o, r, e // 6, e % 6] = Qe[e]
             s = 0.0
             for i in range(6):
                 s += abs(mu[p, r, i]) * babs[i]
@@ -365,13 +369,13 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
             for a in range(6):
                 off = 0.0
                 for j in range(6):
-                    off += abs(Qh[p, r, a, j])
-                dg = Qh[p, r, a, a]
+                    off += abs(Qe[6 * a + j])
+                dg = Qe[7 * a]
                 off -= abs(dg)
-                shift_up[p, r, a] = max(off - dg, 0.0)
-                shift_lo[p, r, a] = max(off + dg, 0.0)
-                d_up += shift_up[p, r, a]
-                d_lo += shift_lo[p, r, a]
+                shift_up[o, r, a] = max(off - dg, 0.0)
+                shift_lo[o, r, a] = max(off + dg, 0.0)
+                d_up += shift_up[o, r, a]
+                d_lo += shift_lo[o, r, a]
             best_up = -np.inf
             best_lo = -np.inf
             for c in range(32):
@@ -386,8 +390,8 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2):  # pragma: no cover
             for c in range(32):
                 s = qc[c]
                 x = xc[c]
-                quad[p, r, c] = s
-                cross[p, r, c] = x
+                quad[o, r, c] = s
+                cross[o, r, c] = x
                 best_up = max(best_up, s + x)
                 best_lo = max(best_lo, x - s)
             cu = 0.0

@@ -752,7 +752,7 @@ def second_order_bound(mu: FloatArray, ss: StrutSpace, own: OwnColumns, w: Float
     with ``-Q̂`` bounds ``-h_k``; the last term is within ``± [c_ki]_± (ā_i + b̄_i)²``. The
     pieces are :func:`quadratic_parts`.
     """
-    return quadratic_parts(mu, strut_forms(ss, own, w, q, R, Jinv), q, ss.Z).b
+    return quadratic_bounds(mu, strut_forms(ss, own, w, q, R, Jinv), q, ss.Z)
 
 
 @dataclass(frozen=True)
@@ -791,13 +791,24 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     c = np.ascontiguousarray
     mu = c(mu)
     Qh, qabs, s_up, s_lo, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
-        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2)
+        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, True)
     lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
         up, lo = _kernels().eigen_kernel(lam, c(V), CORNERS, quad, cross, up, lo, c_up, c_lo)
     return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, Qh, quad,
                           qabs, (s_up, s_lo), lam, V)
+
+
+def quadratic_bounds(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatArray
+                     ) -> FloatArray:
+    """``b`` ``(N, k)`` of :func:`quadratic_parts` (Gershgorin's shifts) alone: its other
+    arrays are not kept."""
+    N = mu.shape[0]
+    c = np.ascontiguousarray
+    out = _kernels().quadratic_kernel(c(mu), c(forms.B.reshape(N, 6, 36)), c(forms.Bc),
+                                      c(forms.Yc), c(q), Z**2, False)
+    return np.maximum(out[6], out[7])
 
 
 DUAL_SHARE = 0.02
@@ -1440,7 +1451,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
         Fr = frame_of(np.matmul(G[:, rows], z_fo[..., None])[..., 0])
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
         k_own = own.loop(lg.w, R)
-        b = quadratic_parts(-Jinv, forms, lg.q, ss.Z).b * (1 + pad)
+        b = quadratic_bounds(-Jinv, forms, lg.q, ss.Z) * (1 + pad)
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss, pad[:, 0])
         enc = enclose(b, Jinv, gamma, ss, Ez, Ed, rho, lg.q, pm.part_radii)
         rest = enc.rest[:, rows] * (1 + pad)
