@@ -972,10 +972,22 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
     first = ((s_l >= 0) & (s_m >= 0)) | ((s_l <= 0) & (s_m <= 0))   # the quadrants of ±σ*
     second = ((s_l <= 0) & (s_m >= 0)) | ((s_l >= 0) & (s_m <= 0))  # those of ±σ₂
     best = np.zeros(N)
+    ceiling = None if above is None else above**2
     for (Fr, parts), mask, bp in zip(frames, (first, second), b_perp):
-        F = along_values(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest, mask=mask,
-                         floor=best, ceiling=None if above is None else above**2)
-        best = np.maximum(best, F.max(axis=(1, 2)))
+        F, star = along_values_star(Fr, Jr, tau, parts, bp, k_own, t_own, pad, pts, rest=rest,
+                                    mask=mask, floor=best, ceiling=ceiling)
+        top = F.max(axis=(1, 2))
+        # a frame given with Gershgorin's shifts: the eigenvalue split where their largest
+        # value is not that of a branch exact at the frame's own corner (and can matter)
+        redo = np.flatnonzero(~star & (top > best)) if parts.lam is None else np.zeros(0, int)
+        if redo.size:
+            r = redo
+            F2 = along_values(Fr[r], Jr[r], tau[r], _take(parts, r).with_eigen(), bp[r],
+                              k_own[r], t_own, pad[r], pts[r],
+                              rest=None if rest is None else rest[r], mask=mask[r],
+                              floor=best[r], ceiling=None if ceiling is None else ceiling[r])
+            top[r] = np.minimum(top[r], F2.max(axis=(1, 2)))
+        best = np.maximum(best, top)
     return np.sqrt(best) * (1 + 8 * EPS)
 
 
@@ -1024,7 +1036,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
         qp2 = quadratic_parts(-Fr2 @ Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
-                             (Fr2, qp2.rows(slice(0, 1)).with_eigen())),
+                             (Fr2, qp2.rows(slice(0, 1)))),
                             tau[tied], Jr[tied],
                             (b_perp[tied], np.hypot(qp2.b[:, 1], qp2.b[:, 2]) * (1 + pad[tied])),
                             k_own[tied], own.t, pad[tied], rest[tied], above=bound[tied])
