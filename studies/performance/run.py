@@ -532,7 +532,7 @@ def nonlinear_section(quick):
     d = hc.designs.load("jelenkovic2004-table1")
     tol = hc.Tolerances.uniform(0.01)
     h = 4.0 if quick else 2.0
-    reps = 1 if quick else 3
+    reps = 1 if quick else 7    # the ratio sits at the target: more runs, a steadier median
     tables = {}
 
     def run(model):
@@ -567,7 +567,7 @@ def nonlinear_section(quick):
             md_table(["model", "time (s)", "poses/s"],
                      [["first-order", f"{t_fo:.2f}", f"{poses / t_fo:,.0f}"],
                       ["nonlinear", f"{t_nl:.2f}", f"{poses / t_nl:,.0f}"]]), "",
-            f"nonlinear against first-order: {t_nl / t_fo:.1f}× the time (the issue's target: "
+            f"nonlinear against first-order: {t_nl / t_fo:.2f}× the time (the issue's target: "
             f"at most 3×). Proved at {proved.mean():.1%} of the poses; `upper / "
             f"upper_first_order` median {np.median(ratio):.4f}, max {ratio.max():.4f}.", "",
             "The same map at larger tolerances, where the sharper existence test (docs/"
