@@ -758,7 +758,7 @@ def contraction_kernel(E, delta, steps):  # pragma: no cover
 
 
 @njit(cache=True)
-def strut_space_kernel(Jinv, Ra, w, tau, corners):  # pragma: no cover
+def strut_space_kernel(Jinv, Ra, w, tau):  # pragma: no cover
     """The arrays of :func:`hexcert.nonlinear.strut_space` at N poses: ``N_i J⁻¹``, its part
     normal to the strut ``(N, 6, 3, 6)``, and the bounds on ``‖N_i J⁻¹ s‖`` over the ``s`` box
     ``(N, 6)``: its box norm and its largest value at the 32 corners (before the pad); the
@@ -771,19 +771,13 @@ def strut_space_kernel(Jinv, Ra, w, tau, corners):  # pragma: no cover
     at = np.empty((N, 6))
     omega = np.empty(N)
     S = np.empty((N, 6, 3, 3))
+    SA, SB = _corner_halves()
+    VA = np.empty((4, 3))
+    VB = np.empty((8, 3))
     for p in range(N):
         for i in range(6):
             _rotation_form(w[p, i], Ra[p, i], S[p, i])
-        best = 0.0
-        for c in range(32):
-            s2 = 0.0
-            for x in range(3, 6):
-                s = 0.0
-                for b in range(6):
-                    s += Jinv[p, x, b] * corners[c, b] * tau[p, b]
-                s2 += s * s
-            best = max(best, s2)
-        omega[p] = np.sqrt(best)
+        omega[p] = np.sqrt(_corner_max(Jinv[p, 3:], tau[p], SA, SB, VA, VB))
         for i in range(6):
             r0, r1, r2 = Ra[p, i, 0], Ra[p, i, 1], Ra[p, i, 2]
             for b in range(6):
@@ -802,17 +796,31 @@ def strut_space_kernel(Jinv, Ra, w, tau, corners):  # pragma: no cover
                     s += abs(NJ[p, i, x, b]) * tau[p, b]
                 s2 += s * s
             box[p, i] = np.sqrt(s2)
-            best = 0.0
-            for c in range(32):
-                s2 = 0.0
-                for x in range(3):
-                    s = 0.0
-                    for b in range(6):
-                        s += NJ[p, i, x, b] * corners[c, b] * tau[p, b]
-                    s2 += s * s
-                best = max(best, s2)
-            at[p, i] = np.sqrt(best)
+            at[p, i] = np.sqrt(_corner_max(NJ[p, i], tau[p], SA, SB, VA, VB))
     return NJ, PNJ, box, at, omega, S
+
+
+@njit(cache=True)
+def _corner_max(M, tau, SA, SB, VA, VB):  # pragma: no cover
+    """``max_c ‖M (τ ⊙ σ_c)‖²`` over the 32 corners of :func:`_corner_halves` (``M``
+    ``(3, 6)``): ``M (τ ⊙ σ) = M_A (τ ⊙ σ)_A + M_B (τ ⊙ σ)_B``, the two halves' 4 + 8
+    products formed once (``VA`` ``(4, 3)``, ``VB`` ``(8, 3)`` work arrays)."""
+    for j in range(4):
+        for x in range(3):
+            VA[j, x] = (M[x, 0] * tau[0] * SA[j, 0] + M[x, 1] * tau[1] * SA[j, 1]
+                        + M[x, 2] * tau[2] * SA[j, 2])
+    for k in range(8):
+        for x in range(3):
+            VB[k, x] = (M[x, 3] * tau[3] * SB[k, 0] + M[x, 4] * tau[4] * SB[k, 1]
+                        + M[x, 5] * tau[5] * SB[k, 2])
+    best = 0.0
+    for k in range(8):
+        for j in range(4):
+            a = VA[j, 0] + VB[k, 0]
+            b = VA[j, 1] + VB[k, 1]
+            c = VA[j, 2] + VB[k, 2]
+            best = max(best, a * a + b * b + c * c)
+    return best
 
 
 @njit(cache=True)

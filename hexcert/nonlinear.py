@@ -672,8 +672,7 @@ def strut_space(Jinv: FloatArray, K: FloatArray, t: FloatArray, w: FloatArray, R
     if tau is None:   # τ = |K| t, or as :func:`sensitivities` computed it
         tau = np.abs(K) @ t
     c = np.ascontiguousarray
-    NJ, PNJ, box, at, omega, S = _kernels().strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau),
-                                                               CORNERS)
+    NJ, PNJ, box, at, omega, S = _kernels().strut_space_kernel(c(Jinv), c(Ra), c(w), c(tau))
     U = np.minimum(box, at * (1 + 16 * EPS)) + a + b
     return StrutSpace(tau, NJ, PNJ, U, a + b, S, omega * (1 + 16 * EPS))
 
