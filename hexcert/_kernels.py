@@ -874,6 +874,7 @@ def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own, pad):  # pragm
     Ed = np.empty((N, 6, 6, 6))
     T = np.empty((6, 6, 6))
     Hy = np.empty((6, 6, 6))
+    acc = np.empty(6)
     own_part = np.empty((6, 6))
     RPa = np.empty((3, n_own))
     C = np.empty((3, n_own))
@@ -881,22 +882,27 @@ def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own, pad):  # pragm
     for p in range(N):
         for i in range(6):
             _strut_hessian(Ra[p, i], q[p, i], S[p, i], Hy[i])
+        # T = J⁻¹ H^y and T J⁻¹, accumulated along contiguous rows (the same sums in order)
+        T[:, :, :] = 0.0
         for j in range(6):
+            for i in range(6):
+                a_ji = Jinv[p, j, i]
+                for l in range(6):
+                    for a in range(6):
+                        T[j, l, a] += a_ji * Hy[i, l, a]
             for l in range(6):
                 for a in range(6):
-                    s = 0.0
-                    for i in range(6):
-                        s += Jinv[p, j, i] * Hy[i, l, a]
-                    T[j, l, a] = s
-                    Ed[p, j, l, a] = abs(s)
+                    Ed[p, j, l, a] = abs(T[j, l, a])
         for j in range(6):
             for l in range(6):
+                acc[:] = 0.0
+                for b in range(6):
+                    t_b = T[j, l, b]
+                    for a in range(6):
+                        acc[a] += t_b * Jinv[p, b, a]
                 e = 0.0
                 for a in range(6):
-                    s = 0.0
-                    for b in range(6):
-                        s += T[j, l, b] * Jinv[p, b, a]
-                    e += abs(s) * tau[p, a]
+                    e += abs(acc[a]) * tau[p, a]
                 Ez[p, j, l] = e
         for i in range(6):
             qi = q[p, i]
