@@ -247,6 +247,21 @@ def _along_bounds(s, Fr, rows, R, rng):
     return single, split, along, orthants
 
 
+def _worst_frame(d, n, seed, frac):
+    """At ``n`` map poses (``seed``) and t/size ``frac``, position target: the pieces of
+    :func:`_chunk` the bound along the worst direction takes, and the frame ``Fr`` of the
+    first-order worst case."""
+    p, R = map_poses(d, n, seed=seed)
+    tol = hc.Tolerances.uniform(frac * d.size)
+    s = Setup(d, p, R, tol)
+    rows = TARGETS["position"].rows
+    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
+    fo = hc.certify_poses(d, p, R, tol)
+    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
+    return (s, s.Jinv[:, rows], forms, nl.rounding_pad(s.pm.m, s.cond), s.own.loop(s.lg.w, R),
+            fo, Fr)
+
+
 @pytest.mark.parametrize("name", DESIGNS)
 def test_pruned_points_keep_the_largest_value(designs, name):
     """:func:`along_values` computes the own variables' terms only at the points that can
@@ -255,18 +270,8 @@ def test_pruned_points_keep_the_largest_value(designs, name):
     pad's share, which takes the triangle inequality's bounds of the terms it skipped), and
     every other wanted entry is at least the exact one (an upper bound of ``F``), most of them
     strictly (skipped)."""
-    d = designs[name]
-    p, R = map_poses(d, 40, seed=21)
-    N = len(p)
-    tol = hc.Tolerances.uniform(2e-3 * d.size)
-    s = Setup(d, p, R, tol)
-    rows = TARGETS["position"].rows
-    Jr = s.Jinv[:, rows]
-    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
-    pad = nl.rounding_pad(s.pm.m, s.cond)
-    k_own = s.own.loop(s.lg.w, R)
-    fo = hc.certify_poses(d, p, R, tol)
-    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
+    s, Jr, forms, pad, k_own, fo, Fr = _worst_frame(designs[name], 40, 21, 2e-3)
+    N = len(fo.upper)
     eigen = nl.quadratic_parts(-Fr[:, :1] @ Jr, forms, s.lg.q, s.ss.Z, eigen=True)
     b_perp = np.full(N, 0.1 * float(np.median(fo.upper)))
     rng = np.random.default_rng(3)
@@ -297,17 +302,7 @@ def test_gershgorin_and_eigen_tangents_agree_at_the_worst_corner(designs, name):
     same with Gershgorin's shifts and with the eigenvalue split (to the pads), so never above
     the eigenvalue split's largest value; and :func:`along_bound`, which keeps the former
     there, is never above the eigenvalue split's single frame by more than the pads."""
-    d = designs[name]
-    p, R = map_poses(d, 60, seed=31)
-    tol = hc.Tolerances.uniform(2e-4 * d.size)
-    s = Setup(d, p, R, tol)
-    rows = TARGETS["position"].rows
-    Jr = s.Jinv[:, rows]
-    forms = nl.strut_forms(s.ss, s.own, s.lg.w, s.lg.q, R, s.Jinv)
-    pad = nl.rounding_pad(s.pm.m, s.cond)
-    k_own = s.own.loop(s.lg.w, R)
-    fo = hc.certify_poses(d, p, R, tol)
-    Fr = nl.frame_of(np.einsum("nkm,nm->nk", s.G[:, rows], nl._merged_corner(s.pm, fo.witness)))
+    s, Jr, forms, pad, k_own, fo, Fr = _worst_frame(designs[name], 60, 31, 2e-4)
     qp = nl.quadratic_parts(-Fr @ Jr, forms, s.lg.q, s.ss.Z)
     shifts = qp.rows(slice(0, 1))
     eigen = shifts.with_eigen()
