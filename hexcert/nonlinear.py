@@ -1006,9 +1006,9 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if rest is None:
         rest = np.zeros((Fr.shape[0], 3))
     N = Fr.shape[0]
-    rows3 = quadratic_parts(-Fr @ Jr, forms, q, ss.Z)
-    parts = rows3.rows(slice(0, 1))
-    b_perp = np.hypot(rows3.b[:, 1], rows3.b[:, 2]) * (1 + pad)
+    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, ss.Z)
+    b_e = quadratic_bounds(-Fr[:, 1:] @ Jr, forms, q, ss.Z)        # the frame's other rows
+    b_perp = np.hypot(b_e[:, 0], b_e[:, 1]) * (1 + pad)
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
     first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
     # Gershgorin's shifts first: where their largest value is that of a branch exact at ±σ*
@@ -1032,12 +1032,13 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if tied.size:
         sub = _take(forms, k[tied])
         Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], tau[tied] * sig2[tied]))
-        qp2 = quadratic_parts(-Fr2 @ Jr[tied], sub, q[tied], ss.Z)
+        qp2 = quadratic_parts(-Fr2[:, :1] @ Jr[tied], sub, q[tied], ss.Z)
+        b_e2 = quadratic_bounds(-Fr2[:, 1:] @ Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
-                             (Fr2, qp2.rows(slice(0, 1)))),
+                             (Fr2, qp2)),
                             tau[tied], Jr[tied],
-                            (b_perp[tied], np.hypot(qp2.b[:, 1], qp2.b[:, 2]) * (1 + pad[tied])),
+                            (b_perp[tied], np.hypot(b_e2[:, 0], b_e2[:, 1]) * (1 + pad[tied])),
                             k_own[tied], own.t, pad[tied], rest[tied], above=bound[tied])
         bound[tied] = np.minimum(bound[tied], split)
     # still above the first-order value at σ* by ORTHANT_ABOVE: every corner its own frame
