@@ -37,6 +37,36 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 
 
 @njit(cache=True)
+def _perp_square(side, width, has_rest, rn):  # pragma: no cover
+    """``(‖P⊥ J⁻¹ s‖ + β⊥ (+ ‖rest‖))²`` of :func:`along_values_kernel` at one point."""
+    sd = (side + width) ** 2
+    if has_rest:
+        sd = (np.sqrt(sd) + rn) ** 2
+    return sd
+
+
+@njit(cache=True)
+def _entries(out, mask, p, c, e_at, e_op, d0, d1, d2, d3, slack, sd):  # pragma: no cover
+    """The entries of :func:`along_values_kernel` at point ``c`` and its opposite from the
+    branches ``g^±`` without the own variables' terms (``e_at``, ``e_op``) and those terms
+    (``d0``-``d3``, exact or bounded): ``(max(g⁺, g⁻, 0) + slack)² + sd``, 0 where unwanted."""
+    ga = max(max(e_at[0, c] + d0, e_at[1, c] + d1), 0.0) + slack
+    go = max(max(e_op[0, c] + d2, e_op[1, c] + d3), 0.0) + slack
+    out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
+    out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
+
+
+@njit(cache=True)
+def _keep_bounds(out, p, done):  # pragma: no cover
+    """The entries of pose ``p`` not computed exactly keep their bound ``F̄``, raised by
+    10⁻¹² for its rounding (:func:`along_values_kernel`'s early stops)."""
+    for k in range(done.size):
+        if not done[k]:
+            out[p, 0, k] *= 1 + 1e-12
+            out[p, 1, k] *= 1 + 1e-12
+
+
+@njit(cache=True)
 def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, const_up,
                         const_lo, mu, Y, Yc, k_own, t_own, tau, pad, b_perp, fr0, rest, has_rest,
                         dual_share, at_corners, mask, exact, floor, ceiling):  # pragma: no cover
@@ -77,8 +107,6 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
     out = np.empty((N, 2, n))
     star = np.zeros(N, dtype=np.bool_)
     ps = np.empty(6)
-    lp = np.empty(6)
-    lm = np.empty(6)
     at_star = np.empty((6, n_own))
     coef = np.empty((6, n_own, 6))
     cand = np.empty((6, n_own + 1))
@@ -102,8 +130,6 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                 ps[a] = s
             else:
                 ps[a] = sig[p, a]
-            lp[a] = w_lo[p, a]
-            lm[a] = w_up[p, a]
         if not at_corners:      # Σ_o t_io |Y_iol|: the own terms' bound off the corners
             for i in range(6):
                 for l in range(6):
@@ -199,10 +225,10 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                     P = pts[p, c, a]
                 d = P - ps[a]
                 e = P + ps[a]
-                x_up_d += lm[a] * d * d
-                x_up_e += lm[a] * e * e
-                x_lo_d += lp[a] * d * d
-                x_lo_e += lp[a] * e * e
+                x_up_d += w_up[p, a] * d * d
+                x_up_e += w_up[p, a] * e * e
+                x_lo_d += w_lo[p, a] * d * d
+                x_lo_e += w_lo[p, a] * e * e
             l0 = 0.0
             l1 = 0.0
             for i in range(6):
@@ -239,7 +265,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
         for j in range(6):
             ell_abs += abs(ell[p, 0, j])
             perp_abs += abs(ell[p, 1, j]) + abs(ell[p, 2, j])
-            w_sum += lp[j] + lm[j]
+            w_sum += w_lo[p, j] + w_up[p, j]
         # |σᵀQ̂σ| ≤ qabs, each excess ≤ Σ w ‖σ ∓ σ*‖² ≤ (24 or 4) Σ w on the box
         M = (ell_abs + qabs[p] + (24.0 if basis else 4.0) * w_sum + max_lam_lin
              + max(lam_abs0, lam_abs1) + max_dev + const_up[p] + const_lo[p])
@@ -257,13 +283,9 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             if done[c]:
                 out[p, 0, c] = out[p, 1, c] = 0.0
                 continue
-            sd = (side[c] + width) ** 2
-            if has_rest:
-                sd = (np.sqrt(sd) + rn) ** 2
-            ga = max(max(e_at[0, c] + dev[0, c], e_at[1, c] + dev[1, c]), 0.0) + slack
-            go = max(max(e_op[0, c] + dev[2, c], e_op[1, c] + dev[3, c]), 0.0) + slack
-            out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
-            out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
+            sd = _perp_square(side[c], width, has_rest, rn)
+            _entries(out, mask, p, c, e_at, e_op, dev[0, c], dev[1, c], dev[2, c], dev[3, c],
+                     slack, sd)
         top = -np.inf if exact else floor[p]
         star_val = -np.inf
         for r in range(n):
@@ -282,19 +304,11 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             if c < 0:
                 break
             if not exact and bar * (1 + 1e-12) < top:   # no other point can reach the largest
-                for k in range(n):
-                    if not done[k]:
-                        out[p, 0, k] *= 1 + 1e-12
-                        out[p, 1, k] *= 1 + 1e-12
+                _keep_bounds(out, p, done)
                 break
             d0, d1, d2, d3 = _dev(coef, lk, t_own, pts[p, c], n_own)
-            sd = (side[c] + width) ** 2
-            if has_rest:
-                sd = (np.sqrt(sd) + rn) ** 2
-            ga = max(max(e_at[0, c] + d0, e_at[1, c] + d1), 0.0) + slack
-            go = max(max(e_op[0, c] + d2, e_op[1, c] + d3), 0.0) + slack
-            out[p, 0, c] = ga * ga + sd if mask[p, 0, c] else 0.0
-            out[p, 1, c] = go * go + sd if mask[p, 1, c] else 0.0
+            sd = _perp_square(side[c], width, has_rest, rn)
+            _entries(out, mask, p, c, e_at, e_op, d0, d1, d2, d3, slack, sd)
             done[c] = True
             top = max(top, out[p, 0, c], out[p, 1, c])
             # at ±σ*, the branches whose excess vanishes there: g⁺ at σ*, g⁻ at -σ*
@@ -310,10 +324,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                 v1 = (max(x1, 0.0) + slack) ** 2 + sd if mask[p, 1, c] else 0.0
                 star_val = max(star_val, v0, v1)
             if not exact and top >= ceiling[p]:   # the caller keeps its other bound
-                for k in range(n):
-                    if not done[k]:
-                        out[p, 0, k] *= 1 + 1e-12
-                        out[p, 1, k] *= 1 + 1e-12
+                _keep_bounds(out, p, done)
                 break
         star[p] = star_val >= top
     return out, star
@@ -452,6 +463,18 @@ def eigen_kernel(lam, V, corners, quad, cross, up, lo, c_up, c_lo):  # pragma: n
 
 
 @njit(cache=True)
+def _rotate_columns(R, Pa, RPa):  # pragma: no cover
+    """``R α`` for the columns ``Pa`` ``(3, k)`` of a strut's own joint variables (platform
+    frame), written into ``RPa`` ``(3, k)``."""
+    for x in range(3):
+        for o in range(Pa.shape[1]):
+            s = 0.0
+            for y in range(3):
+                s += R[x, y] * Pa[y, o]
+            RPa[x, o] = s
+
+
+@njit(cache=True)
 def _corner_halves():  # pragma: no cover
     """The corners of :data:`hexcert.nonlinear.CORNERS` in two halves: corner ``c = j + 4 k``
     is ``(SA[j], SB[k])``, ``SA`` ``(4, 3)`` the patterns ``(1, σ_1, σ_2)`` (``σ_1`` from bit
@@ -531,12 +554,7 @@ def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own):  # pragma: no c
                     Bc[p, i, j + 4 * k] = (QA[j] + QB[k] + VA[j, 0] * SB[k, 0]
                                            + VA[j, 1] * SB[k, 1] + VA[j, 2] * SB[k, 2])
             # R α_i and w_i × J⁻¹_ω
-            for x in range(3):
-                for o in range(n_own):
-                    s = 0.0
-                    for y in range(3):
-                        s += R[p, x, y] * Pa[i, y, o]
-                    RPa[x, o] = s
+            _rotate_columns(R[p], Pa[i], RPa)
             w0, w1, w2 = w[p, i, 0], w[p, i, 1], w[p, i, 2]
             for b in range(6):
                 j0, j1, j2 = Jw[p, 0, b], Jw[p, 1, b], Jw[p, 2, b]
@@ -906,13 +924,10 @@ def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own, pad):  # pragm
                 Ez[p, j, l] = e
         for i in range(6):
             qi = q[p, i]
+            _rotate_columns(R[p], Pa[i], RPa)
             for x in range(3):
                 for o in range(n_own):
-                    s = 0.0
-                    for y in range(3):
-                        s += R[p, x, y] * Pa[i, y, o]
-                    RPa[x, o] = s
-                    C[x, o] = s - PB[i, x, o]
+                    C[x, o] = RPa[x, o] - PB[i, x, o]
             w0, w1, w2 = w[p, i, 0], w[p, i, 1], w[p, i, 2]
             r0, r1, r2 = Ra[p, i, 0], Ra[p, i, 1], Ra[p, i, 2]
             for o in range(n_own):
