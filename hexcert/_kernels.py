@@ -336,27 +336,30 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
     ``(N, k, 6)``: ``Q̂_k = Σ_i μ_ki B̂_i`` ``(N, k, 6, 6)`` and the magnitude of its terms
     ``Σ_i |μ_ki| Σ |B̂_i|`` ``(N, k)``, Gershgorin's shifts ``D^±`` ``(N, k, 6)`` of ``±Q̂_k``,
     at the 32 corners ``σ_cᵀQ̂_kσ_c`` and ``Σ_i |μ_ki| Yc_i`` ``(N, k, 32)``, the bounds
-    ``up``, ``lo`` of ``±h_k`` and the constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``. Without
-    ``store`` the arrays a pose and row (``Q̂``, the shifts, the corner values) are kept for
-    the last pose only (the caller wants the bounds: less memory written)."""
+    ``up``, ``lo`` of ``±h_k`` and the constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``. The arrays
+    a pose and row (``Q̂``, the shifts, the corner values) are kept for the first ``store``
+    rows only (``(N, store, ...)``; with ``store = 0`` ``(1, 1, ...)``, unread): a caller that
+    wants the other rows' bounds alone writes less memory."""
     N, k = mu.shape[0], mu.shape[1]
     M = N if store else 1
-    Qh = np.empty((M, k, 6, 6))
+    ks = store if store else 1
+    Qh = np.zeros((M, ks, 6, 6))
     qabs = np.empty((N, k))
-    shift_up = np.empty((M, k, 6))
-    shift_lo = np.empty((M, k, 6))
+    shift_up = np.zeros((M, ks, 6))
+    shift_lo = np.zeros((M, ks, 6))
     babs = np.empty(6)
     Qe = np.empty(36)
     qc = np.empty(32)
     xc = np.empty(32)
-    quad = np.empty((M, k, 32))
-    cross = np.empty((M, k, 32))
+    su = np.empty(6)
+    sl = np.empty(6)
+    quad = np.zeros((M, ks, 32))
+    cross = np.zeros((M, ks, 32))
     up = np.empty((N, k))
     lo = np.empty((N, k))
     c_up = np.empty((N, k))
     c_lo = np.empty((N, k))
     for p in range(N):
-        o = p if store else 0
         for i in range(6):
             s = 0.0
             for e in range(36):
@@ -369,8 +372,6 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
                 a = mu[p, r, i]
                 for e in range(36):
                     Qe[e] += a * B[p, i, e]
-            for e in range(36):
-                Qh[o, r, e // 6, e % 6] = Qe[e]
             s = 0.0
             for i in range(6):
                 s += abs(mu[p, r, i]) * babs[i]
@@ -383,10 +384,10 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
                     off += abs(Qe[6 * a + j])
                 dg = Qe[7 * a]
                 off -= abs(dg)
-                shift_up[o, r, a] = max(off - dg, 0.0)
-                shift_lo[o, r, a] = max(off + dg, 0.0)
-                d_up += shift_up[o, r, a]
-                d_lo += shift_lo[o, r, a]
+                su[a] = max(off - dg, 0.0)
+                sl[a] = max(off + dg, 0.0)
+                d_up += su[a]
+                d_lo += sl[a]
             best_up = -np.inf
             best_lo = -np.inf
             for c in range(32):
@@ -399,12 +400,17 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
                     qc[c] += a * Bc[p, i, c]
                     xc[c] += b * Yc[p, i, c]
             for c in range(32):
-                s = qc[c]
-                x = xc[c]
-                quad[o, r, c] = s
-                cross[o, r, c] = x
-                best_up = max(best_up, s + x)
-                best_lo = max(best_lo, x - s)
+                best_up = max(best_up, qc[c] + xc[c])
+                best_lo = max(best_lo, xc[c] - qc[c])
+            if r < store:
+                for e in range(36):
+                    Qh[p, r, e // 6, e % 6] = Qe[e]
+                for a in range(6):
+                    shift_up[p, r, a] = su[a]
+                    shift_lo[p, r, a] = sl[a]
+                for c in range(32):
+                    quad[p, r, c] = qc[c]
+                    cross[p, r, c] = xc[c]
             cu = 0.0
             cl = 0.0
             for i in range(6):

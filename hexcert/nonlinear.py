@@ -790,7 +790,7 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     c = np.ascontiguousarray
     mu = c(mu)
     Qh, qabs, s_up, s_lo, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
-        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, True)
+        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, mu.shape[1])
     lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
@@ -806,8 +806,24 @@ def quadratic_bounds(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatA
     N = mu.shape[0]
     c = np.ascontiguousarray
     out = _kernels().quadratic_kernel(c(mu), c(forms.B.reshape(N, 6, 36)), c(forms.Bc),
-                                      c(forms.Yc), c(q), Z**2, False)
+                                      c(forms.Yc), c(q), Z**2, 0)
     return np.maximum(out[6], out[7])
+
+
+def frame_parts(Fr: FloatArray, Jr: FloatArray, forms: StrutForms, q: FloatArray,
+                Z: FloatArray) -> tuple[QuadraticParts, FloatArray]:
+    """The rows of a frame ``Fr`` ``(N, 3, 3)`` (``(u, e₁, e₂)``) in one pass over the strut
+    forms: the :class:`QuadraticParts` of ``h_u`` (the row ``-uᵀJr``, :func:`quadratic_parts`)
+    and ``b`` ``(N, 2)`` of the rows ``-e₁ᵀJr``, ``-e₂ᵀJr`` (their bounds alone,
+    :func:`quadratic_bounds`)."""
+    N = Fr.shape[0]
+    c = np.ascontiguousarray
+    mu = c(-Fr @ Jr)
+    Qh, qabs, s_up, s_lo, quad, _, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
+        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, 1)
+    b = np.maximum(up, lo)
+    return QuadraticParts((c_up[:, :1], c_lo[:, :1]), b[:, :1], mu[:, :1], forms.Y, forms.Yc,
+                          Qh, quad, qabs[:, :1], (s_up, s_lo)), b[:, 1:]
 
 
 DUAL_SHARE = 0.02
@@ -1006,8 +1022,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if rest is None:
         rest = np.zeros((Fr.shape[0], 3))
     N = Fr.shape[0]
-    parts = quadratic_parts(-Fr[:, :1] @ Jr, forms, q, ss.Z)
-    b_e = quadratic_bounds(-Fr[:, 1:] @ Jr, forms, q, ss.Z)        # the frame's other rows
+    parts, b_e = frame_parts(Fr, Jr, forms, q, ss.Z)
     b_perp = np.hypot(b_e[:, 0], b_e[:, 1]) * (1 + pad)
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
     first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
@@ -1032,8 +1047,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if tied.size:
         sub = _take(forms, k[tied])
         Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], tau[tied] * sig2[tied]))
-        qp2 = quadratic_parts(-Fr2[:, :1] @ Jr[tied], sub, q[tied], ss.Z)
-        b_e2 = quadratic_bounds(-Fr2[:, 1:] @ Jr[tied], sub, q[tied], ss.Z)
+        qp2, b_e2 = frame_parts(Fr2, Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
                              (Fr2, qp2)),
@@ -1137,10 +1151,10 @@ def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner, 
     Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
     forms = _take(forms, rep)
     Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
-    qp = quadratic_parts(-Fr @ Jr, forms, q, Z)
-    parts = qp.rows(slice(0, 1)).with_eigen()
+    parts, b_e = frame_parts(Fr, Jr, forms, q, Z)
+    parts = parts.with_eigen()
     pts = ORTHANTS[None] * sig[:, None, :]                           # (n, 64, 6)
-    F = along_values(Fr, Jr, tau, parts, np.hypot(qp.b[:, 1], qp.b[:, 2]) * (1 + pad),
+    F = along_values(Fr, Jr, tau, parts, np.hypot(b_e[:, 0], b_e[:, 1]) * (1 + pad),
                      k_own, t_own, pad, pts, sig=sig, rest=None if rest is None else rest[rep],
                      floor=floor, ceiling=ceiling)
     return F.max(axis=(1, 2))
