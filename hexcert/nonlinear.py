@@ -172,11 +172,14 @@ class PartsMap:
     def sources(self, z: FloatArray) -> FloatArray:
         """Corners in the original sources ``(N, n)`` for merged corners ``z`` ``(N, m)`` at
         ``±t``: every source of a merged variable takes its sign (0 for width-0 sources)."""
-        sign = np.sign(z)
-        out = np.zeros((z.shape[0], self.merged.size))
-        used = self.merged >= 0
-        out[:, used] = sign[:, self.merged[used]]
-        return out
+        sign = np.concatenate([np.sign(z), np.zeros((z.shape[0], 1))], axis=1)
+        return np.take(sign, self._columns, axis=1)
+
+    @cached_property
+    def _columns(self) -> NDArray[np.int_]:
+        """``(n,)`` the merged variable of each source, ``m`` (a column of zeros appended by
+        :meth:`sources`) for the sources of width 0."""
+        return np.where(self.merged >= 0, self.merged, self.m)
 
     def merge(self, x: FloatArray) -> FloatArray:
         """``z`` ``(N, m)`` for points ``x`` ``(N, n)`` in the original sources: each merged
@@ -1222,13 +1225,14 @@ class TruePoses:
 
 def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: FloatArray,
                 pm: PartsMap, z: FloatArray, y0: FloatArray | None = None,
-                max_iter: int = 20) -> TruePoses:
+                max_iter: int = 20, moved: tuple | None = None) -> TruePoses:
     """Exact FK of the perturbed robots (parts moved by ``z`` ``(N, m)``) by Newton from
     ``y0`` (the nominal pose when ``None``): batched, the closure ``‖A_i' - B_i'‖ = q_i'``
     with ``R' = exp([ω]) R``; ``converged`` where the closure holds to ``1e-12 × size`` and
-    the perturbed Jacobian is regular there."""
+    the perturbed Jacobian is regular there. ``moved``: ``pm.move(z)`` where already
+    computed."""
     N = p.shape[0]
-    dq, beta, alpha = pm.move(z)
+    dq, beta, alpha = pm.move(z) if moved is None else moved
     Bp, qp = B + beta, q + dq
     ap = np.asarray(design.platform_joints, float)[None] + alpha
     y = np.zeros((N, 6)) if y0 is None else y0.copy()
@@ -1624,18 +1628,18 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, z_fo, proved, delta):
 
     # the second-order term h is even in z: the witness and its opposite have the same first-
     # order value, and ‖±G z + h‖ is the larger for the sign of ⟨G z, h⟩ — solve that one
-    dq, beta, alpha = pm.move(z)
+    moved = pm.move(z)
     y1 = np.matmul(G, z[..., None])[..., 0]
-    h = -np.einsum("nij,nj->ni", Jinv, second_order_phi(
-        y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
+    h = _second_order_term(y1, moved, Jinv, R, lg)
     side = np.where(np.einsum("nk,nk->n", y1[:, rows], h[:, rows]) >= 0, 1.0, -1.0)
     z = side[:, None] * z
-    take(z, "z", (side[:, None] * y1, h))     # h is even in z: the same at -z
+    moved = tuple(side.reshape((-1,) + (1,) * (x.ndim - 1)) * x for x in moved)
+    take(z, "z", (side[:, None] * y1, h, moved))     # h is even in z: the same at -z
     tp = keep["z"]
     # where the second-order term is large the model may choose wrong: solve the other too
     strong = np.linalg.norm(h[:, rows], axis=1) >= STRONG * np.linalg.norm(y1[:, rows], axis=1)
     if strong.any():
-        take(-z, "-z", (-side[:, None] * y1, h))
+        take(-z, "-z", (-side[:, None] * y1, h, tuple(-x for x in moved)))
         other = (best_z == -z).all(axis=1) & (best > 0)
         tp = TruePoses(*(np.where(other.reshape((-1,) + (1,) * (getattr(tp, f).ndim - 1)),
                                   getattr(keep["-z"], f), getattr(tp, f))
@@ -1651,20 +1655,29 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, z_fo, proved, delta):
     return best, best_z
 
 
+def _second_order_term(y1: FloatArray, moved: tuple, Jinv: FloatArray, R: FloatArray,
+                       lg: Legs) -> FloatArray:
+    """``h(z) = -J⁻¹ Φ₂(G z, z)`` ``(N, 6)`` from ``y1 = G z`` and ``pm.move(z)`` (the
+    start of Newton and the choice of the witness's sign, :func:`_true_lower`)."""
+    dq, beta, alpha = moved
+    phi = second_order_phi(y1, dq, beta, alpha @ np.swapaxes(R, 1, 2), lg.w, lg.Ra, lg.q)
+    return -np.matmul(Jinv, phi[..., None])[..., 0]
+
+
 def _continued(design, pm, lg, p, R, G, Jinv, z, proved, delta, first=None):
     """True errors at corners ``z`` that are the continued assembly (see :func:`_true_lower`),
     the perturbed robots' sensitivities, and a bound on the error of the computed pose
     (``2 ‖J'⁻¹‖_F`` times the closure residual: the pose of a residual ``r`` is within
-    ``‖J'⁻¹‖ ‖r‖`` to first order). ``first``: ``(G z, h(z))`` where already computed."""
+    ``‖J'⁻¹‖ ‖r‖`` to first order). ``first``: ``(G z, h(z), pm.move(z))`` where already
+    computed."""
     if first is None:
-        dq, beta, alpha = pm.move(z)
+        moved = pm.move(z)
         y1 = np.matmul(G, z[..., None])[..., 0]
-        h = -np.einsum("nij,nj->ni", Jinv, second_order_phi(
-            y1, dq, beta, np.einsum("nxy,niy->nix", R, alpha), lg.w, lg.Ra, lg.q))
+        h = _second_order_term(y1, moved, Jinv, R, lg)
     else:
-        y1, h = first
+        y1, h, moved = first
     y0 = y1 + h                                        # G z + h(z): Newton starts close
-    tp = true_errors(design, p, R, lg.B, lg.q, pm, z, y0=y0)
+    tp = true_errors(design, p, R, lg.B, lg.q, pm, z, y0=y0, moved=moved)
     with np.errstate(invalid="ignore"):
         inside = (np.abs(tp.y - y1) <= delta * (1 + 1e-9)).all(axis=1)
     ok = tp.converged & proved & inside
