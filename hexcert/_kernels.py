@@ -38,11 +38,10 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 
 @njit(cache=True)
 def _perp_square(side, width, has_rest, rn):  # pragma: no cover
-    """``(‖P⊥ J⁻¹ s‖ + β⊥ (+ ‖rest‖))²`` of :func:`along_values_kernel` at one point."""
-    sd = (side + width) ** 2
-    if has_rest:
-        sd = (np.sqrt(sd) + rn) ** 2
-    return sd
+    """``(‖P⊥ J⁻¹ s‖ + β⊥ (+ ‖rest‖))²`` of :func:`along_values_kernel` at one point (``rn``
+    is 0 without ``has_rest``)."""
+    t = side + width + rn
+    return t * t
 
 
 @njit(cache=True)
@@ -64,6 +63,42 @@ def _keep_bounds(out, p, done):  # pragma: no cover
         if not done[k]:
             out[p, 0, k] *= 1 + 1e-12
             out[p, 1, k] *= 1 + 1e-12
+
+
+@njit(cache=True)
+def _halves(ell, lams, tau, V, basis, w_up, w_lo, ps, p, S, first, H, P, X):  # pragma: no cover
+    """The parts of :func:`along_values_kernel`'s linear functions at the corners from the
+    coordinates ``first..first+2`` at the sign patterns ``S`` (``(4, 3)`` or ``(8, 3)``,
+    :func:`_corner_halves`): ``H`` ``(5, ·)`` of ``ℓ_u·σ``, ``ℓ_e₁·σ``, ``ℓ_e₂·σ``, ``Σ λ_± τ σ``;
+    with ``basis`` ``P`` ``(6, ·)`` of ``v_aᵀσ``, otherwise ``X`` ``(4, ·)`` of Gershgorin's
+    excesses ``Σ w^± (σ ∓ σ*)²`` (up at ``σ``, up at ``-σ``, low at ``σ``, low at ``-σ``). A
+    corner's value is the sum of its two halves'."""
+    for j in range(S.shape[0]):
+        for h in range(5):
+            H[h, j] = 0.0
+        for h in range(4):
+            X[h, j] = 0.0
+        for x in range(3):
+            sx = S[j, x]
+            a = first + x
+            H[0, j] += ell[p, 0, a] * sx
+            H[1, j] += ell[p, 1, a] * sx
+            H[2, j] += ell[p, 2, a] * sx
+            H[3, j] += lams[0, a] * tau[p, a] * sx
+            H[4, j] += lams[1, a] * tau[p, a] * sx
+            if not basis:
+                d = sx - ps[a]
+                e = sx + ps[a]
+                X[0, j] += w_up[p, a] * d * d
+                X[1, j] += w_up[p, a] * e * e
+                X[2, j] += w_lo[p, a] * d * d
+                X[3, j] += w_lo[p, a] * e * e
+        if basis:
+            for a in range(6):
+                t = 0.0
+                for x in range(3):
+                    t += V[p, first + x, a] * S[j, x]
+                P[a, j] = t
 
 
 @njit(cache=True)
@@ -120,7 +155,14 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
     e_op = np.empty((2, n))
     side = np.empty(n)
     done = np.empty(n, dtype=np.bool_)
-    W = np.empty((6, 6))
+    W = np.empty(6)
+    SA, SB = _corner_halves()
+    HA = np.empty((5, 4))
+    HB = np.empty((5, 8))
+    PA = np.empty((6, 4))
+    PB = np.empty((6, 8))
+    XA = np.empty((4, 4))
+    XB = np.empty((4, 8))
     for p in range(N):
         for a in range(6):
             if basis:
@@ -130,13 +172,16 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                 ps[a] = s
             else:
                 ps[a] = sig[p, a]
-        if not at_corners:      # Σ_o t_io |Y_iol|: the own terms' bound off the corners
+        if not at_corners:      # Σ_i |μ_i| Σ_o t_io |Y_iol|: the own terms' bound off the corners
+            for l in range(6):
+                W[l] = 0.0
             for i in range(6):
+                m_i = abs(mu[p, i])
                 for l in range(6):
                     s = 0.0
                     for o in range(n_own):
                         s += t_own[i, o] * abs(Y[p, i, o, l])
-                    W[i, l] = s
+                    W[l] += m_i * s
         for i in range(6):
             for o in range(n_own):
                 s = 0.0
@@ -195,45 +240,73 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
         e_minus0 = const_lo[p] + lam_abs1
         max_dev = 0.0
         max_lam_lin = 0.0
+        if at_corners:      # the linear parts at the corners by halves (c = j + 4 k)
+            _halves(ell, lams, tau, V, basis, w_up, w_lo, ps, p, SA, 0, HA, PA, XA)
+            _halves(ell, lams, tau, V, basis, w_up, w_lo, ps, p, SB, 3, HB, PB, XB)
         for c in range(n):
             done[c] = not (mask[p, 0, c] or mask[p, 1, c])
             if done[c]:         # neither the point nor its opposite wanted
                 continue
-            lin = 0.0
-            for j in range(6):
-                lin += ell[p, 0, j] * pts[p, c, j]
+            x_up_d = 0.0
+            x_up_e = 0.0
+            x_lo_d = 0.0
+            x_lo_e = 0.0
             if at_corners:
+                j, k = c & 3, c >> 2
+                lin = HA[0, j] + HB[0, k]
+                q1 = HA[1, j] + HB[1, k]
+                q2 = HA[2, j] + HB[2, k]
+                l0 = HA[3, j] + HB[3, k]
+                l1 = HA[4, j] + HB[4, k]
                 qs = quad[p, c]
+                if basis:
+                    for a in range(6):
+                        P = PA[a, j] + PB[a, k]
+                        d = P - ps[a]
+                        e = P + ps[a]
+                        x_up_d += w_up[p, a] * d * d
+                        x_up_e += w_up[p, a] * e * e
+                        x_lo_d += w_lo[p, a] * d * d
+                        x_lo_e += w_lo[p, a] * e * e
+                else:
+                    x_up_d = XA[0, j] + XB[0, k]
+                    x_up_e = XA[1, j] + XB[1, k]
+                    x_lo_d = XA[2, j] + XB[2, k]
+                    x_lo_e = XA[3, j] + XB[3, k]
             else:
+                lin = 0.0
+                q1 = 0.0
+                q2 = 0.0
+                for j in range(6):
+                    lin += ell[p, 0, j] * pts[p, c, j]
+                    q1 += ell[p, 1, j] * pts[p, c, j]
+                    q2 += ell[p, 2, j] * pts[p, c, j]
                 qs = 0.0
                 for j in range(6):
                     r = 0.0
                     for l in range(6):
                         r += Q[p, j, l] * pts[p, c, l]
                     qs += pts[p, c, j] * r
-            # the excesses (σ ∓ σ*)ᵀN^±(σ ∓ σ*): at σ and at -σ
-            x_up_d = 0.0
-            x_up_e = 0.0
-            x_lo_d = 0.0
-            x_lo_e = 0.0
-            for a in range(6):
-                if basis:
-                    P = 0.0
-                    for j in range(6):
-                        P += V[p, j, a] * pts[p, c, j]
-                else:
-                    P = pts[p, c, a]
-                d = P - ps[a]
-                e = P + ps[a]
-                x_up_d += w_up[p, a] * d * d
-                x_up_e += w_up[p, a] * e * e
-                x_lo_d += w_lo[p, a] * d * d
-                x_lo_e += w_lo[p, a] * e * e
-            l0 = 0.0
-            l1 = 0.0
-            for i in range(6):
-                l0 += lams[0, i] * tau[p, i] * pts[p, c, i]
-                l1 += lams[1, i] * tau[p, i] * pts[p, c, i]
+                # the excesses (σ ∓ σ*)ᵀN^±(σ ∓ σ*): at σ and at -σ
+                for a in range(6):
+                    if basis:
+                        P = 0.0
+                        for j in range(6):
+                            P += V[p, j, a] * pts[p, c, j]
+                    else:
+                        P = pts[p, c, a]
+                    d = P - ps[a]
+                    e = P + ps[a]
+                    x_up_d += w_up[p, a] * d * d
+                    x_up_e += w_up[p, a] * e * e
+                    x_lo_d += w_lo[p, a] * d * d
+                    x_lo_e += w_lo[p, a] * e * e
+                l0 = 0.0
+                l1 = 0.0
+                for i in range(6):
+                    l0 += lams[0, i] * tau[p, i] * pts[p, c, i]
+                    l1 += lams[1, i] * tau[p, i] * pts[p, c, i]
+            side[c] = np.sqrt(q1 * q1 + q2 * q2)   # |q| ≪ 1e150: no overflow
             max_lam_lin = max(max_lam_lin, abs(l0), abs(l1))
             e_at[0, c] = lin + qs + x_up_d + e_plus0 + l0
             e_at[1, c] = -lin - qs + x_lo_e + e_minus0 + l1
@@ -241,24 +314,16 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             e_op[1, c] = lin - qs + x_lo_d + e_minus0 - l1
             # the triangle inequality's bounds, made exact below where needed
             x = 0.0
-            for i in range(6):
-                if at_corners:
+            if at_corners:
+                for i in range(6):
                     x += abs(mu[p, i]) * Yc[p, i, c]
-                else:
-                    r = 0.0
-                    for l in range(6):
-                        r += abs(pts[p, c, l]) * W[i, l]
-                    x += abs(mu[p, i]) * r
+            else:
+                for l in range(6):
+                    x += abs(pts[p, c, l]) * W[l]
             x *= 1 + 1e-12
             dev[0, c] = dev[2, c] = x + lam_k0
             dev[1, c] = dev[3, c] = x + lam_k1
             max_dev = max(max_dev, dev[0, c], dev[1, c], dev[2, c], dev[3, c])
-            q1 = 0.0
-            q2 = 0.0
-            for j in range(6):
-                q1 += ell[p, 1, j] * pts[p, c, j]
-                q2 += ell[p, 2, j] * pts[p, c, j]
-            side[c] = np.hypot(q1, q2)
         ell_abs = 0.0
         perp_abs = 0.0
         w_sum = 0.0
@@ -279,6 +344,9 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             slack = slack + ur
             rn = np.sqrt(rn)
         width = b_perp[p] + pad[p] * perp_abs
+        c1 = -1             # the point of the largest bound, and the second largest bound
+        b1 = -np.inf
+        b2 = -np.inf
         for c in range(n):
             if done[c]:
                 out[p, 0, c] = out[p, 1, c] = 0.0
@@ -286,6 +354,13 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             sd = _perp_square(side[c], width, has_rest, rn)
             _entries(out, mask, p, c, e_at, e_op, dev[0, c], dev[1, c], dev[2, c], dev[3, c],
                      slack, sd)
+            v = max(out[p, 0, c], out[p, 1, c])
+            if c1 < 0 or v > b1:
+                if c1 >= 0:
+                    b2 = b1
+                c1, b1 = c, v
+            elif v > b2:
+                b2 = v
         top = -np.inf if exact else floor[p]
         star_val = -np.inf
         for r in range(n):
@@ -295,6 +370,11 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                 c = r if not done[r] else -1
                 if c < 0:
                     continue
+            elif r == 0:    # the largest bound: found above
+                c, bar = c1, b1
+            elif r == 1 and b2 * (1 + 1e-12) < top:   # the second cannot reach the largest
+                _keep_bounds(out, p, done)
+                break
             else:
                 for k in range(n):
                     if not done[k]:
