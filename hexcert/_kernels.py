@@ -835,7 +835,9 @@ def _weighted_ratio(E, v):  # pragma: no cover
 @njit(cache=True)
 def contraction_kernel(E, delta, steps):  # pragma: no cover
     """:func:`hexcert.nonlinear._contraction`, one pose at a time: ``(N,)`` the better of the
-    weights ``δ`` and ``steps`` power-iteration steps from them."""
+    weights ``δ`` and at most ``steps`` power-iteration steps from them (fewer where the
+    weights stop moving: by less than 10⁻¹² of their largest, the ratio then moves by about as
+    little; any weights give a valid constant)."""
     N = E.shape[0]
     out = np.empty(N)
     v = np.empty(6)
@@ -855,8 +857,13 @@ def contraction_kernel(E, delta, steps):  # pragma: no cover
                     s += E[p, j, l] * v[l]
                 w[j] = s + 1e-12 * v[j]
                 top = max(top, w[j])
+            moved = 0.0
             for j in range(6):
-                v[j] = w[j] / top
+                x = w[j] / top
+                moved = max(moved, abs(x - v[j]))
+                v[j] = x
+            if moved < 1e-12:
+                break
         out[p] = min(best, _weighted_ratio(E[p], v))
     return out
 

@@ -405,7 +405,8 @@ def _contraction(E: FloatArray, delta: FloatArray, steps: int = 30) -> FloatArra
     ``E ≥ 0`` ``(N, 6, 6)``, in the ``v``-weighted max norm ``max_j |x_j| / v_j``, for which
     ``‖∂T‖ ≤ max_j (E v)_j / v_j`` for *any* ``v > 0`` (Collatz–Wielandt). ``v`` is the better
     of ``δ`` and the power iteration of ``E`` from ``δ`` (its Perron vector: ``L`` tends to
-    the spectral radius of ``E``, the smallest constant any weights give)."""
+    the spectral radius of ``E``, the smallest constant any weights give; at most ``steps``
+    steps, fewer once the weights settle)."""
     c = np.ascontiguousarray
     return _kernels().contraction_kernel(c(E, dtype=float), c(delta, dtype=float), steps)
 
