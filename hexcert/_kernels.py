@@ -1240,3 +1240,64 @@ def second_order_phi_kernel(y, dq, beta, alpha_base, w, rho, q):  # pragma: no c
             out[p, i] = (0.5 * (w0 * d0 + w1 * d1 + w2 * d2) + (w0 * e0 + w1 * e1 + w2 * e2)
                          + (u0 * u0 + u1 * u1 + u2 * u2 - dq[p, i] * dq[p, i]) / (2 * q[p, i]))
     return out
+
+
+@njit(cache=True)
+def merge_kernel(x, merged, m):  # pragma: no cover
+    """:meth:`hexcert.nonlinear.PartsMap.merge`: ``z`` ``(N, m)`` with ``z_k = Σ x_j`` over the
+    sources ``j`` of merged variable ``k`` (``merged`` ``(n,)``, ``-1`` for none)."""
+    N, n = x.shape
+    z = np.zeros((N, m))
+    for p in range(N):
+        for j in range(n):
+            k = merged[j]
+            if k >= 0:
+                z[p, k] += x[p, j]
+    return z
+
+
+@njit(cache=True)
+def start_kernel(p, R, y):  # pragma: no cover
+    """The poses ``(p + y_r, exp([y_ω]) R)`` ``((N, 3), (N, 3, 3))`` of errors ``y`` ``(N, 6)``
+    at nominal poses ``p``, ``R`` (Newton's start in :func:`hexcert.nonlinear.true_errors`)."""
+    N = p.shape[0]
+    pp = np.empty((N, 3))
+    Rp = np.empty((N, 3, 3))
+    E = np.empty((3, 3))
+    for n in range(N):
+        for x in range(3):
+            pp[n, x] = p[n, x] + y[n, x]
+        _exp_so3(y[n, 3], y[n, 4], y[n, 5], E)
+        for x in range(3):
+            for z in range(3):
+                Rp[n, x, z] = E[x, 0] * R[n, 0, z] + E[x, 1] * R[n, 1, z] + E[x, 2] * R[n, 2, z]
+    return pp, Rp
+
+
+@njit(cache=True)
+def pose_error_kernel(p, R, pp, Rp, small):  # pragma: no cover
+    """The errors ``y = (p' - p, log(R' Rᵀ))`` ``(N, 6)`` of poses ``pp``, ``Rp`` (as
+    :func:`hexcert.rotations.log_so3`, its series below the angle ``small``) and ``(N,)``
+    where the angle is within 10⁻⁶ of π (left to the caller: the axis from the symmetric
+    part)."""
+    N = p.shape[0]
+    y = np.empty((N, 6))
+    near_pi = np.zeros(N, dtype=np.bool_)
+    M = np.empty((3, 3))
+    for n in range(N):
+        for x in range(3):
+            y[n, x] = pp[n, x] - p[n, x]
+            for z in range(3):
+                M[x, z] = Rp[n, x, 0] * R[n, z, 0] + Rp[n, x, 1] * R[n, z, 1] \
+                    + Rp[n, x, 2] * R[n, z, 2]
+        cos = min(max((M[0, 0] + M[1, 1] + M[2, 2] - 1.0) / 2.0, -1.0), 1.0)
+        theta = np.arccos(cos)
+        if theta < small:
+            scale = 0.5 + theta * theta / 12.0
+        else:
+            scale = theta / (2.0 * np.sin(theta))
+        y[n, 3] = scale * (M[2, 1] - M[1, 2])
+        y[n, 4] = scale * (M[0, 2] - M[2, 0])
+        y[n, 5] = scale * (M[1, 0] - M[0, 1])
+        near_pi[n] = np.pi - theta < 1e-6
+    return y, near_pi

@@ -73,7 +73,7 @@ from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
 from .geometry import cross
 from .kinematics import SINGULAR_COND, Legs, legs
-from .rotations import exp_so3, log_so3, skew
+from .rotations import SMALL_ANGLE, log_so3, skew
 from .sources import RobotParts
 
 if TYPE_CHECKING:
@@ -183,19 +183,10 @@ class PartsMap:
 
     def merge(self, x: FloatArray) -> FloatArray:
         """``z`` ``(N, m)`` for points ``x`` ``(N, n)`` in the original sources: each merged
-        variable is the sum of its sources (exact: they act only through the sum)."""
-        used, M = self._merging
-        return x[:, used] @ M
-
-    @cached_property
-    def _merging(self) -> tuple[NDArray[np.int_], FloatArray]:
-        """The sources of non-zero width and ``(used, m)``: 1 where one belongs to a merged
-        variable (a sum of ±t values: exact for two sources a variable, within rounding
-        otherwise)."""
-        used = np.flatnonzero(self.merged >= 0)
-        M = np.zeros((used.size, self.m))
-        M[np.arange(used.size), self.merged[used]] = 1.0
-        return used, M
+        variable is the sum of its sources (exact: they act only through the sum; a sum of
+        ±t values, exact for two sources a variable, within rounding otherwise)."""
+        return _kernels().merge_kernel(np.ascontiguousarray(x, dtype=float), self.merged,
+                                       self.m)
 
     def move(self, z: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(δq (N, 6), β (N, 6, 3), α (N, 6, 3))`` for ``z`` ``(N, m)``."""
@@ -1236,16 +1227,17 @@ def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: 
     dq, beta, alpha = pm.move(z) if moved is None else moved
     Bp, qp = B + beta, q + dq
     ap = np.asarray(design.platform_joints, float)[None] + alpha
-    y = np.zeros((N, 6)) if y0 is None else y0.copy()
-    pp, Rp = p + y[:, :3], exp_so3(y[:, 3:]) @ R
-    tol = 1e-13 * max(1.0, float(design.size))
     c = np.ascontiguousarray
-    pp, Rp = c(pp, dtype=float), c(Rp, dtype=float)
+    p, R = c(p, dtype=float), c(R, dtype=float)
+    pp, Rp = _kernels().start_kernel(p, R, np.zeros((N, 6)) if y0 is None else c(y0, dtype=float))
+    tol = 1e-13 * max(1.0, float(design.size))
     res, u, Jinv = _kernels().newton_kernel(pp, Rp, c(ap, dtype=float), c(Bp, dtype=float),
                                  c(qp, dtype=float), tol, float(design.size), max_iter)
     with np.errstate(all="ignore"):
         ok = (res <= 10 * tol) & np.isfinite(Jinv).all(axis=(1, 2))
-        y = np.concatenate([pp - p, log_so3(Rp @ np.swapaxes(R, 1, 2))], axis=1)
+        y, near_pi = _kernels().pose_error_kernel(p, R, pp, Rp, SMALL_ANGLE)
+        if near_pi.any():   # the rotation's axis from its symmetric part
+            y[near_pi, 3:] = log_so3(Rp[near_pi] @ np.swapaxes(R[near_pi], 1, 2))
     y[~ok] = np.nan
     return TruePoses(y, ok, res, Jinv, u, Rp)
 
