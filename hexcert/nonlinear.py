@@ -806,19 +806,21 @@ def quadratic_bounds(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatA
 
 
 def frame_parts(Fr: FloatArray, Jr: FloatArray, forms: StrutForms, q: FloatArray,
-                Z: FloatArray) -> tuple[QuadraticParts, FloatArray]:
+                Z: FloatArray, extra: FloatArray | None = None
+                ) -> tuple[QuadraticParts, FloatArray, FloatArray]:
     """The rows of a frame ``Fr`` ``(N, 3, 3)`` (``(u, e₁, e₂)``) in one pass over the strut
-    forms: the :class:`QuadraticParts` of ``h_u`` (the row ``-uᵀJr``, :func:`quadratic_parts`)
-    and ``b`` ``(N, 2)`` of the rows ``-e₁ᵀJr``, ``-e₂ᵀJr`` (their bounds alone,
-    :func:`quadratic_bounds`)."""
+    forms: the :class:`QuadraticParts` of ``h_u`` (the row ``-uᵀJr``, :func:`quadratic_parts`),
+    ``b`` ``(N, 2)`` of the rows ``-e₁ᵀJr``, ``-e₂ᵀJr`` and ``b`` ``(N, k)`` of the rows
+    ``extra`` ``(N, k, 6)`` (``(N, 0)`` without; their bounds alone, :func:`quadratic_bounds`)."""
     N = Fr.shape[0]
     c = np.ascontiguousarray
-    mu = c(-Fr @ Jr)
+    mu = -Fr @ Jr
+    mu = c(mu if extra is None else np.concatenate([mu, extra], axis=1))
     Qh, qabs, s_up, s_lo, quad, _, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
         mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, 1)
     b = np.maximum(up, lo)
-    return QuadraticParts((c_up[:, :1], c_lo[:, :1]), b[:, :1], mu[:, :1], forms.Y, forms.Yc,
-                          Qh, quad, qabs[:, :1], (s_up, s_lo)), b[:, 1:]
+    return (QuadraticParts((c_up[:, :1], c_lo[:, :1]), b[:, :1], mu[:, :1], forms.Y, forms.Yc,
+                           Qh, quad, qabs[:, :1], (s_up, s_lo)), b[:, 1:3], b[:, 3:])
 
 
 DUAL_SHARE = 0.02
@@ -1003,7 +1005,9 @@ def along_split(sig1: FloatArray, sig2: FloatArray, frames: tuple[tuple, tuple],
 
 def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
                 forms: StrutForms, q: FloatArray, pad: FloatArray, k_own: FloatArray,
-                rest: FloatArray | None = None) -> FloatArray:
+                rest: FloatArray | None = None,
+                frame: tuple[QuadraticParts, FloatArray, FloatArray] | None = None
+                ) -> FloatArray:
     """``(N,)`` ``≥ max ‖G z + h(z)‖`` over the box (the target's rows ``Jr = J⁻¹[rows]``): the
     bound along the frame ``Fr`` of the first-order worst case (:func:`along_direction`, with
     Gershgorin's shifts, then the eigenvalue split where their largest value is not that of
@@ -1013,11 +1017,12 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     between ``Fr`` and the frame of ``σ₂`` (:func:`along_split`), and where that is still
     above the first-order value by :data:`ORTHANT_ABOVE`, the split into orthants
     (:func:`along_orthants`). ``pad`` ``(N,)``; with ``rest`` ``(N, 3)`` (``|ε_k| ≤ rest_k``)
-    the bound is on ``max ‖G z + h(z) + ε‖`` (:func:`along_values`)."""
+    the bound is on ``max ‖G z + h(z) + ε‖`` (:func:`along_values`). ``frame``:
+    :func:`frame_parts` of ``Fr`` where already computed."""
     if rest is None:
         rest = np.zeros((Fr.shape[0], 3))
     N = Fr.shape[0]
-    parts, b_e = frame_parts(Fr, Jr, forms, q, ss.Z)
+    parts, b_e, _ = frame_parts(Fr, Jr, forms, q, ss.Z) if frame is None else frame
     b_perp = np.hypot(b_e[:, 0], b_e[:, 1]) * (1 + pad)
     sig1 = np.where(np.einsum("nk,nkj->nj", Fr[:, 0], Jr) * ss.tau >= 0, 1.0, -1.0)   # σ*
     first = np.linalg.norm(np.einsum("nkj,nj->nk", Jr, ss.tau * sig1), axis=1)
@@ -1042,7 +1047,7 @@ def along_bound(Fr: FloatArray, Jr: FloatArray, ss: StrutSpace, own: OwnColumns,
     if tied.size:
         sub = _take(forms, k[tied])
         Fr2 = frame_of(np.einsum("nkj,nj->nk", Jr[tied], tau[tied] * sig2[tied]))
-        qp2, b_e2 = frame_parts(Fr2, Jr[tied], sub, q[tied], ss.Z)
+        qp2, b_e2, _ = frame_parts(Fr2, Jr[tied], sub, q[tied], ss.Z)
         split = along_split(sig1[tied], sig2[tied],
                             ((Fr[tied], _take(parts, tied)),
                              (Fr2, qp2)),
@@ -1146,7 +1151,7 @@ def _orthant_frames(Jr, tau, forms, q, Z, k_own, t_own, pad, rest, rep, corner, 
     Jr, tau, q, k_own, pad = Jr[rep], tau[rep], q[rep], k_own[rep], pad[rep]
     forms = _take(forms, rep)
     Fr = frame_of(np.einsum("nkj,nj->nk", Jr, tau * sig))
-    parts, b_e = frame_parts(Fr, Jr, forms, q, Z)
+    parts, b_e, _ = frame_parts(Fr, Jr, forms, q, Z)
     parts = parts.with_eigen()
     pts = ORTHANTS[None] * sig[:, None, :]                           # (n, 64, 6)
     F = along_values(Fr, Jr, tau, parts, np.hypot(b_e[:, 0], b_e[:, 1]) * (1 + pad),
@@ -1474,11 +1479,14 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
         Fr = frame_of(np.matmul(G[:, rows], z_fo[..., None])[..., 0])
         forms = strut_forms(ss, own, lg.w, lg.q, R, Jinv)
         k_own = own.loop(lg.w, R)
-        b = quadratic_bounds(-Jinv, forms, lg.q, ss.Z) * (1 + pad)
+        # the frame's rows and the six rows of h in one pass over the strut forms
+        frame = frame_parts(Fr, Jinv[:, rows], forms, lg.q, ss.Z, extra=-Jinv)
+        b = frame[2] * (1 + pad)
         Ez, Ed = linear_parts(own, Jinv, lg.w, lg.Ra, lg.q, R, ss, pad[:, 0])
         enc = enclose(b, Jinv, gamma, ss, Ez, Ed, rho, lg.q, pm.part_radii)
         rest = enc.rest[:, rows] * (1 + pad)
-        along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0], k_own, rest)
+        along = along_bound(Fr, Jinv[:, rows], ss, own, forms, lg.q, pad[:, 0], k_own, rest,
+                            frame)
         box = with_second_order(U1, b[:, rows], G[:, rows], pm.t) * (1 + pad[:, 0]) \
             + np.linalg.norm(rest, axis=1)
 
