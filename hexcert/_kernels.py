@@ -608,14 +608,16 @@ def strut_forms_kernel(PNJ, Jw, S, q, tau, R, w, Pa, PB, t_own):  # pragma: no c
                     for y in range(3):
                         s += S[p, i, x, y] * Jw[p, y, b]
                     SJ[x, b] = s
-            for a in range(6):
-                for b in range(6):
+            for a in range(6):      # symmetric: each pair once
+                for b in range(a, 6):
                     s1 = 0.0
                     s2 = 0.0
                     for x in range(3):
                         s1 += PNJ[p, i, x, a] * PNJ[p, i, x, b]
                         s2 += Jw[p, x, a] * SJ[x, b]
-                    B[p, i, a, b] = (s1 / (2 * q[p, i]) + 0.5 * s2) * tau[p, a] * tau[p, b]
+                    v = (s1 / (2 * q[p, i]) + 0.5 * s2) * tau[p, a] * tau[p, b]
+                    B[p, i, a, b] = v
+                    B[p, i, b, a] = v
             # σ_cᵀB̂σ_c with σ = (σ_A, σ_B), σ_A = σ[:3] (4 patterns, σ_0 = 1), σ_B = σ[3:] (8):
             # σ_AᵀB_AAσ_A + σ_BᵀB_BBσ_B + 2 (B_ABᵀσ_A)·σ_B (corner c = j + 4 k)
             for j in range(4):
