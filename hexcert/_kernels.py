@@ -950,7 +950,9 @@ def _rotation_form(w, r, S):  # pragma: no cover
 def _strut_hessian(r, q, S, H):  # pragma: no cover
     """``H^y = [[I, -[r]×], [[r]×, q S - [r]×²]] / q`` ``(6, 6)``, written into ``H``: the
     constant Hessian of ``Φ₂`` in ``y`` of a strut of length ``q``, platform vector ``r`` and
-    rotation form ``S`` (:func:`hexcert.nonlinear.linear_parts`; ``[r]×² = r rᵀ - ‖r‖² I``)."""
+    rotation form ``S`` (:func:`hexcert.nonlinear.linear_parts`; ``[r]×² = r rᵀ - ‖r‖² I``).
+    Symmetric entry for entry when ``S`` is (its products and negations are exact mirrors),
+    which :func:`linear_parts_kernel` uses."""
     rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
     for x in range(3):
         for y in range(3):
@@ -995,14 +997,18 @@ def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own, pad):  # pragm
     for p in range(N):
         for i in range(6):
             _strut_hessian(Ra[p, i], q[p, i], S[p, i], Hy[i])
-        # T = J⁻¹ H^y and T J⁻¹, accumulated along contiguous rows (the same sums in order)
+        # T = J⁻¹ H^y and T J⁻¹, accumulated along contiguous rows (the same sums in order);
+        # H^y is symmetric entry for entry (_strut_hessian), so is T: each pair once
         T[:, :, :] = 0.0
         for j in range(6):
             for i in range(6):
                 a_ji = Jinv[p, j, i]
                 for l in range(6):
-                    for a in range(6):
+                    for a in range(l, 6):
                         T[j, l, a] += a_ji * Hy[i, l, a]
+            for l in range(6):
+                for a in range(l + 1, 6):
+                    T[j, a, l] = T[j, l, a]
             for l in range(6):
                 for a in range(6):
                     Ed[p, j, l, a] = abs(T[j, l, a])
