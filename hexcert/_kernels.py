@@ -1061,6 +1061,30 @@ def linear_parts_kernel(Jinv, S, R, w, Ra, q, tau, Pa, PB, t_own, pad):  # pragm
 
 
 @njit(cache=True)
+def _higher_pose(delta, omega1, U, rho, q, a, split, A, D_r, D_w):  # pragma: no cover
+    """:func:`higher_kernel` at one pose (rows written into ``A``, ``D_r``, ``D_w``): ``θ̄``."""
+    dr = np.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
+    dw = np.sqrt(delta[3] ** 2 + delta[4] ** 2 + delta[5] ** 2)
+    th = omega1 + dw
+    em1 = np.expm1(th)              # the rotation constants of hexcert.nonlinear:
+    c2 = em1 - th                   # _expm1, _c2 (‖E − I − W‖) and
+    c3 = em1 - th - th * th / 2     # _c3 (‖E − I − W − W²/2‖)
+    for i in range(6):
+        u = U[i] + dr + rho[i] * dw
+        e = c2 * rho[i] + th * a[i]
+        e1 = c2 * rho[i] + em1 * a[i]
+        Ai = c2 * a[i] + e * (2 * u + e) / (2 * q[i])
+        Dw = em1 * a[i] + (e1 * (u + e) + rho[i] * e) / q[i]
+        if not split:
+            Ai = Ai + c3 * rho[i]
+            Dw = Dw + c2 * rho[i]
+        A[i] = Ai
+        D_r[i] = e / q[i]
+        D_w[i] = Dw
+    return th
+
+
+@njit(cache=True)
 def higher_kernel(delta, omega1, U, rho, q, a, split):  # pragma: no cover
     """``(A, D_r, D_ω, θ̄)`` of :func:`hexcert.nonlinear._higher_at`, term by term (``N``
     poses, six struts)."""
@@ -1070,26 +1094,26 @@ def higher_kernel(delta, omega1, U, rho, q, a, split):  # pragma: no cover
     D_w = np.empty((N, 6))
     th_out = np.empty((N, 1))
     for p in range(N):
-        dr = np.sqrt(delta[p, 0] ** 2 + delta[p, 1] ** 2 + delta[p, 2] ** 2)
-        dw = np.sqrt(delta[p, 3] ** 2 + delta[p, 4] ** 2 + delta[p, 5] ** 2)
-        th = omega1[p] + dw
-        th_out[p, 0] = th
-        em1 = np.expm1(th)              # the rotation constants of hexcert.nonlinear:
-        c2 = em1 - th                   # _expm1, _c2 (‖E − I − W‖) and
-        c3 = em1 - th - th * th / 2     # _c3 (‖E − I − W − W²/2‖)
-        for i in range(6):
-            u = U[p, i] + dr + rho[p, i] * dw
-            e = c2 * rho[p, i] + th * a[i]
-            e1 = c2 * rho[p, i] + em1 * a[i]
-            Ai = c2 * a[i] + e * (2 * u + e) / (2 * q[p, i])
-            Dw = em1 * a[i] + (e1 * (u + e) + rho[p, i] * e) / q[p, i]
-            if not split:
-                Ai = Ai + c3 * rho[p, i]
-                Dw = Dw + c2 * rho[p, i]
-            A[p, i] = Ai
-            D_r[p, i] = e / q[p, i]
-            D_w[p, i] = Dw
+        th_out[p, 0] = _higher_pose(delta[p], omega1[p], U[p], rho[p], q[p], a, split, A[p],
+                                    D_r[p], D_w[p])
     return A, D_r, D_w, th_out
+
+
+@njit(cache=True)
+def _image_pose(Ed, Ez, absJi, delta, A, Edd, rest):  # pragma: no cover
+    """:func:`image_kernel` at one pose (written into ``Edd`` ``(6, 6)``, ``rest`` ``(6,)``)."""
+    for j in range(6):
+        r = 0.0
+        for l in range(6):
+            s = 0.0
+            for a in range(6):
+                s += Ed[j, l, a] * delta[a]
+            Edd[j, l] = s
+            r += (Ez[j, l] + 0.5 * s) * delta[l]
+        x = 0.0
+        for i in range(6):
+            x += absJi[j, i] * A[i]
+        rest[j] = r + x
 
 
 @njit(cache=True)
@@ -1101,19 +1125,43 @@ def image_kernel(Ed, Ez, absJi, delta, A):  # pragma: no cover
     Edd = np.empty((N, 6, 6))
     rest = np.empty((N, 6))
     for p in range(N):
-        for j in range(6):
-            r = 0.0
-            for l in range(6):
-                s = 0.0
-                for a in range(6):
-                    s += Ed[p, j, l, a] * delta[p, a]
-                Edd[p, j, l] = s
-                r += (Ez[p, j, l] + 0.5 * s) * delta[p, l]
-            x = 0.0
-            for i in range(6):
-                x += absJi[p, j, i] * A[p, i]
-            rest[p, j] = r + x
+        _image_pose(Ed[p], Ez[p], absJi[p], delta[p], A[p], Edd[p], rest[p])
     return rest, Edd
+
+
+@njit(cache=True, error_model="numpy")
+def iterate_kernel(b, floor, delta, omega1, U, rho, q, a, Ed, Ez, absJi,
+                   iterations):  # pragma: no cover
+    """The iteration of :func:`hexcert.nonlinear.enclose` without a sharper linear part or a
+    rotation tail, all poses a round (``delta`` ``(N, 6)`` updated in place): ``δ ←
+    max(b + image(δ), floor)`` until no finite relative change reaches 10⁻⁴ (or none is
+    finite), at most ``iterations`` rounds; IEEE arithmetic (a division by 0 gives inf/NaN,
+    as numpy's)."""
+    N = delta.shape[0]
+    A = np.empty(6)
+    D_r = np.empty(6)
+    D_w = np.empty(6)
+    Edd = np.empty((6, 6))
+    rest = np.empty(6)
+    for _ in range(iterations):
+        top = -np.inf
+        finite = False
+        for p in range(N):
+            _higher_pose(delta[p], omega1[p], U[p], rho[p], q[p], a, False, A, D_r, D_w)
+            _image_pose(Ed[p], Ez[p], absJi[p], delta[p], A, Edd, rest)
+            f = floor[p, 0]
+            for j in range(6):
+                x = b[p, j] + rest[j]
+                new = x if (np.isnan(x) or x >= f) else f   # np.maximum (NaN wins)
+                if np.isnan(f):
+                    new = f
+                change = abs(new / delta[p, j] - 1)
+                delta[p, j] = new
+                if np.isfinite(change):
+                    finite = True
+                    top = max(top, change)
+        if not finite or top < 1e-4:   # settled, or nothing left finite
+            break
 
 
 @njit(cache=True)

@@ -470,7 +470,12 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
         # ``linear`` bound (costly) it leaves the iteration
         live = np.arange(b.shape[0])
         hopeless = np.zeros(b.shape[0], dtype=bool)
-        for _ in range(iterations):
+        if not sharp and tail is None:  # the same rounds, compiled
+            c = np.ascontiguousarray
+            delta = c(delta)
+            _kernels().iterate_kernel(c(b, dtype=float), c(floor), delta, c(omega1), c(ss.U),
+                                      c(rho), c(q), a, c(Ed), c(Ez), c(absJi), iterations)
+        for _ in range(iterations if sharp or tail is not None else 0):
             k = live if sharp else everything
             rest, _, _, _, th = image(delta[k], k)
             new = np.maximum(b[k] + rest, floor[k])
