@@ -1357,3 +1357,40 @@ def pose_error_kernel(p, R, pp, Rp, small):  # pragma: no cover
         y[n, 5] = scale * (M[1, 0] - M[0, 1])
         near_pi[n] = np.pi - theta < 1e-6
     return y, near_pi
+
+
+@njit(cache=True)
+def _cross_into(a, b, out):  # pragma: no cover
+    """``a × b`` (3,) into ``out``, as :func:`hexcert.geometry.cross`."""
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True)
+def frame_kernel(v):  # pragma: no cover
+    """:func:`hexcert.nonlinear.frame_of`, one pose at a time (the same operations)."""
+    N = v.shape[0]
+    F = np.empty((N, 3, 3))
+    a = np.empty(3)
+    for p in range(N):
+        n = np.sqrt(v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1] + v[p, 2] * v[p, 2])
+        u = F[p, 0]
+        if n > 0:
+            for x in range(3):
+                u[x] = v[p, x] / n
+        else:
+            u[0], u[1], u[2] = 1.0, 0.0, 0.0
+        k = 0
+        for x in range(1, 3):
+            if abs(u[x]) < abs(u[k]):
+                k = x
+        a[0], a[1], a[2] = 0.0, 0.0, 0.0
+        a[k] = 1.0
+        e1 = F[p, 1]
+        _cross_into(u, a, e1)
+        m = np.sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2])
+        for x in range(3):
+            e1[x] = e1[x] / m
+        _cross_into(u, e1, F[p, 2])
+    return F

@@ -71,7 +71,6 @@ from threadpoolctl import ThreadpoolController
 
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
-from .geometry import cross
 from .kinematics import SINGULAR_COND, Legs, legs
 from .rotations import SMALL_ANGLE, log_so3, skew
 from .sources import RobotParts
@@ -1188,12 +1187,7 @@ def _take(obj, idx):
 def frame_of(v: FloatArray) -> FloatArray:
     """``(N, 3, 3)`` orthonormal frames ``(u, e₁, e₂)`` (rows) with ``u`` along ``v`` ``(N, 3)``
     (the x axis where ``v = 0``)."""
-    n = np.linalg.norm(v, axis=1, keepdims=True)
-    u = np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([1.0, 0.0, 0.0]))
-    a = np.eye(3)[np.argmin(np.abs(u), axis=1)]
-    e1 = cross(u, a)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return np.stack([u, e1, cross(u, e1)], axis=1)
+    return _kernels().frame_kernel(np.ascontiguousarray(v, dtype=float))
 
 
 # -- the true robot ----------------------------------------------------------------------------
