@@ -1222,9 +1222,11 @@ def loop_kernel(Pq, PB, Pa, w, R):  # pragma: no cover
 
 
 @njit(cache=True)
-def sensitivity_kernel(Jinv, K, t):  # pragma: no cover
+def sensitivity_kernel(Jinv, K, t, struts):  # pragma: no cover
     """``G = J⁻¹ K`` ``(N, 6, m)``, its box widths ``|G| t`` and the struts' ``τ = |K| t``
-    ``(N, 6)`` (before any pad)."""
+    ``(N, 6)`` (before any pad). ``struts`` ``(m, 6)``: for each column of ``K`` the struts
+    (rows) where it can be non-zero, in increasing order, ``-1`` after them (the terms of the
+    other rows are 0: the sums are the same, but for the sign of a zero)."""
     N, m = K.shape[0], K.shape[2]
     G = np.empty((N, 6, m))
     gamma = np.empty((N, 6))
@@ -1237,11 +1239,13 @@ def sensitivity_kernel(Jinv, K, t):  # pragma: no cover
             tau[p, i] = s
         for j in range(6):
             for c in range(m):
-                G[p, j, c] = Jinv[p, j, 0] * K[p, 0, c]
-            for i in range(1, 6):
-                a = Jinv[p, j, i]
-                for c in range(m):
-                    G[p, j, c] += a * K[p, i, c]
+                s = 0.0
+                for r in range(6):
+                    i = struts[c, r]
+                    if i < 0:
+                        break
+                    s += Jinv[p, j, i] * K[p, i, c]
+                G[p, j, c] = s
             s = 0.0
             for c in range(m):
                 s += abs(G[p, j, c]) * t[c]

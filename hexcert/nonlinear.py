@@ -162,6 +162,18 @@ class PartsMap:
         return self.t.size
 
     @cached_property
+    def struts(self) -> NDArray[np.int_]:
+        """``(m, 6)`` the struts each merged variable moves (where its column of ``Pq``,
+        ``PB`` or ``Pa`` is non-zero; a loop matrix's column is 0 in the other rows), in
+        increasing order, ``-1`` after them."""
+        acts = (self.Pq != 0) | (self.PB != 0).any(axis=1) | (self.Pa != 0).any(axis=1)
+        out = np.full((self.m, 6), -1)
+        for c in range(self.m):
+            rows = np.flatnonzero(acts[:, c])
+            out[c, :rows.size] = rows
+        return out
+
+    @cached_property
     def part_radii(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(ā, b̄, q̄)`` ``(6,)``: bounds on ``‖α_i‖``, ``‖β_i‖``, ``|δq_i|`` over the box."""
         a = np.linalg.norm(np.abs(self.Pa) @ self.t, axis=1)
@@ -209,13 +221,18 @@ def _loop(Pq: FloatArray, PB: FloatArray, Pa: FloatArray, w: FloatArray, R: Floa
                                   c(w, dtype=float), c(R, dtype=float))
 
 
-def sensitivities(Jinv: FloatArray, K: FloatArray, t: FloatArray
+def sensitivities(Jinv: FloatArray, K: FloatArray, t: FloatArray,
+                  struts: NDArray[np.int_] | None = None
                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``G = J⁻¹ K`` ``(N, 6, m)``, ``|G| t`` and ``τ = |K| t`` ``(N, 6)`` (the first-order
-    model, its box widths and the struts' widths; before the rounding pads)."""
+    model, its box widths and the struts' widths; before the rounding pads). ``struts``: the
+    rows where each column of ``K`` can be non-zero (:attr:`PartsMap.struts`; all six by
+    default)."""
     c = np.ascontiguousarray
+    if struts is None:
+        struts = np.tile(np.arange(6), (K.shape[2], 1))
     return _kernels().sensitivity_kernel(c(Jinv, dtype=float), c(K, dtype=float),
-                                         c(t, dtype=float))
+                                         c(t, dtype=float), struts)
 
 
 # -- rotation constants (series of exp([ω]×) with ‖[ω]×‖ = θ) ---------------------------------
@@ -1468,7 +1485,7 @@ def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,
     rho = np.linalg.norm(lg.Ra, axis=2)
     pad = rounding_pad(pm.m, cond)[:, None]
     K = loop_matrix(pm, lg.w, R)
-    G, gamma, tau = sensitivities(Jinv, K, pm.t)
+    G, gamma, tau = sensitivities(Jinv, K, pm.t, pm.struts)
     with np.errstate(all="ignore"):
         gamma = gamma * (1 + pad)
         ss = strut_space(Jinv, K, pm.t, lg.w, lg.Ra, pm.part_radii, tau)
