@@ -103,8 +103,9 @@ def _halves(ell, lams, tau, V, basis, w_up, w_lo, ps, p, S, first, H, P, X):  # 
 
 @njit(cache=True)
 def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, const_up,
-                        const_lo, mu, Y, Yc, k_own, t_own, tau, pad, b_perp, fr0, rest, has_rest,
-                        dual_share, at_corners, mask, exact, floor, ceiling):  # pragma: no cover
+                        const_lo, mu, Y, Yc, at, k_own, t_own, tau, pad, b_perp, fr0, rest,
+                        has_rest, dual_share, at_corners, mask, exact, floor,
+                        ceiling):  # pragma: no cover
     """``F`` ``(N, 2, n)`` of :func:`hexcert.nonlinear.along_values`, written out per pose:
     ``ell`` ``(N, 3, 6)`` the rows ``ℓ`` in the ``σ`` box, ``pts`` ``(N, n, 6)``, ``sig``
     ``(N, 6)`` the corner ``σ*``, ``Q`` ``(N, 6, 6)`` the form ``Q̂_u``, ``quad`` ``(N, 32)``
@@ -164,6 +165,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
     XA = np.empty((4, 4))
     XB = np.empty((4, 8))
     for p in range(N):
+        ap = at[p]
         for a in range(6):
             if basis:
                 s = 0.0
@@ -180,13 +182,13 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                 for l in range(6):
                     s = 0.0
                     for o in range(n_own):
-                        s += t_own[i, o] * abs(Y[p, i, o, l])
+                        s += t_own[i, o] * abs(Y[ap, i, o, l])
                     W[l] += m_i * s
         for i in range(6):
             for o in range(n_own):
                 s = 0.0
                 for l in range(6):
-                    c = mu[p, i] * Y[p, i, o, l]
+                    c = mu[p, i] * Y[ap, i, o, l]
                     coef[i, o, l] = c
                     s += c * sig[p, l]
                 at_star[i, o] = s
@@ -316,7 +318,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             x = 0.0
             if at_corners:
                 for i in range(6):
-                    x += abs(mu[p, i]) * Yc[p, i, c]
+                    x += abs(mu[p, i]) * Yc[ap, i, c]
             else:
                 for l in range(6):
                     x += abs(pts[p, c, l]) * W[l]
@@ -411,7 +413,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
 
 
 @njit(cache=True)
-def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
+def quadratic_kernel(mu, B, Bc, Yc, at, q, z2, store):  # pragma: no cover
     """The Gershgorin bound of :func:`hexcert.nonlinear.quadratic_parts` for the rows ``mu``
     ``(N, k, 6)``: ``Q̂_k = Σ_i μ_ki B̂_i`` ``(N, k, 6, 6)`` and the magnitude of its terms
     ``Σ_i |μ_ki| Σ |B̂_i|`` ``(N, k)``, Gershgorin's shifts ``D^±`` ``(N, k, 6)`` of ``±Q̂_k``,
@@ -419,7 +421,8 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
     ``up``, ``lo`` of ``±h_k`` and the constants ``Σ_i [±c_ki]₊ z2_i`` ``(N, k)``. The arrays
     a pose and row (``Q̂``, the shifts, the corner values) are kept for the first ``store``
     rows only (``(N, store, ...)``; with ``store = 0`` ``(1, 1, ...)``, unread): a caller that
-    wants the other rows' bounds alone writes less memory."""
+    wants the other rows' bounds alone writes less memory. Pose ``p`` reads its strut forms
+    ``B[at[p]]``, ``Bc[at[p]]``, ``Yc[at[p]]``."""
     N, k = mu.shape[0], mu.shape[1]
     M = N if store else 1
     ks = store if store else 1
@@ -440,18 +443,19 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
     c_up = np.empty((N, k))
     c_lo = np.empty((N, k))
     for p in range(N):
+        f = at[p]
         for i in range(6):
             s = 0.0
             for e in range(36):
-                s += abs(B[p, i, e])
+                s += abs(B[f, i, e])
             babs[i] = s
         for r in range(k):
             for e in range(36):
-                Qe[e] = mu[p, r, 0] * B[p, 0, e]
+                Qe[e] = mu[p, r, 0] * B[f, 0, e]
             for i in range(1, 6):
                 a = mu[p, r, i]
                 for e in range(36):
-                    Qe[e] += a * B[p, i, e]
+                    Qe[e] += a * B[f, i, e]
             s = 0.0
             for i in range(6):
                 s += abs(mu[p, r, i]) * babs[i]
@@ -471,14 +475,14 @@ def quadratic_kernel(mu, B, Bc, Yc, q, z2, store):  # pragma: no cover
             best_up = -np.inf
             best_lo = -np.inf
             for c in range(32):
-                qc[c] = mu[p, r, 0] * Bc[p, 0, c]
-                xc[c] = abs(mu[p, r, 0]) * Yc[p, 0, c]
+                qc[c] = mu[p, r, 0] * Bc[f, 0, c]
+                xc[c] = abs(mu[p, r, 0]) * Yc[f, 0, c]
             for i in range(1, 6):
                 a = mu[p, r, i]
                 b = abs(a)
                 for c in range(32):
-                    qc[c] += a * Bc[p, i, c]
-                    xc[c] += b * Yc[p, i, c]
+                    qc[c] += a * Bc[f, i, c]
+                    xc[c] += b * Yc[f, i, c]
             for c in range(32):
                 best_up = max(best_up, qc[c] + xc[c])
                 best_lo = max(best_lo, xc[c] - qc[c])

@@ -63,7 +63,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cache, cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -726,6 +726,10 @@ class QuadraticParts:
     """With ``eigen``: ``(N, k, 6)`` the eigenvalues ``λ_a`` of ``Q̂_k`` (ascending)."""
     V: FloatArray | None = None
     """With ``eigen``: ``(N, k, 6, 6)`` their eigenvectors ``v_a`` (columns)."""
+    at: NDArray[np.int_] | None = None
+    """The rows of ``Y``, ``Yc`` of the parts' poses (:attr:`StrutForms.at`)."""
+
+    BY_INDEX: ClassVar[tuple[str, ...]] = ("Y", "Yc")
 
     def rows(self, sl: slice) -> QuadraticParts:
         """The parts of the rows ``sl``."""
@@ -734,7 +738,7 @@ class QuadraticParts:
         return QuadraticParts((self.const[0][:, sl], self.const[1][:, sl]), self.b[:, sl],
                               self.mu[:, sl], self.Y, self.Yc, self.Q[:, sl], self.quad[:, sl],
                               self.qabs[:, sl], (self.shift[0][:, sl], self.shift[1][:, sl]),
-                              cut(self.lam), cut(self.V))
+                              cut(self.lam), cut(self.V), self.at)
 
     def with_eigen(self) -> QuadraticParts:
         """The same parts with the eigen-decompositions of the forms ``Q̂_k`` (``b`` as it
@@ -785,6 +789,11 @@ class StrutForms:
     linear in ``σ`` (the last axis): ``Y_i = ζ_iᵀ P⊥N_iJ⁻¹ s / q_i + Rα_i·(w_i × J⁻¹_ω s)``."""
     Yc: FloatArray
     """``(N, 6, 32)`` ``max |Y_i|`` over the own box at ``σ_c``: ``Σ_o t_io |Y_io(σ_c)|``."""
+    at: NDArray[np.int_] | None = None
+    """Where not ``None``, ``(n,)``: the forms of the *n* poses are the rows ``at`` of the
+    arrays above (:func:`_take` indexes instead of copying them)."""
+
+    BY_INDEX: ClassVar[tuple[str, ...]] = ("B", "Bc", "Y", "Yc")
 
 
 def strut_forms(ss: StrutSpace, own: OwnColumns, w: FloatArray, q: FloatArray,
@@ -806,13 +815,13 @@ def quadratic_parts(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatAr
     c = np.ascontiguousarray
     mu = c(mu)
     Qh, qabs, s_up, s_lo, quad, cross, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
-        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, mu.shape[1])
+        mu, *_form_arrays(forms, N), c(q), Z**2, mu.shape[1])
     lam = V = None
     if eigen:   # also Q̂ = Q̂⁺ - Q̂⁻ by eigenvalues: σᵀQ̂σ ≤ σᵀQ̂⁺σ, convex
         lam, V = np.linalg.eigh(Qh)                                  # (N, k, 6), (N, k, 6, 6)
         up, lo = _kernels().eigen_kernel(lam, c(V), CORNERS, quad, cross, up, lo, c_up, c_lo)
     return QuadraticParts((c_up, c_lo), np.maximum(up, lo), mu, forms.Y, forms.Yc, Qh, quad,
-                          qabs, (s_up, s_lo), lam, V)
+                          qabs, (s_up, s_lo), lam, V, forms.at)
 
 
 def quadratic_bounds(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatArray
@@ -821,8 +830,7 @@ def quadratic_bounds(mu: FloatArray, forms: StrutForms, q: FloatArray, Z: FloatA
     arrays are not kept."""
     N = mu.shape[0]
     c = np.ascontiguousarray
-    out = _kernels().quadratic_kernel(c(mu), c(forms.B.reshape(N, 6, 36)), c(forms.Bc),
-                                      c(forms.Yc), c(q), Z**2, 0)
+    out = _kernels().quadratic_kernel(c(mu), *_form_arrays(forms, N), c(q), Z**2, 0)
     return np.maximum(out[6], out[7])
 
 
@@ -838,10 +846,25 @@ def frame_parts(Fr: FloatArray, Jr: FloatArray, forms: StrutForms, q: FloatArray
     mu = -Fr @ Jr
     mu = c(mu if extra is None else np.concatenate([mu, extra], axis=1))
     Qh, qabs, s_up, s_lo, quad, _, up, lo, c_up, c_lo = _kernels().quadratic_kernel(
-        mu, c(forms.B.reshape(N, 6, 36)), c(forms.Bc), c(forms.Yc), c(q), Z**2, 1)
+        mu, *_form_arrays(forms, N), c(q), Z**2, 1)
     b = np.maximum(up, lo)
     return (QuadraticParts((c_up[:, :1], c_lo[:, :1]), b[:, :1], mu[:, :1], forms.Y, forms.Yc,
-                           Qh, quad, qabs[:, :1], (s_up, s_lo)), b[:, 1:3], b[:, 3:])
+                           Qh, quad, qabs[:, :1], (s_up, s_lo), at=forms.at),
+            b[:, 1:3], b[:, 3:])
+
+
+def _form_arrays(forms: StrutForms, N: int) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                      NDArray[np.int_]]:
+    """``(B, Bc, Yc, at)`` for :func:`hexcert._kernels.quadratic_kernel` at the N poses of
+    ``forms``."""
+    c = np.ascontiguousarray
+    B = forms.B
+    return (c(B.reshape(B.shape[0], 6, 36)), c(forms.Bc), c(forms.Yc), _rows_of(forms.at, N))
+
+
+def _rows_of(at: NDArray[np.int_] | None, N: int) -> NDArray[np.int_]:
+    """The rows of N poses' per-pose arrays: ``at``, or ``0 … N-1``."""
+    return np.arange(N) if at is None else np.ascontiguousarray(at)
 
 
 DUAL_SHARE = 0.02
@@ -953,7 +976,8 @@ def along_values_star(Fr: FloatArray, Jr: FloatArray, tau: FloatArray, parts: Qu
     return _kernels().along_values_kernel(
         c(ell), c(pts), c(sig), c(parts.Q[:, 0]), c(parts.quad[:, 0]), c(parts.qabs[:, 0]),
         c(w_up), c(w_lo), c(V), basis, c(parts.const[0][:, 0]),
-        c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc), c(k_own),
+        c(parts.const[1][:, 0]), c(parts.mu[:, 0]), c(parts.Y), c(parts.Yc),
+        _rows_of(parts.at, N), c(k_own),
         c(t_own), c(tau), c(pad), c(b_perp), c(Fr[:, 0]),
         c(rest) if has_rest else np.zeros((N, 3)), has_rest, DUAL_SHARE, at_corners,
         np.ones((N, 2, pts.shape[1]), dtype=bool) if mask is None else c(mask), exact,
@@ -1189,12 +1213,18 @@ def _put(a: NDArray, idx: NDArray[np.int_], v: NDArray) -> NDArray:
 
 
 def _take(obj, idx):
-    """A dataclass of per-pose arrays (and tuples of them) at the poses ``idx``."""
+    """A dataclass of per-pose arrays (and tuples of them) at the poses ``idx``; the arrays
+    its class lists in ``BY_INDEX`` are kept whole and its ``at`` indexes them."""
     from dataclasses import fields, replace
+    by_index = getattr(obj, "BY_INDEX", ())
     out = {}
     for f in fields(obj):
         v = getattr(obj, f.name)
-        if isinstance(v, tuple):
+        if f.name in by_index:
+            continue
+        if f.name == "at":
+            out["at"] = np.asarray(idx) if v is None else v[idx]
+        elif isinstance(v, tuple):
             out[f.name] = tuple(x[idx] for x in v)
         elif v is not None:
             out[f.name] = v[idx]
