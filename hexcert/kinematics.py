@@ -83,8 +83,8 @@ class Legs:
             return self.solved_flags
         return self.solved_flags | joint_cone_flags(self.design, self.w, self.R)
 
-    def take(self, idx: NDArray[np.int_]) -> Legs:
-        """The legs of the poses ``idx``."""
+    def take(self, idx: NDArray[np.int_] | slice) -> Legs:
+        """The legs of the poses ``idx`` (views where it is a slice)."""
         return Legs(self.A[idx], self.B[idx], self.Ra[idx], self.q[idx], self.w[idx],
                     self.actuators[idx], self.solved_flags[idx], self.J[idx], self.design,
                     None if self.R is None else self.R[idx])
@@ -92,6 +92,9 @@ class Legs:
     @classmethod
     def join(cls, parts: list[Legs]) -> Legs:
         """The legs of consecutive batches as one."""
+        if len(parts) == 1:
+            return parts[0]
+
         def cat(name):
             return np.concatenate([getattr(x, name) for x in parts])
         Rs = [x.R for x in parts if x.R is not None]

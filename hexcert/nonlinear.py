@@ -1485,11 +1485,19 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     # the main job's map: the same wall time, twice the CPU time)
     with _one_blas_thread():
         for a in range(0, idx_all.size, CHUNK):
-            idx = idx_all[a:a + CHUNK]
+            idx = _as_slice(idx_all[a:a + CHUNK])
             _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
                    out, idx, lower_first_order[idx], None if cond is None else cond[idx],
                    None if geometry is None else (geometry[0].take(idx), geometry[1][idx]))
     return out
+
+
+def _as_slice(idx: NDArray[np.int_]) -> NDArray[np.int_] | slice:
+    """Increasing indices ``idx`` as a slice where they are a run (the arrays taken at them
+    are then views, not copies)."""
+    if idx.size and int(idx[-1]) - int(idx[0]) + 1 == idx.size:
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
 
 
 def _chunk(design, pm, own, p, R, rows, U1, witness_fo, out, idx, L1, cond=None,

@@ -229,7 +229,8 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
         out.field_contribution[idx] = contributions @ by_field
         n_red = merged.Gh.shape[2]
     if model == "nonlinear":
-        kept = (Legs.join([g[0] for g in geometry]), np.concatenate([g[1] for g in geometry])) \
+        kept = (Legs.join([g[0] for g in geometry]),
+                geometry[0][1] if len(geometry) == 1 else np.concatenate([g[1] for g in geometry])) \
             if geometry else None
         return _nonlinear(design, p, R, t_sources, rows, out, n_red, opts, kept)
     return PoseCertificates(out.lower, out.upper, out.status, out.method, out.cond, out.witness,
