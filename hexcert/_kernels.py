@@ -37,9 +37,9 @@ def _dev(coef, lk, t_own, pts_c, n_own):  # pragma: no cover
 
 
 @njit(cache=True)
-def _perp_square(side, width, has_rest, rn):  # pragma: no cover
-    """``(‖P⊥ J⁻¹ s‖ + β⊥ (+ ‖rest‖))²`` of :func:`along_values_kernel` at one point (``rn``
-    is 0 without ``has_rest``)."""
+def _perp_square(side, width, rn):  # pragma: no cover
+    """``(‖P⊥ J⁻¹ s‖ + β⊥ + ‖rest‖)²`` of :func:`along_values_kernel` at one point (``rn``
+    is 0 without a rest)."""
     t = side + width + rn
     return t * t
 
@@ -353,7 +353,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             if done[c]:
                 out[p, 0, c] = out[p, 1, c] = 0.0
                 continue
-            sd = _perp_square(side[c], width, has_rest, rn)
+            sd = _perp_square(side[c], width, rn)
             _entries(out, mask, p, c, e_at, e_op, dev[0, c], dev[1, c], dev[2, c], dev[3, c],
                      slack, sd)
             v = max(out[p, 0, c], out[p, 1, c])
@@ -389,7 +389,7 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
                 _keep_bounds(out, p, done)
                 break
             d0, d1, d2, d3 = _dev(coef, lk, t_own, pts[p, c], n_own)
-            sd = _perp_square(side[c], width, has_rest, rn)
+            sd = _perp_square(side[c], width, rn)
             _entries(out, mask, p, c, e_at, e_op, d0, d1, d2, d3, slack, sd)
             done[c] = True
             top = max(top, out[p, 0, c], out[p, 1, c])

@@ -711,7 +711,8 @@ class QuadraticParts:
     coefficient of strut *i*'s own variable ``z_ij`` in ``X_ki`` (the own box of
     :class:`OwnColumns`), linear in ``σ`` (the last axis)."""
     Yc: FloatArray
-    """``(N, 6, 32)`` the strut forms' :attr:`StrutForms.Yc`."""
+    """``(N, 6, 32)`` the strut forms' :attr:`StrutForms.Yc` (``Y``, ``Yc``: their rows ``at``
+    where that is set)."""
     Q: FloatArray
     """``(N, k, 6, 6)`` the forms ``Q̂_k``."""
     quad: FloatArray
