@@ -547,14 +547,15 @@ def nonlinear_section(quick):
     poses = len(nl_table)
     print(t_fo, t_nl, file=sys.stderr)
     # beyond the paper's tolerance the sharper existence test of docs/nonlinear.md §4a runs:
-    # one run each (CPU time, which the machine's other work inflates less)
+    # one run each, wall time (CPU time would count the first-order map's idle BLAS thread,
+    # which spins on the second core: twice its wall time)
     rows = []
     for frac in (3.5e-3, 1e-2):
         t = hc.Tolerances.uniform(frac * d.size)
         c_fo, c_nl = _alternating(
             [lambda t=t: hc.certify_workspace(d, t, spacing=h),
              lambda t=t: tables.__setitem__("large", hc.certify_workspace(
-                 d, t, spacing=h, model="nonlinear"))], 1, time.process_time)
+                 d, t, spacing=h, model="nonlinear"))], 1)
         big = tables["large"]
         ok = np.isfinite(big["upper"])
         gap = ((big["upper"] - big["lower"]) / big["upper"])[ok]
@@ -571,8 +572,8 @@ def nonlinear_section(quick):
             f"at most 3×). Proved at {proved.mean():.1%} of the poses; `upper / "
             f"upper_first_order` median {np.median(ratio):.4f}, max {ratio.max():.4f}.", "",
             "The same map at larger tolerances, where the sharper existence test (docs/"
-            "nonlinear.md §4a) runs at the poses the first one leaves unproved (CPU seconds, "
-            "one run each):", "",
+            "nonlinear.md §4a) runs at the poses the first one leaves unproved (seconds, one "
+            "run each):", "",
             md_table(["t/size", "first-order (s)", "nonlinear (s)", "ratio", "proved",
                       "median gap (proved)"], rows), ""]
 
