@@ -1,10 +1,12 @@
 """The built-in designs' maps against reference tables written before the certification core
 was unified (``tests/data/map-*.csv``: small grids, both targets, uniform ±0.01).
 
-Values agree to 5e-14 relative (the unified core adds the widening parts in one order, uses one
-formula for a slider's coefficient where two stood before, and computes ``Rᵀw`` and ``J⁻¹K`` by
-matmul rather than einsum: a few ulps of each entry, which the orientation rows, whose terms
-cancel by a factor ~100, turn into up to 2e-14; the bounds' own rounding pads are larger),
+Values agree to 5e-14 relative, or 16 cond(J) u where that is larger (the unified core adds
+the widening parts in one order, uses one formula for a slider's coefficient where two stood
+before, and computes ``Rᵀw`` and ``J⁻¹K`` by matmul rather than einsum: a few ulps of each
+entry, which the orientation rows, whose terms cancel by a factor ~100, turn into up to 2e-14,
+and an ill-conditioned J into cond(J) u, whose digits differ between numpy / OpenBLAS builds;
+the bounds' own rounding pads are larger),
 statuses and paths exactly. Witnesses and top contributors agree exactly, except where two
 are tied to rounding: two corners of equal value (the 6-3 design's mirror-symmetric poses,
 where the batched zonotope path may pick the other one) or two contributions of
@@ -34,9 +36,12 @@ def test_map_matches_reference(name, target):
     assert len(t) == len(ref)
     for col in ("x", "y", "z", "tilt_deg", "azimuth_deg", "spin_deg"):
         assert np.array_equal(t[col].to_numpy(), ref[col].to_numpy()), col
+    # at ill-conditioned poses the entries of J⁻¹ carry cond(J) u of relative rounding, which
+    # another numpy / OpenBLAS build moves (seen: 1.7 cond u at cond 1374 on the 6-3 map)
+    rtol = np.maximum(5e-14, 16 * t["cond_J"].to_numpy() * np.finfo(float).eps)
     for col in ("lower", "upper"):
         a, b = t[col].to_numpy(), ref[col].to_numpy()
-        assert np.all(np.abs(a - b) <= 5e-14 * np.abs(b)), col
+        assert np.all(np.abs(a - b) <= rtol * np.abs(b)), col
     for col in ("status", "method"):
         assert (t[col].to_numpy() == ref[col].to_numpy()).all(), col
     R = tilt_azimuth(*(np.radians(t[c].to_numpy()) for c in ("tilt_deg", "azimuth_deg",

@@ -45,7 +45,9 @@ def test_witness_of_shared_joint_design_is_a_corner_of_the_original_box():
     P = hc.error_problem(d, [0.01, 0.02, 2.0], np.eye(3), hc.Tolerances.uniform(0.01))
     assert P.is_corner(pc.witness[0])
     # the lower bound is the witness's value less the bound on the error of solving with J
-    assert 0 <= P.value(pc.witness[0]) - pc.lower[0] <= P.model_error * (1 + 1e-9)
+    # (the two values are computed by different sums: a few ulps of the value apart)
+    value = P.value(pc.witness[0])
+    assert 0 <= value - pc.lower[0] <= P.model_error * (1 + 1e-9) + 8 * np.finfo(float).eps * value
 
 
 def test_shared_joint_widths_match_the_sources_with_per_strut_tolerances():
