@@ -696,6 +696,14 @@ def _exp_so3(w0, w1, w2, E):  # pragma: no cover
 
 
 @njit(cache=True)
+def _rotate_left(E, R, out):  # pragma: no cover
+    """``E R`` of two ``(3, 3)`` matrices, written into ``out`` (not ``R``)."""
+    for x in range(3):
+        for y in range(3):
+            out[x, y] = E[x, 0] * R[0, y] + E[x, 1] * R[1, y] + E[x, 2] * R[2, y]
+
+
+@njit(cache=True)
 def _lu_solve(A, rhs, Aw, X):  # pragma: no cover
     """``A⁻¹ rhs`` (``rhs`` ``(6, k)``) by Gaussian elimination with partial pivoting, written
     into ``X`` ``(6, k)`` (``Aw`` ``(6, 6)`` the work copy of ``A``); NaN where a pivot is 0 or
@@ -809,10 +817,7 @@ def newton_kernel(pp, Rp, ap, Bp, qp, tol, size, max_iter):  # pragma: no cover
             for x in range(3):
                 pp[p, x] += X[x, 0]
             _exp_so3(X[3, 0], X[4, 0], X[5, 0], E)
-            for x in range(3):
-                for y in range(3):
-                    Rn[x, y] = (E[x, 0] * Rp[p, 0, y] + E[x, 1] * Rp[p, 1, y]
-                                + E[x, 2] * Rp[p, 2, y])
+            _rotate_left(E, Rp[p], Rn)
             Rp[p] = Rn
         res = _closure(pp[p], Rp[p], ap[p], Bp[p], qp[p], Ra, u, f)
         res_out[p] = res
@@ -1332,9 +1337,7 @@ def start_kernel(p, R, y):  # pragma: no cover
         for x in range(3):
             pp[n, x] = p[n, x] + y[n, x]
         _exp_so3(y[n, 3], y[n, 4], y[n, 5], E)
-        for x in range(3):
-            for z in range(3):
-                Rp[n, x, z] = E[x, 0] * R[n, 0, z] + E[x, 1] * R[n, 1, z] + E[x, 2] * R[n, 2, z]
+        _rotate_left(E, R[n], Rp[n])
     return pp, Rp
 
 

@@ -221,16 +221,12 @@ def _loop(Pq: FloatArray, PB: FloatArray, Pa: FloatArray, w: FloatArray, R: Floa
                                   c(w, dtype=float), c(R, dtype=float))
 
 
-def sensitivities(Jinv: FloatArray, K: FloatArray, t: FloatArray,
-                  struts: NDArray[np.int_] | None = None
+def sensitivities(Jinv: FloatArray, K: FloatArray, t: FloatArray, struts: NDArray[np.int_]
                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``G = J⁻¹ K`` ``(N, 6, m)``, ``|G| t`` and ``τ = |K| t`` ``(N, 6)`` (the first-order
     model, its box widths and the struts' widths; before the rounding pads). ``struts``: the
-    rows where each column of ``K`` can be non-zero (:attr:`PartsMap.struts`; all six by
-    default)."""
+    rows where each column of ``K`` can be non-zero (:attr:`PartsMap.struts`)."""
     c = np.ascontiguousarray
-    if struts is None:
-        struts = np.tile(np.arange(6), (K.shape[2], 1))
     return _kernels().sensitivity_kernel(c(Jinv, dtype=float), c(K, dtype=float),
                                          c(t, dtype=float), struts)
 
@@ -491,22 +487,23 @@ def enclose(b: FloatArray, Jinv: FloatArray, gamma: FloatArray, ss: StrutSpace,
             delta = c(delta)
             _kernels().iterate_kernel(c(b, dtype=float), c(floor), delta, c(omega1), c(ss.U),
                                       c(rho), c(q), a, c(Ed), c(Ez), c(absJi), iterations)
-        for _ in range(iterations if sharp or tail is not None else 0):
-            k = live if sharp else everything
-            rest, _, _, _, th = image(delta[k], k)
-            new = np.maximum(b[k] + rest, floor[k])
-            change = np.abs(new / delta[k] - 1)
-            delta[k] = new
-            if sharp:
-                bad = ~np.isfinite(change).all(axis=1) | (th[:, 0] > MAX_ROTATION)
-                hopeless[live[bad]] = True
-                live = live[~bad & (change.max(axis=1, initial=0.0) >= 1e-4)]
-                if not live.size:
+        else:
+            for _ in range(iterations):
+                k = live if sharp else everything
+                rest, _, _, _, th = image(delta[k], k)
+                new = np.maximum(b[k] + rest, floor[k])
+                change = np.abs(new / delta[k] - 1)
+                delta[k] = new
+                if sharp:
+                    bad = ~np.isfinite(change).all(axis=1) | (th[:, 0] > MAX_ROTATION)
+                    hopeless[live[bad]] = True
+                    live = live[~bad & (change.max(axis=1, initial=0.0) >= 1e-4)]
+                    if not live.size:
+                        break
+                    continue
+                change = change[np.isfinite(change)]
+                if not change.size or change.max() < 1e-4:   # settled, or nothing left finite
                     break
-                continue
-            change = change[np.isfinite(change)]
-            if not change.size or change.max() < 1e-4:   # settled, or nothing left finite
-                break
         k = np.flatnonzero(~hopeless) if sharp else everything
         delta = delta * 1.01
         delta[hopeless] = np.inf
