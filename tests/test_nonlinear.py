@@ -1069,3 +1069,69 @@ def test_at_a_hundredth_of_the_size_the_witness_carries_the_robot_through_a_sing
     for sign in (1.0, -1.0):
         lim = nl.continuation_limit(d, p, R, sign * small)
         assert lim.reached[0] == 1.0 and not lim.meets_singularity[0]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_true_pose_start_and_pose_errors_invert_each_other(seed):
+    """Newton's start ``(p + y_r, exp([y_ω]) R)`` and the pose errors ``(p' - p, log(R' Rᵀ))``
+    (compiled) recover ``y`` at random poses and angles up to π; the kernel flags the angles
+    within 10⁻⁶ of π, where :func:`hexcert.nonlinear.true_errors` takes ``log_so3``'s axis."""
+    from hexcert import _kernels as K
+    from hexcert.rotations import SMALL_ANGLE, log_so3
+    rng = np.random.default_rng(seed)
+    n = 64
+    p = rng.normal(size=(n, 3)) * 10
+    R = exp_so3(rng.normal(size=(n, 3)))
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = np.concatenate([rng.uniform(0, 3.1, n - 8), [0.0, 1e-12, 1e-9, 3e-8,
+                                                         np.pi - 1e-3, np.pi - 1e-7, 3.0, 0.5]])
+    y = np.hstack([rng.normal(size=(n, 3)), axis * angle[:, None]])
+    pp, Rp = K.start_kernel(p, R, y)
+    np.testing.assert_allclose(Rp, exp_so3(y[:, 3:]) @ R, rtol=0, atol=1e-14)
+    assert np.array_equal(pp, p + y[:, :3])
+    back, near_pi = K.pose_error_kernel(p, R, pp, Rp, SMALL_ANGLE)
+    assert np.array_equal(near_pi, np.pi - angle < 1e-6)
+    back[near_pi, 3:] = log_so3(Rp[near_pi] @ np.swapaxes(R[near_pi], 1, 2))
+    np.testing.assert_allclose(back[:, :3], y[:, :3], rtol=0, atol=1e-13)
+    # the log amplifies the rounding of R' Rᵀ by θ / sin θ, which grows next to π (as log_so3)
+    far = angle < np.pi - 1e-3
+    np.testing.assert_allclose(back[far, 3:], y[far, 3:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(back[far, 3:], log_so3(Rp[far] @ np.swapaxes(R[far], 1, 2)),
+                               rtol=0, atol=1e-13)
+    # within 10⁻³ of π, log_so3's own accuracy (its axis from the symmetric part next to π)
+    np.testing.assert_allclose(back[~far, 3:], y[~far, 3:], rtol=0, atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=3))
+def test_frame_of_is_orthonormal_along_its_vector(v):
+    """``frame_of`` (compiled): orthonormal rows to rounding, the first along ``v`` (the x axis
+    where ``v = 0``), right-handed."""
+    v = np.array([v, [0.0, 0.0, 0.0], [1e-300, 0.0, 0.0]])
+    F = nl.frame_of(v)
+    np.testing.assert_allclose(F @ np.swapaxes(F, 1, 2), np.broadcast_to(np.eye(3), F.shape),
+                               atol=1e-15)
+    np.testing.assert_allclose(np.linalg.det(F), 1.0, atol=1e-15)
+    n = np.linalg.norm(v, axis=1)
+    for k in range(3):
+        if n[k] > 0:
+            np.testing.assert_allclose(F[k, 0], v[k] / n[k], atol=1e-15)
+    assert np.array_equal(F[1, 0], [1.0, 0.0, 0.0])
+
+
+def test_sensitivities_over_the_moved_struts_equal_the_full_product(designs):
+    """``G = J⁻¹K`` summed over the struts each merged variable moves (``PartsMap.struts``)
+    equals the product over all rows (their terms are 0), and so do its widths."""
+    for d in designs.values():
+        p, R = map_poses(d, 40, seed=3)
+        s = Setup(d, p, R, hc.Tolerances.uniform(2e-4 * d.size))
+        G, gamma, tau = nl.sensitivities(s.Jinv, s.K, s.pm.t, s.pm.struts)
+        rows = np.zeros(s.K.shape[1:], dtype=bool)     # (6, m): where a column may be non-0
+        for c, struts in enumerate(s.pm.struts):
+            rows[struts[struts >= 0], c] = True
+        assert (s.K[:, ~rows] == 0).all()
+        np.testing.assert_allclose(G, s.G, rtol=1e-14, atol=1e-14 * np.abs(s.G).max())
+        np.testing.assert_allclose(gamma, np.abs(s.G) @ s.pm.t, rtol=1e-13)
+        np.testing.assert_allclose(tau, np.abs(s.K) @ s.pm.t, rtol=1e-13)
