@@ -1095,11 +1095,12 @@ def test_true_pose_start_and_pose_errors_invert_each_other(seed):
     assert np.array_equal(near_pi, np.pi - angle < 1e-6)
     back[near_pi, 3:] = log_so3(Rp[near_pi] @ np.swapaxes(R[near_pi], 1, 2))
     np.testing.assert_allclose(back[:, :3], y[:, :3], rtol=0, atol=1e-13)
-    # the log amplifies the rounding of R' Rᵀ by θ / sin θ, which grows next to π (as log_so3)
+    # the log (by the trace, as log_so3) amplifies the rounding of R' Rᵀ by about 1 / sin θ
     far = angle < np.pi - 1e-3
-    np.testing.assert_allclose(back[far, 3:], y[far, 3:], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(back[far, 3:], log_so3(Rp[far] @ np.swapaxes(R[far], 1, 2)),
-                               rtol=0, atol=1e-13)
+    scale = 1e-14 * (1 + 1 / np.sin(np.maximum(angle[far], 1e-3)))[:, None]
+    ref = log_so3(Rp[far] @ np.swapaxes(R[far], 1, 2))
+    assert (np.abs(back[far, 3:] - ref) <= 10 * scale).all()
+    assert (np.abs(back[far, 3:] - y[far, 3:]) <= 100 * scale).all()
     # within 10⁻³ of π, log_so3's own accuracy (its axis from the symmetric part next to π)
     np.testing.assert_allclose(back[~far, 3:], y[~far, 3:], rtol=0, atol=1e-6)
 
