@@ -1430,9 +1430,13 @@ class NonlinearBounds:
     """``(N, n)`` the corner of ``lower`` in the original sources."""
     excess: FloatArray
     """``upper - U₁`` (before the last rounding): what the real robot may add to the
-    first-order bound (the second-order join and the rest)."""
+    first-order bound (the second-order join and the rest; negative where the branch and bound
+    over pose boxes proved a bound below ``U₁``)."""
     contraction: FloatArray
     """The contraction constant of the existence test (``< 1`` where proved)."""
+    boxes: NDArray[np.int_]
+    """Box tests the branch and bound over pose boxes took (:mod:`hexcert.pose_boxes`; 0 where
+    it did not run)."""
 
 
 def rounding_pad(m: int, cond: FloatArray) -> FloatArray:
@@ -1448,13 +1452,18 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
                       regular: NDArray[np.bool_],
                       lower_first_order: FloatArray | None = None,
                       cond: FloatArray | None = None,
-                      geometry: tuple[Legs, FloatArray] | None = None) -> NonlinearBounds:
+                      geometry: tuple[Legs, FloatArray] | None = None,
+                      boxes: int = 0) -> NonlinearBounds:
     """The nonlinear interval at N poses from their first-order certificates
     (``upper_first_order``, ``lower_first_order``, the first-order ``witness`` in the original
     sources, and ``cond`` = cond(J) as :func:`hexcert.errors.inverse_jacobian` computed it
     there, recomputed when ``None``); poses not ``regular`` (singular, unreachable) are left
     unbounded. ``geometry``: the legs and ``J⁻¹`` (NaN where singular) of the N poses as the
-    first-order pass computed them, recomputed when ``None``.
+    first-order pass computed them, recomputed when ``None``. ``boxes``: where positive, the
+    poses the enclosure leaves unproved, or proved with a relative gap above
+    :data:`hexcert.pose_boxes.GAP`, are bounded again by the branch and bound over pose boxes
+    with this budget of box tests a pose (:func:`hexcert.pose_boxes.bound_by_boxes`; the
+    smaller bound kept).
 
     Raises ``InputError`` for tolerances below :data:`SMALLEST_TOLERANCE` of the design's size
     (all of them): the certificate is computed at the design's scale, and squares of such
@@ -1470,8 +1479,12 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     N, n = p.shape[0], t_sources.size
     pm = PartsMap.of(design, t_sources)
     own = OwnColumns.of(pm)
+    if int(boxes) != boxes or boxes < 0:
+        raise InputError(f"pose_boxes: expected a count of box tests (0 turns the branch and "
+                         f"bound off), got {boxes!r}")
     out = NonlinearBounds(np.zeros(N), np.full(N, np.inf), np.zeros(N, dtype=bool),
-                          np.zeros((N, n)), np.full(N, np.inf), np.full(N, np.inf))
+                          np.zeros((N, n)), np.full(N, np.inf), np.full(N, np.inf),
+                          np.zeros(N, dtype=np.int64))
     idx_all = np.flatnonzero(regular & np.isfinite(upper_first_order))
     if pm.m == 0:   # no tolerance: the robot is exact
         out.upper[idx_all] = 0.0
@@ -1487,7 +1500,41 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
             _chunk(design, pm, own, p[idx], R[idx], rows, upper_first_order[idx], witness[idx],
                    out, idx, lower_first_order[idx], None if cond is None else cond[idx],
                    None if geometry is None else (geometry[0].take(idx), geometry[1][idx]))
+        if boxes:
+            _by_boxes(design, pm, p, R, rows, idx_all, out, int(boxes), upper_first_order)
     return out
+
+
+def _by_boxes(design: Design, pm: PartsMap, p: FloatArray, R: FloatArray, rows: slice,
+              idx_all: NDArray[np.int_], out: NonlinearBounds, budget: int,
+              U1: FloatArray) -> None:
+    """The branch and bound over pose boxes (:func:`hexcert.pose_boxes.bound_by_boxes`) at the
+    poses of ``idx_all`` the enclosure leaves unproved or with a relative gap above
+    :data:`hexcert.pose_boxes.GAP`; where it proves a bound, the smaller one is kept."""
+    from .pose_boxes import GAP, bound_by_boxes
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        wide = ~out.proved[idx_all] | (out.upper[idx_all] - out.lower[idx_all]
+                                       > GAP * out.upper[idx_all])
+    todo = idx_all[wide]
+    if not todo.size:
+        return
+    lg = legs(design, p[todo], R[todo])
+    Jinv, _, singular = inverse_jacobian(lg.J)
+    todo, keep = todo[~singular], ~singular
+    if not todo.size:
+        return
+    K = loop_matrix(pm, lg.w[keep], R[todo])
+    tau = np.abs(K) @ pm.t
+    bb = bound_by_boxes(pm, p[todo], R[todo], lg.B[keep], lg.Ra[keep], lg.q[keep],
+                        Jinv[keep], tau, rows, out.lower[todo], budget)
+    out.boxes[todo] = bb.boxes
+    took = np.isfinite(bb.upper) & (bb.upper < out.upper[todo])
+    at = todo[took]
+    if at.size:
+        out.upper[at] = np.maximum(bb.upper[took], out.lower[at])
+        out.proved[at] = True
+        out.excess[at] = out.upper[at] - U1[at]     # may be negative: not raised to U₁
 
 
 def _as_slice(idx: NDArray[np.int_]) -> NDArray[np.int_] | slice:

@@ -244,7 +244,7 @@ def _nonlinear(design: Design, p, R, t_sources, rows: slice, fo: PoseCertificate
     pass's legs and ``J⁻¹``, ``geometry``)."""
     regular = np.isin(fo.status, ("exact", "certified", "fallback"))
     nl = certify_nonlinear(design, p, R, t_sources, rows, fo.upper, fo.witness, regular,
-                           fo.lower, fo.cond, geometry)
+                           fo.lower, fo.cond, geometry, opts.pose_boxes)
     status = fo.status.copy()
     proved = regular & nl.proved
     if proved.any():

@@ -166,6 +166,12 @@ class CertifyOptions:
     (rank above ``ZONOTOPE_MAX_RANK``): ``2^(m-1)`` corners."""
     exact_rtol: float = 1e-9
     """``upper - lower ≤ exact_rtol · upper`` is reported as ``"exact"``."""
+    pose_boxes: int = 0
+    """``model="nonlinear"`` only: the budget of box tests a pose of the branch and bound over
+    pose boxes (:mod:`hexcert.pose_boxes`), run where the enclosure leaves a pose unproved or
+    its gap above 10 %; 0 (the default) leaves it off. About 10 µs a box: 20,000 (the
+    module's ``MAX_BOXES``) is up to 0.2 s a pose, and proves 90 % of Table 1's map poses at
+    t/size 3.5e-3 (the enclosure alone 42 %)."""
     corner_stop_rtol: float = 1e-10
     """The batched corner search stops at a pose once a corner is within this of the
     relaxation's bound (:func:`~hexcert.bounds.corners.corner_search_batch`, ``upper``): no

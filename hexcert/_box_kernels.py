@@ -1,0 +1,657 @@
+"""Compiled loops of the branch and bound over pose boxes (:mod:`hexcert.pose_boxes`).
+
+The tests, their inequalities and every constant are stated and proved in
+:mod:`hexcert.pose_boxes` and ``docs/nonlinear.md`` §4b; a kernel here evaluates them term by
+term, one pose at a time. Coordinates: a box is ``s_c ± h`` in the strut coordinates of the
+nominal pose, ``y = J⁻¹ s`` (``J⁻¹`` the computed matrix, taken as an exact linear map).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+PAD = 1e-9
+"""Relative pad of every comparison of a strut's bounds (their terms are sums of a few dozen
+products of numbers within ``10³`` of the design's size, each rounded by ``u ≈ 1.1·10⁻¹⁶``)."""
+
+MAX_ANGLE = 1.0
+"""The largest ``θ̄ = ‖ω_c‖ + ‖Δω‖`` a box may reach (radians): below 2π the rotation's left
+Jacobian is regular and the series bounds hold at any angle; 1 keeps ``e^θ̄`` below 2.72."""
+
+SHARP_BELOW = 1.5
+"""The sharp regularity bound is tried only where the entrywise one is below this (on Table 1
+boxes at t/size 3.5e-3 and 1e-2 it was 3-18 % below the entrywise one; above, the box is
+split at once: a matter of time, not of soundness)."""
+
+SQRT_4_3 = 1.1548
+"""Above ``2/√3 = 1.15470…``: ``‖D²n[a, a]‖ ≤ (2/√3) ‖a‖²/ℓ²`` for the unit vector ``n = L/ℓ``."""
+
+
+@njit(cache=True)
+def _exp_so3(w0, w1, w2, E):  # pragma: no cover
+    """Rodrigues' formula into ``E`` (as :func:`hexcert.rotations.exp_so3`)."""
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    th = np.sqrt(th2)
+    if th < 1e-4:
+        a, b = 1.0 - th2 / 6.0 + th2 * th2 / 120.0, 0.5 - th2 / 24.0 + th2 * th2 / 720.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
+    E[0, 0] = 1.0 + b * (w0 * w0 - th2)
+    E[1, 1] = 1.0 + b * (w1 * w1 - th2)
+    E[2, 2] = 1.0 + b * (w2 * w2 - th2)
+    E[0, 1], E[1, 0] = -a * w2 + b * w0 * w1, a * w2 + b * w0 * w1
+    E[0, 2], E[2, 0] = a * w1 + b * w0 * w2, -a * w1 + b * w0 * w2
+    E[1, 2], E[2, 1] = -a * w0 + b * w1 * w2, a * w0 + b * w1 * w2
+
+
+@njit(cache=True)
+def _left_jacobian(w0, w1, w2, Jl):  # pragma: no cover
+    """``J_l(ω) = I + β W + γ W²``, ``β = (1 − cos θ)/θ²``, ``γ = (θ − sin θ)/θ³``: the
+    derivative of ``exp`` is ``d exp([ω])[δ] = [J_l(ω) δ]× exp([ω])``."""
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    th = np.sqrt(th2)
+    if th < 1e-3:
+        be = 0.5 - th2 / 24.0 + th2 * th2 / 720.0
+        ga = 1.0 / 6.0 - th2 / 120.0 + th2 * th2 / 5040.0
+    else:
+        be = (1.0 - np.cos(th)) / th2
+        ga = (th - np.sin(th)) / (th2 * th)
+    Jl[0, 0] = 1.0 + ga * (w0 * w0 - th2)
+    Jl[1, 1] = 1.0 + ga * (w1 * w1 - th2)
+    Jl[2, 2] = 1.0 + ga * (w2 * w2 - th2)
+    Jl[0, 1], Jl[1, 0] = -be * w2 + ga * w0 * w1, be * w2 + ga * w0 * w1
+    Jl[0, 2], Jl[2, 0] = be * w1 + ga * w0 * w2, -be * w1 + ga * w0 * w2
+    Jl[1, 2], Jl[2, 1] = -be * w0 + ga * w1 * w2, be * w0 + ga * w1 * w2
+
+
+@njit(cache=True)
+def _rows_change(Jl, vc, u, ell, dr0, dr1, dr2, dw0, dw1, dw2, e0, e1, e2, out, i):  # pragma: no cover
+    """Row ``i`` of ``dN`` (``N``'s rows ``(n, v'' × n)``) for a move ``(dr, dω)`` of the pose
+    and ``e`` of the platform joint (base frame; the leg moves by ``dL = dr + (J_l dω) × v_c +
+    e − d_base``, here with ``d_base`` folded into ``dr``): ``dn = P⊥ dL / ℓ``,
+    ``d(v'' × n) = dv'' × u + v_c × dn``, ``dv'' = (J_l dω) × v_c + e``."""
+    g0 = Jl[0, 0] * dw0 + Jl[0, 1] * dw1 + Jl[0, 2] * dw2
+    g1 = Jl[1, 0] * dw0 + Jl[1, 1] * dw1 + Jl[1, 2] * dw2
+    g2 = Jl[2, 0] * dw0 + Jl[2, 1] * dw1 + Jl[2, 2] * dw2
+    vx, vy, vz = vc[0], vc[1], vc[2]
+    dv0 = g1 * vz - g2 * vy + e0
+    dv1 = g2 * vx - g0 * vz + e1
+    dv2 = g0 * vy - g1 * vx + e2
+    dL0 = dr0 + dv0
+    dL1 = dr1 + dv1
+    dL2 = dr2 + dv2
+    dd = dL0 * u[0] + dL1 * u[1] + dL2 * u[2]
+    dn0 = (dL0 - dd * u[0]) / ell
+    dn1 = (dL1 - dd * u[1]) / ell
+    dn2 = (dL2 - dd * u[2]) / ell
+    out[i, 0], out[i, 1], out[i, 2] = dn0, dn1, dn2
+    out[i, 3] = dv1 * u[2] - dv2 * u[1] + vy * dn2 - vz * dn1
+    out[i, 4] = dv2 * u[0] - dv0 * u[2] + vz * dn0 - vx * dn2
+    out[i, 5] = dv0 * u[1] - dv1 * u[0] + vx * dn1 - vy * dn0
+
+
+@njit(cache=True)
+def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, stop, lo, hi,
+            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo):  # pragma: no cover
+    """The strut test's intervals ``lo_i ≤ F̃_i ≤ hi_i`` over the box and ``Z`` (padded by the
+    rounding slack), into ``lo``, ``hi``; the centre's legs ``ℓ``, ``|R a_i|``, ``u``, ``v_c``,
+    lines ``N_c`` and the linear terms ``|k_ij| h_j`` for the regularity test and the split.
+    ``geo`` gets ``(‖Δr‖ bound, ‖Δω‖ bound, e^θ̄)``. Returns ``-1`` where the box is too large
+    to bound (``θ̄`` above :data:`MAX_ANGLE`, or a leg that may vanish: ``hi = inf`` there), the
+    first strut that excludes the box when ``stop`` (it returns there), else ``6``."""
+    yc = np.zeros(6)
+    for k in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += Jinv[k, j] * sc[j]
+        yc[k] = acc
+    rr = np.zeros(3)        # |Δr_k| ≤ rr_k, |Δω_k| ≤ rw_k over the box
+    rw = np.zeros(3)
+    for k in range(3):
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(6):
+            a1 += abs(Jinv[k, j]) * h[j]
+            a2 += abs(Jinv[3 + k, j]) * h[j]
+        rr[k] = a1
+        rw[k] = a2
+    dw = np.sqrt(rw[0] ** 2 + rw[1] ** 2 + rw[2] ** 2)
+    thb = np.sqrt(yc[3] ** 2 + yc[4] ** 2 + yc[5] ** 2) + dw
+    for i in range(6):
+        lo[i] = -np.inf
+        hi[i] = np.inf
+    if not thb <= MAX_ANGLE:
+        return -1
+    _exp_so3(yc[3], yc[4], yc[5], Ec)
+    _left_jacobian(yc[3], yc[4], yc[5], Jl)
+    eth = np.exp(thb)
+    geo[0] = np.sqrt(rr[0] ** 2 + rr[1] ** 2 + rr[2] ** 2)
+    geo[1] = dw
+    geo[2] = eth
+    L = np.zeros(3)
+    a = np.zeros(6)
+    PC = np.zeros((3, 6))
+    result = 6
+    for i in range(6):
+        nv = np.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+        vc = VC[i]
+        u = UC[i]
+        for k in range(3):
+            vc[k] = Ec[k, 0] * v[i, 0] + Ec[k, 1] * v[i, 1] + Ec[k, 2] * v[i, 2]
+        for k in range(3):
+            L[k] = p[k] + yc[k] + vc[k] - B[i, k]
+        ell = np.sqrt(L[0] ** 2 + L[1] ** 2 + L[2] ** 2)
+        if not ell > 0.0:
+            return -1
+        for k in range(3):
+            u[k] = L[k] / ell
+        cx = vc[1] * u[2] - vc[2] * u[1]
+        cy = vc[2] * u[0] - vc[0] * u[2]
+        cz = vc[0] * u[1] - vc[1] * u[0]
+        # the leg's derivative in y: u·dL = aᵀ dy, a = (u, J_lᵀ (v_c × u))
+        for k in range(3):
+            a[k] = u[k]
+            a[3 + k] = Jl[0, k] * cx + Jl[1, k] * cy + Jl[2, k] * cz
+        lin = 0.0
+        for j in range(6):
+            kj = 0.0
+            for l in range(6):
+                kj += a[l] * Jinv[l, j]
+            lin += abs(kj) * h[j]
+            kk[i, j] = abs(kj) * h[j]
+            # dL along s_j: (J⁻¹e_j)_r + (J_l (J⁻¹e_j)_ω) × v_c, its part normal to u, × h_j
+            g0 = Jl[0, 0] * Jinv[3, j] + Jl[0, 1] * Jinv[4, j] + Jl[0, 2] * Jinv[5, j]
+            g1 = Jl[1, 0] * Jinv[3, j] + Jl[1, 1] * Jinv[4, j] + Jl[1, 2] * Jinv[5, j]
+            g2 = Jl[2, 0] * Jinv[3, j] + Jl[2, 1] * Jinv[4, j] + Jl[2, 2] * Jinv[5, j]
+            c0 = Jinv[0, j] + g1 * vc[2] - g2 * vc[1]
+            c1 = Jinv[1, j] + g2 * vc[0] - g0 * vc[2]
+            c2 = Jinv[2, j] + g0 * vc[1] - g1 * vc[0]
+            d = c0 * u[0] + c1 * u[1] + c2 * u[2]
+            PC[0, j] = (c0 - d * u[0]) * h[j]
+            PC[1, j] = (c1 - d * u[1]) * h[j]
+            PC[2, j] = (c2 - d * u[2]) * h[j]
+        # ‖P⊥ A J⁻¹ Δs‖ is convex in Δs: its maximum over the box is at a vertex
+        top = 0.0
+        for pat in range(32):
+            x0 = PC[0, 0]
+            x1 = PC[1, 0]
+            x2 = PC[2, 0]
+            for j in range(1, 6):
+                if (pat >> (j - 1)) & 1:
+                    x0 -= PC[0, j]
+                    x1 -= PC[1, j]
+                    x2 -= PC[2, j]
+                else:
+                    x0 += PC[0, j]
+                    x1 += PC[1, j]
+                    x2 += PC[2, j]
+            top = max(top, x0 * x0 + x1 * x1 + x2 * x2)
+        perp = np.sqrt(top) * (1.0 + 1e-12)
+        rem = 0.5 * eth * dw * dw * nv
+        own = 0.0       # max |u·(E_c R Pa − PB) z − Pq z| over Z
+        own_leg = 0.0   # max |u·(E_c R Pa − PB) z| over Z
+        for c in range(ncol[i]):
+            m = cols[i, c]
+            x = 0.0
+            for k in range(3):
+                ek = Ec[k, 0] * RPa[i, 0, m] + Ec[k, 1] * RPa[i, 1, m] + Ec[k, 2] * RPa[i, 2, m]
+                x += u[k] * (ek - PB[i, k, m])
+            own += abs(x - Pq[i, m]) * t[m]
+            own_leg += abs(x) * t[m]
+        own += dw * abar[i]
+        own_leg += dw * abar[i]
+        mu = ell - q[i]
+        rho = lin + rem + own
+        rho_leg = lin + rem + own_leg
+        slack = PAD * (ell + q[i] + rho)
+        lo[i] = mu - rho - slack                                  # ‖L'‖ ≥ ℓ_c + u·Δ
+        ELL[i] = ell
+        NV[i] = nv
+        N0[i, 0], N0[i, 1], N0[i, 2] = u[0], u[1], u[2]
+        N0[i, 3], N0[i, 4], N0[i, 5] = cx, cy, cz
+        if ell - rho_leg > 0.0:
+            pi_ = perp + rem + abar[i] + bbar[i]
+            hi[i] = mu + rho + pi_ * pi_ / (2.0 * (ell - rho_leg)) + slack
+        else:
+            result = -1
+        if stop and (lo[i] > 0.0 or hi[i] < 0.0):
+            return i
+        # how much halving the box could do for this strut's test (kk's row is its terms)
+        pe = abar[i] + bbar[i]
+        up = (mu - own) / (lin + rem + 1e-300)
+        dn = (-mu - own - pe * pe / (2.0 * max(ell - rho_leg, 1e-300))) / (lin + rem + perp
+                                                                            + 1e-300)
+        kk[i, 6] = max(up, dn)
+    return result
+
+
+@njit(cache=True)
+def strut_intervals_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc,
+                           h):  # pragma: no cover
+    """``(lo (6,), hi (6,))`` of :func:`_struts` for one box (all six struts; ``±inf`` where
+    the box is too large to bound)."""
+    lo = np.zeros(6)
+    hi = np.zeros(6)
+    _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, False, lo, hi,
+            np.zeros(6), np.zeros(6), np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((6, 6)),
+            np.zeros((6, 7)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3))
+    return lo, hi
+
+
+@njit(cache=True)
+def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h,
+                    want_regular, info):  # pragma: no cover
+    """One box ``s_c ± h`` at one pose: ``(excluded, regular, split)``.
+
+    ``excluded``: some strut cannot close anywhere in the box for any ``z`` (the strut test:
+    its interval from :func:`_struts` misses 0); ``regular``: the perturbed Jacobian is regular
+    on the box for every ``z`` (:func:`_regular`; only when ``want_regular`` and the box is not
+    excluded); ``split``: the coordinate whose halving shrinks the most promising strut test
+    the most (``-1``: none). ``info[0]``, ``info[1]``: the entrywise and the sharp contraction
+    bounds reached (0 where not computed)."""
+    info[0] = 0.0
+    info[1] = 0.0
+    lo = np.zeros(6)
+    hi = np.zeros(6)
+    ELL = np.zeros(6)
+    NV = np.zeros(6)
+    UC = np.zeros((6, 3))
+    VC = np.zeros((6, 3))
+    N0 = np.zeros((6, 6))
+    kk = np.zeros((6, 7))
+    Ec = np.zeros((3, 3))
+    Jl = np.zeros((3, 3))
+    geo = np.zeros(3)
+    r = _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, True, lo, hi,
+                ELL, NV, UC, VC, N0, kk, Ec, Jl, geo)
+    if 0 <= r < 6:
+        return True, False, -1
+    if r < 0:
+        return False, False, -1
+    best, strut = -1e300, 0
+    for i in range(6):
+        if kk[i, 6] > best:
+            best, strut = kk[i, 6], i
+    split = -1
+    if best > 0.5:
+        top = -1.0
+        for j in range(6):
+            if kk[strut, j] > top:
+                top = kk[strut, j]
+                split = j
+    if not want_regular:
+        return False, False, split
+    return False, _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, geo[0], geo[1], geo[2],
+                           Ec, Jl, ELL, NV, UC, VC, N0, info), split
+
+
+@njit(cache=True)
+def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, rn, dw, eth, Ec, Jl, ELL, NV, UC,
+             VC, N0, info):  # pragma: no cover
+    """The regularity test of :func:`box_test_kernel`: ``‖I − C N(y, z)‖_w < 1`` for
+    ``C = N_c⁻¹`` over the box and ``Z``, ``N = N_c + Σ_j D_j Δs_j + Σ_m P_m z_m + rest``."""
+    C = np.linalg.inv(N0)
+    m_all = t.size
+    nr = 6 + m_all
+    AR = np.zeros((nr, 6, 6))    # C D_j, C P_m
+    WR = np.zeros(nr)            # h_j, t_m
+    E = np.zeros((6, 6))         # entrywise bound of |I − C N|
+    ER = np.zeros((6, 6))        # the rest's and the rounding's part of it
+    for k in range(6):
+        for l in range(6):
+            acc = 0.0
+            for i in range(6):
+                acc += C[k, i] * N0[i, l]
+            r = abs(acc - (1.0 if k == l else 0.0))
+            ER[k, l] = 2.0 * r + 1e-12
+    D = np.zeros((6, 6))
+    for j in range(6):
+        if h[j] == 0.0:
+            continue
+        for i in range(6):
+            _rows_change(Jl, VC[i], UC[i], ELL[i], Jinv[0, j], Jinv[1, j], Jinv[2, j],
+                         Jinv[3, j], Jinv[4, j], Jinv[5, j], 0.0, 0.0, 0.0, D, i)
+        for k in range(6):
+            for l in range(6):
+                acc = 0.0
+                for i in range(6):
+                    acc += C[k, i] * D[i, l]
+                AR[j, k, l] = acc
+        WR[j] = h[j]
+    for m in range(m_all):
+        if t[m] == 0.0:
+            continue
+        for i in range(6):
+            for l in range(6):
+                D[i, l] = 0.0
+        hit = False
+        for i in range(6):
+            mine = False
+            for c in range(ncol[i]):
+                if cols[i, c] == m:
+                    mine = True
+            if not mine:
+                continue
+            hit = True
+            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m]
+            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m]
+            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m]
+            _rows_change(Jl, VC[i], UC[i], ELL[i], -PB[i, 0, m], -PB[i, 1, m], -PB[i, 2, m],
+                         0.0, 0.0, 0.0, e0, e1, e2, D, i)
+        if not hit:
+            continue
+        for k in range(6):
+            for l in range(6):
+                acc = 0.0
+                for i in range(6):
+                    acc += C[k, i] * D[i, l]
+                AR[6 + m, k, l] = acc
+        WR[6 + m] = t[m]
+    # the second-order rest of each row along the segment from (y_c, 0): ½ max ‖n''‖, ½ max ‖r''‖
+    for i in range(6):
+        nv = NV[i]
+        lam1 = rn + dw * (nv + abar[i]) + abar[i] + bbar[i]       # ≥ ‖L'‖
+        lmin = ELL[i] - lam1                                       # ≤ ‖L‖ on the segment
+        if lmin <= 0.0:
+            return False
+        lam2 = eth * dw * dw * (nv + abar[i]) + 2.0 * dw * abar[i]  # ≥ ‖L''‖ = ‖v''_tt‖
+        nu2 = SQRT_4_3 * lam1 * lam1 / (lmin * lmin) + lam2 / lmin    # ≥ ‖n''‖
+        mu1 = dw * (nv + abar[i]) + abar[i]                        # ≥ ‖v''_t‖
+        rest_n = 0.5 * nu2
+        rest_r = 0.5 * (lam2 + 2.0 * mu1 * lam1 / lmin + (nv + abar[i]) * nu2)
+        for k in range(6):
+            c_ = abs(C[k, i])
+            for l in range(3):
+                ER[k, l] += c_ * rest_n
+            for l in range(3, 6):
+                ER[k, l] += c_ * rest_r
+    for k in range(6):
+        for l in range(6):
+            acc = ER[k, l]
+            for r in range(nr):
+                acc += abs(AR[r, k, l]) * WR[r]
+            E[k, l] = acc
+
+    # entrywise: max_k (E w)_k / w_k along the power iteration
+    w = np.ones(6)
+    w2 = np.zeros(6)
+    best = 1e300
+    for _ in range(12):
+        ratio = 0.0
+        for k in range(6):
+            acc = 0.0
+            for l in range(6):
+                acc += E[k, l] * w[l]
+            w2[k] = acc
+            ratio = max(ratio, acc / w[k])
+        best = min(best, ratio)
+        top = 0.0
+        for k in range(6):
+            top = max(top, w2[k])
+        if not top > 0.0:
+            break
+        for k in range(6):
+            w[k] = max(w2[k] / top, 1e-30)
+    info[0] = best
+    if best < 1.0 - PAD:
+        return True
+    if best > SHARP_BELOW:
+        return False
+    # sharp: the linear part's weighted row sums exactly, max over the signs of the columns
+    # (ε₀ = +1; the sums of columns 0-2 and 3-5 apart, 4 × 8 patterns)
+    fa = np.zeros(4)
+    fb = np.zeros(8)
+    acc = np.zeros(32)
+    for _ in range(6):
+        ratio = 0.0
+        for k in range(6):
+            for c in range(32):
+                acc[c] = 0.0
+            for r in range(nr):
+                wr = WR[r]
+                if wr == 0.0:
+                    continue
+                x0 = AR[r, k, 0] * w[0]
+                x1 = AR[r, k, 1] * w[1]
+                x2 = AR[r, k, 2] * w[2]
+                x3 = AR[r, k, 3] * w[3]
+                x4 = AR[r, k, 4] * w[4]
+                x5 = AR[r, k, 5] * w[5]
+                fa[0], fa[1], fa[2], fa[3] = x0 + x1 + x2, x0 + x1 - x2, x0 - x1 + x2, x0 - x1 - x2
+                for c in range(8):
+                    fb[c] = (x3 if c & 1 else -x3) + (x4 if c & 2 else -x4) + (x5 if c & 4
+                                                                             else -x5)
+                for ca in range(4):
+                    for cb in range(8):
+                        acc[8 * ca + cb] += abs(fa[ca] + fb[cb]) * wr
+            sup = 0.0
+            for c in range(32):
+                sup = max(sup, acc[c])
+            for l in range(6):
+                sup += ER[k, l] * w[l]
+            w2[k] = sup * (1.0 + 1e-12)
+            ratio = max(ratio, w2[k] / w[k])
+        best = min(best, ratio)
+        info[1] = best
+        if best < 1.0 - PAD:
+            return True
+        top = 0.0
+        for k in range(6):
+            top = max(top, w2[k])
+        if not top > 0.0:
+            break
+        for k in range(6):
+            w[k] = max(w2[k] / top, 1e-30)
+    return False
+
+
+@njit(cache=True)
+def _objective(Jinv, r0, r1, sc, h):  # pragma: no cover
+    """``max ‖(J⁻¹ s)[rows]‖`` over the box (convex: at one of its 64 vertices), padded."""
+    yc = np.zeros(3)
+    M = np.zeros((3, 6))
+    for k in range(r0, r1):
+        acc = 0.0
+        for j in range(6):
+            acc += Jinv[k, j] * sc[j]
+            M[k - r0, j] = Jinv[k, j] * h[j]
+        yc[k - r0] = acc
+    top = 0.0
+    for pat in range(64):
+        s = 0.0
+        for k in range(r1 - r0):
+            x = yc[k]
+            for j in range(6):
+                x += M[k, j] if (pat >> j) & 1 else -M[k, j]
+            s += x * x
+        top = max(top, s)
+    return np.sqrt(top) * (1.0 + 1e-12)
+
+
+@njit(cache=True)
+def _heap_push(key, idx, n, k, b):  # pragma: no cover
+    """Push box ``b`` with key ``k`` on the max-heap ``(key, idx)`` of ``n`` entries."""
+    i = n
+    key[i], idx[i] = k, b
+    while i > 0:
+        parent = (i - 1) // 2
+        if key[parent] >= key[i]:
+            break
+        key[parent], key[i] = key[i], key[parent]
+        idx[parent], idx[i] = idx[i], idx[parent]
+        i = parent
+    return n + 1
+
+
+@njit(cache=True)
+def _heap_pop(key, idx, n):  # pragma: no cover
+    """Remove the top of the max-heap of ``n`` entries (read it before): ``n − 1``."""
+    n -= 1
+    key[0], idx[0] = key[n], idx[n]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= n:
+            break
+        c = left
+        if left + 1 < n and key[left + 1] > key[left]:
+            c = left + 1
+        if key[i] >= key[c]:
+            break
+        key[c], key[i] = key[i], key[c]
+        idx[c], idx[i] = idx[i], idx[c]
+        i = c
+    return n
+
+
+@njit(cache=True)
+def _widest(h, c, skip):  # pragma: no cover
+    """The coordinate of the largest ``h_j / c_j`` (``skip``: a coordinate never taken)."""
+    jm = 0
+    top = -1.0
+    for j in range(6):
+        if j == skip:
+            continue
+        r = h[j] / c[j]
+        if r > top:
+            top = r
+            jm = j
+    return jm
+
+
+FACES, COVER, EMPTY = 1, 2, 3
+"""Why :func:`pose_boxes_kernel` gave no bound at a pose: the box budget ran out on the faces
+of the start box or before its regular cover; or no box was left (impossible: ``y = 0`` closes
+at ``z = 0``; a guard). 0 marks a proof."""
+
+
+@njit(cache=True)
+def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi, r0, r1,
+                lower, gap, max_boxes):  # pragma: no cover
+    """One pose: ``(upper, boxes, code)`` (``upper = inf`` and the phase's code where the box
+    budget ran out before a proof)."""
+    info = np.zeros(2)
+    cap = max_boxes + 2
+    SC = np.zeros((cap, 6))
+    SH = np.zeros((cap, 6))
+    stack = np.zeros(cap, dtype=np.int64)
+    c = (hi - lo) / 2
+    mid = (hi + lo) / 2
+    tests = 0
+    # 1. no solution on the faces of the start box [lo, hi]
+    for f in range(12):
+        i = f // 2
+        for j in range(6):
+            SC[0, j] = mid[j]
+            SH[0, j] = c[j]
+        SC[0, i] = hi[i] if f % 2 else lo[i]
+        SH[0, i] = 0.0
+        stack[0] = 0
+        ns = 1
+        nb = 1
+        while ns > 0:
+            ns -= 1
+            b = stack[ns]
+            tests += 1
+            if tests > max_boxes:
+                return np.inf, tests, FACES
+            ex, _, split = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
+                                           bbar, SC[b], SH[b], False, info)
+            if ex:
+                continue
+            if nb + 2 > cap:
+                return np.inf, tests, FACES
+            jm = split if split >= 0 and split != i else _widest(SH[b], c, i)
+            for sgn in (-1.0, 1.0):
+                SC[nb] = SC[b]
+                SH[nb] = SH[b]
+                SH[nb, jm] = SH[b, jm] / 2
+                SC[nb, jm] = SC[b, jm] + sgn * SH[b, jm] / 2
+                stack[ns] = nb
+                ns += 1
+                nb += 1
+    # 2. the start box, until every box left is regular
+    for j in range(6):
+        SC[0, j] = mid[j]
+        SH[0, j] = c[j]
+    stack[0] = 0
+    ns = 1
+    nb = 1
+    key = np.zeros(cap)
+    heap = np.zeros(cap, dtype=np.int64)
+    nh = 0
+    while ns > 0:
+        ns -= 1
+        b = stack[ns]
+        tests += 1
+        if tests > max_boxes:
+            return np.inf, tests, COVER
+        ex, reg, split = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
+                                         bbar, SC[b], SH[b], True, info)
+        if ex:
+            continue
+        if reg:
+            nh = _heap_push(key, heap, nh, _objective(Jinv, r0, r1, SC[b], SH[b]), b)
+            continue
+        if nb + 2 > cap:
+            return np.inf, tests, COVER
+        jm = split if split >= 0 else _widest(SH[b], c, -1)
+        for sgn in (-1.0, 1.0):
+            SC[nb] = SC[b]
+            SH[nb] = SH[b]
+            SH[nb, jm] = SH[b, jm] / 2
+            SC[nb, jm] = SC[b, jm] + sgn * SH[b, jm] / 2
+            stack[ns] = nb
+            ns += 1
+            nb += 1
+    # 3. the largest bound of the regular boxes, refined where it is above (1 + gap) lower
+    while nh > 0:
+        top, b = key[0], heap[0]
+        if top <= lower * (1.0 + gap) or tests + 2 > max_boxes or nb + 2 > cap:
+            return top, tests, 0
+        nh = _heap_pop(key, heap, nh)
+        jm = 0
+        best = -1.0
+        for j in range(6):
+            r = 0.0
+            for k in range(r0, r1):
+                r += abs(Jinv[k, j])
+            r *= SH[b, j]
+            if r > best:
+                best = r
+                jm = j
+        for sgn in (-1.0, 1.0):
+            SC[nb] = SC[b]
+            SH[nb] = SH[b]
+            SH[nb, jm] = SH[b, jm] / 2
+            SC[nb, jm] = SC[b, jm] + sgn * SH[b, jm] / 2
+            tests += 1
+            ex, _, _ = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
+                                       bbar, SC[nb], SH[nb], False, info)
+            if not ex:      # a part of a regular box: regular
+                nh = _heap_push(key, heap, nh, _objective(Jinv, r0, r1, SC[nb], SH[nb]), nb)
+            nb += 1
+    return np.inf, tests, EMPTY
+
+
+@njit(cache=True)
+def pose_boxes_kernel(Jinv, p, R, B, v, q, Pa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi, r0,
+                      r1, lower, gap, max_boxes):  # pragma: no cover
+    """:func:`_bound_pose` at N poses: ``(upper (N,), boxes (N,), code (N,))``."""
+    N = p.shape[0]
+    m = t.size
+    upper = np.full(N, np.inf)
+    boxes = np.zeros(N, dtype=np.int64)
+    code = np.zeros(N, dtype=np.int64)
+    RPa = np.zeros((6, 3, m))
+    for n in range(N):
+        for i in range(6):
+            for k in range(3):
+                for c in range(m):
+                    RPa[i, k, c] = (R[n, k, 0] * Pa[i, 0, c] + R[n, k, 1] * Pa[i, 1, c]
+                                    + R[n, k, 2] * Pa[i, 2, c])
+        upper[n], boxes[n], code[n] = _bound_pose(
+            Jinv[n], p[n], B[n], v[n], q[n], RPa, PB, Pq, t, cols, ncol, abar, bbar, lo[n],
+            hi[n], r0, r1, lower[n], gap, max_boxes)
+    return upper, boxes, code

@@ -1,0 +1,333 @@
+"""The branch and bound over pose boxes (:mod:`hexcert.pose_boxes`): each inequality of its
+tests against sampling and finite differences on the exact closure, and its bound against
+adversarial searches and brute force on the real robot."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import hexcert as hc
+from hexcert import _box_kernels as BK
+from hexcert import nonlinear as nl
+from hexcert import pose_boxes as pb
+from hexcert.bounds.core import CertifyOptions
+from hexcert.errors import TARGETS, source_widths
+from hexcert.kinematics import legs
+from hexcert.rotations import exp_so3, skew, tilt_azimuth
+from hexcert.workspace import workspace
+
+DESIGNS = ["jelenkovic2004-table1", "jelenkovic2004-table3", "wang-xu-6-3"]
+
+
+@cache
+def _map(name):
+    d = hc.designs.load(name)
+    p, R, *_ = workspace(d, d.size / 75 * 4, 20.0).poses()
+    return d, p, R
+
+
+class Pose:
+    """One map pose of a design at tolerances ``frac · size``, with what the kernels take."""
+
+    def __init__(self, name, frac, seed, tolerances=None):
+        d, P, Rs = _map(name)
+        k = int(np.random.default_rng(seed).integers(len(P)))
+        self.d, self.p, self.R = d, P[k], Rs[k]
+        tol = tolerances or hc.Tolerances.uniform(frac * d.size)
+        self.pm = pm = nl.PartsMap.of(d, source_widths(d, tol))
+        lg = legs(d, self.p[None], self.R[None])
+        self.B, self.v, self.q = lg.B[0], lg.Ra[0], lg.q[0]
+        self.Jinv = np.linalg.inv(lg.J[0])
+        self.tau = (np.abs(nl.loop_matrix(pm, lg.w, self.R[None])) @ pm.t)[0]
+        cols, ncol = pb.strut_columns(pm.Pq, pm.PB, pm.Pa)
+        abar, bbar, _ = pm.part_radii
+        RPa = np.ascontiguousarray(np.einsum("ab,ibm->iam", self.R, pm.Pa))
+        self.args = (self.Jinv, self.p.copy(), self.B.copy(), self.v.copy(), self.q.copy(),
+                     RPa, pm.PB.copy(), pm.Pq.copy(), pm.t, cols, ncol, abar, bbar)
+
+    def closure(self, y, z):
+        """``F̃_i(y, z) = ‖L_i'‖ − q_i'`` ``(k, 6)`` and the perturbed lines ``N`` ``(k, 6, 6)``
+        at points ``y`` ``(k, 6)``, ``z`` ``(k, m)``."""
+        dq, beta, alpha = self.pm.move(z)
+        E = exp_so3(y[:, 3:])
+        vpp = np.einsum("kab,kib->kia", E, self.v[None] + np.einsum("ab,kib->kia", self.R,
+                                                                      alpha))
+        L = self.p + y[:, None, :3] + vpp - self.B[None] - beta
+        ell = np.linalg.norm(L, axis=2)
+        n = L / ell[..., None]
+        return ell - self.q - dq, np.concatenate([n, np.cross(vpp, n)], axis=2)
+
+    def sample(self, sc, h, k, rng):
+        """``k`` points of the box (a quarter at its vertices) and of ``Z`` (half at corners)."""
+        u = rng.uniform(-1, 1, (k, 6))
+        u[: k // 4] = np.sign(u[: k // 4])
+        s = sc + u * h
+        z = rng.uniform(-1, 1, (k, self.pm.m))
+        z[: k // 2] = np.sign(z[: k // 2])
+        return s @ self.Jinv.T, z * self.pm.t
+
+
+def _box(P, rng, scale):
+    """A random box around the solutions' region (``s_c`` within ``±1.5 τ``)."""
+    sc = rng.uniform(-1.5, 1.5, 6) * P.tau
+    h = rng.uniform(0.0, scale, 6) * P.tau
+    if rng.random() < 0.3:
+        h[rng.integers(6)] = 0.0      # a face box
+    return sc, h
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_strut_intervals_hold_over_the_box(seed):
+    """``lo_i ≤ F̃_i(y, z) ≤ hi_i`` at sampled points of random boxes × ``Z`` (vertices,
+    interior, corners of ``Z``), the three designs, t/size 1e-3 to 5e-3."""
+    rng = np.random.default_rng(seed)
+    P = Pose(DESIGNS[seed % 3], float(rng.choice([1e-3, 3.5e-3, 5e-3])), seed)
+    for _ in range(6):
+        sc, h = _box(P, rng, 0.6)
+        lo, hi = BK.strut_intervals_kernel(*P.args, sc, h)
+        y, z = P.sample(sc, h, 300, rng)
+        F, _ = P.closure(y, z)
+        assert (F >= lo - 1e-12).all() and (F <= hi + 1e-12).all()
+
+
+def test_strut_intervals_are_tight_on_small_boxes():
+    """On a box of width 10⁻³ τ the interval is within 1 % of the sampled range of ``F̃_i``
+    plus the joints' width (it is a centred form: its excess shrinks with the box)."""
+    rng = np.random.default_rng(3)
+    P = Pose("jelenkovic2004-table1", 3.5e-3, 5)
+    sc = rng.uniform(-1, 1, 6) * P.tau
+    h = 1e-3 * P.tau
+    lo, hi = BK.strut_intervals_kernel(*P.args, sc, h)
+    y, z = P.sample(sc, h, 4000, rng)
+    F, _ = P.closure(y, z)
+    width = F.max(axis=0) - F.min(axis=0)
+    assert ((hi - lo) <= 1.01 * width + 2e-3 * P.tau).all()
+
+
+def test_line_derivatives_are_the_finite_differences():
+    """The kernel's ``D_j = ∂N/∂s_j`` and ``P_m = ∂N/∂z_m`` (:func:`_rows_change`) at a box
+    centre against central differences of the perturbed lines."""
+    rng = np.random.default_rng(11)
+    P = Pose("wang-xu-6-3", 2e-3, 2)
+    sc = rng.uniform(-1, 1, 6) * P.tau
+    yc = P.Jinv @ sc
+    _, N0 = P.closure(yc[None], np.zeros((1, P.pm.m)))
+    Ec, Jl = np.zeros((3, 3)), np.zeros((3, 3))
+    BK._exp_so3(*yc[3:], Ec)
+    BK._left_jacobian(*yc[3:], Jl)
+    vc = P.v @ Ec.T
+    L = P.p + yc[:3] + vc - P.B
+    ell = np.linalg.norm(L, axis=1)
+    u = L / ell[:, None]
+    assert np.allclose(N0[0], np.hstack([u, np.cross(vc, u)]), atol=1e-14)
+    eps = 1e-6
+    D = np.zeros((6, 6))
+    for j in range(6):
+        for i in range(6):
+            BK._rows_change(Jl, vc[i], u[i], ell[i], *P.Jinv[:3, j], *P.Jinv[3:, j],
+                            0.0, 0.0, 0.0, D, i)
+        dy = eps * P.Jinv[:, j]
+        _, Np = P.closure((yc + dy)[None], np.zeros((1, P.pm.m)))
+        _, Nm = P.closure((yc - dy)[None], np.zeros((1, P.pm.m)))
+        assert np.allclose(D, (Np[0] - Nm[0]) / (2 * eps), atol=1e-7)
+    RPa = P.args[5]
+    for m in range(P.pm.m):
+        for i in range(6):
+            e = Ec @ RPa[i, :, m]
+            BK._rows_change(Jl, vc[i], u[i], ell[i], *(-P.pm.PB[i, :, m]), 0.0, 0.0, 0.0,
+                            *e, D, i)
+        dz = np.zeros((1, P.pm.m))
+        dz[0, m] = eps
+        _, Np = P.closure(yc[None], dz)
+        _, Nm = P.closure(yc[None], -dz)
+        assert np.allclose(D, (Np[0] - Nm[0]) / (2 * eps), atol=1e-7)
+
+
+def test_unit_vector_and_rotation_rests():
+    """The constants of the rests: ``‖D²n[a, a]‖ ≤ (2/√3) ‖a‖²/ℓ²`` (central second
+    differences; the maximum is reached), ``‖J_l(ω)‖ ≤ 1``, ``‖(E(ω) − E(ω_c)) x‖ ≤ ‖Δω‖ ‖x‖``
+    and ``‖E(ω_c + Δω) v − E_c v − (J_l Δω) × E_c v‖ ≤ ½ e^θ̄ ‖Δω‖² ‖v‖``."""
+    rng = np.random.default_rng(0)
+    ratios = []
+    for _ in range(2000):
+        L, a = rng.normal(size=3) * rng.uniform(0.1, 10), rng.normal(size=3)
+        e = 1e-3 * np.linalg.norm(L) / np.linalg.norm(a)
+
+        def n(x):
+            return x / np.linalg.norm(x)
+
+        d2 = (n(L + e * a) - 2 * n(L) + n(L - e * a)) / e**2
+        ratios.append(np.linalg.norm(d2) * (L @ L) / (a @ a))
+    assert max(ratios) <= BK.SQRT_4_3 * (1 + 1e-4)
+    assert max(ratios) > 0.99 * 2 / np.sqrt(3)
+    Jl, Ec = np.zeros((3, 3)), np.zeros((3, 3))
+    for _ in range(2000):
+        wc = rng.normal(size=3) * rng.uniform(0, 0.6)
+        dw = rng.normal(size=3) * rng.uniform(0, 0.4)
+        v = rng.normal(size=3)
+        BK._left_jacobian(*wc, Jl)
+        BK._exp_so3(*wc, Ec)
+        assert np.allclose(Ec, exp_so3(wc[None])[0], atol=1e-15)
+        assert np.linalg.norm(Jl, 2) <= 1 + 1e-12
+        E1 = exp_so3((wc + dw)[None])[0]
+        assert np.linalg.norm((E1 - Ec) @ v) <= np.linalg.norm(dw) * np.linalg.norm(v) * (1 + 1e-12)
+        th = np.linalg.norm(wc) + np.linalg.norm(dw)
+        rest = E1 @ v - Ec @ v - np.cross(Jl @ dw, Ec @ v)
+        assert np.linalg.norm(rest) <= 0.5 * np.exp(th) * (dw @ dw) * np.linalg.norm(v) + 1e-15
+    # the left Jacobian is exp's derivative: exp([ω + εδ]) ≈ exp([ε J_l δ]) exp([ω])
+    wc, d = rng.normal(size=3) * 0.5, rng.normal(size=3)
+    BK._left_jacobian(*wc, Jl)
+    e = 1e-6
+    dE = (exp_so3((wc + e * d)[None])[0] - exp_so3((wc - e * d)[None])[0]) / (2 * e)
+    g = Jl @ d
+    assert np.allclose(dE, skew(g[None])[0] @ exp_so3(wc[None])[0], atol=1e-8)
+
+
+@pytest.mark.parametrize("name", DESIGNS)
+def test_regular_boxes_have_regular_lines(name):
+    """Where the regularity test holds, ``ρ(I − C N(y, z))`` at sampled points of the box ×
+    ``Z`` stays below the bound it reached (``C = N_c⁻¹``): the perturbed robot is regular
+    there for every ``z``."""
+    rng = np.random.default_rng(7)
+    info = np.zeros(3)
+    checked = 0
+    for seed in range(12):
+        P = Pose(name, 1e-3 if seed % 2 else 2e-3, seed)
+        for _ in range(4):
+            sc, h = _box(P, rng, 0.4)
+            h = np.maximum(h, 1e-3 * P.tau)
+            ex, reg, _ = BK.box_test_kernel(*P.args, sc, h, True, info)
+            if ex or not reg:
+                continue
+            bound = info[1] if info[1] > 0 else info[0]
+            _, N0 = P.closure((P.Jinv @ sc)[None], np.zeros((1, P.pm.m)))
+            C = np.linalg.inv(N0[0])
+            y, z = P.sample(sc, h, 200, rng)
+            _, N = P.closure(y, z)
+            rho = np.abs(np.linalg.eigvals(np.eye(6) - C @ N)).max(axis=1)
+            assert (rho <= bound * (1 + 1e-9)).all()
+            checked += 1
+    assert checked >= 10
+
+
+def test_heap_gives_the_largest_first():
+    rng = np.random.default_rng(1)
+    keys = rng.normal(size=500)
+    key, idx = np.zeros(500), np.zeros(500, dtype=np.int64)
+    n = 0
+    for b, k in enumerate(keys):
+        n = BK._heap_push(key, idx, n, k, b)
+    order = []
+    while n:
+        order.append(idx[0])
+        n = BK._heap_pop(key, idx, n)
+    assert np.array_equal(order, np.argsort(-keys, kind="stable")) or \
+        np.array_equal(keys[order], np.sort(keys)[::-1])
+
+
+def _attack(d, p, R, tol, target, upper, rng, corners=40, interior=10, climbs=12):
+    """The largest continued true error found: the first-order witness, random corners and
+    interior points, 1-flip ascent from the best (every one followed from the nominal pose)."""
+    ts = source_widths(d, tol)
+    w = hc.certify_poses(d, p, R, tol, target=target).witness
+    cands = [w, -w] + [rng.choice([-1.0, 1.0], w.shape) * ts for _ in range(corners)]
+    cands += [rng.uniform(-1, 1, w.shape) * ts for _ in range(interior)]
+    vals = np.stack([nl.continued_errors(d, p, R, X, target) for X in cands], axis=1)
+    vals = np.nan_to_num(vals, nan=-1.0)
+    best = vals.max(axis=1)
+    x = np.stack(cands, axis=1)[np.arange(len(p)), vals.argmax(axis=1)]
+    for j in rng.choice(np.flatnonzero(ts > 0), climbs, replace=False):
+        x2 = x.copy()
+        x2[:, j] = -x2[:, j]
+        v2 = np.nan_to_num(nl.continued_errors(d, p, R, x2, target), nan=-1.0)
+        up = v2 > best
+        x[up], best[up] = x2[up], v2[up]
+    return best
+
+
+@pytest.mark.parametrize("target", ["position", "orientation"])
+def test_boxes_prove_where_the_enclosure_stops_and_hold_against_a_search(target):
+    """Table 1 at t/size 3.5e-3 (±0.175): the branch and bound proves map poses the enclosure
+    leaves unbounded, never above the enclosure's bound where both prove, and no true error an
+    adversarial search finds exceeds its bound; ``lower`` is still the witness's true error."""
+    d, P, Rs = _map("jelenkovic2004-table1")
+    idx = np.random.default_rng(4).choice(len(P), 10, replace=False)
+    p, R = P[idx], Rs[idx]
+    tol = hc.Tolerances.uniform(3.5e-3 * d.size)
+    plain = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+    boxed = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear",
+                             options=CertifyOptions(pose_boxes=20_000))
+    old, new = np.isfinite(plain.upper), np.isfinite(boxed.upper)
+    assert (new & ~old).sum() >= 3 and (new >= old).all()
+    assert (boxed.upper[old] <= plain.upper[old]).all()
+    assert np.array_equal(boxed.lower, plain.lower)
+    found = _attack(d, p[new], R[new], tol, target, boxed.upper[new], np.random.default_rng(9))
+    assert (found <= boxed.upper[new]).all()
+    assert (boxed.lower[new] <= boxed.upper[new]).all()
+    assert (found >= 0.8 * boxed.upper[new]).all()      # and not far above what is reached
+
+
+def test_boxes_against_brute_force_on_the_strut_lengths():
+    """Strut-length errors only (six variables, ±0.5 on Table 1 = t/size 1e-2): the bound
+    holds over the 64 corners and 400 interior points of the box (continued true errors) and
+    is within 15 % of the largest."""
+    d, P, Rs = _map("jelenkovic2004-table1")
+    idx = np.random.default_rng(2).choice(len(P), 6, replace=False)
+    p, R = P[idx], Rs[idx]
+    tol = hc.Tolerances(strut_length=0.5)
+    cert = hc.certify_poses(d, p, R, tol, model="nonlinear",
+                            options=CertifyOptions(pose_boxes=20_000))
+    ts = source_widths(d, tol)
+    on = np.flatnonzero(ts > 0)
+    assert on.size == 6
+    rng = np.random.default_rng(5)
+    X = [np.array(c) for c in np.ndindex(*(2,) * 6)]
+    pts = [np.where(np.array(c) > 0, 1.0, -1.0) for c in X]
+    pts += [rng.uniform(-1, 1, 6) for _ in range(400)]
+    best = np.zeros(len(p))
+    for u in pts:
+        x = np.zeros((len(p), ts.size))
+        x[:, on] = u * ts[on]
+        best = np.maximum(best, np.nan_to_num(nl.continued_errors(d, p, R, x), nan=0.0))
+    ok = np.isfinite(cert.upper)
+    assert ok.sum() >= 4
+    assert (best[ok] <= cert.upper[ok]).all()
+    assert (cert.upper[ok] <= 1.15 * best[ok]).all()
+
+
+def test_a_fold_stays_unbounded_with_boxes():
+    """The Table 1 pose whose witness meets a fold at t/size 1e-2 (see test_nonlinear) has no
+    finite bound with the branch and bound either."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    p = np.array([[-16.0, 0.0, 60.0]])
+    R = tilt_azimuth(np.radians([20.0]), np.radians([45.0]), 0.0)
+    cert = hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01 * d.size), model="nonlinear",
+                            options=CertifyOptions(pose_boxes=5_000))
+    assert cert.upper[0] == np.inf and cert.status[0] == "nonlinear-unbounded"
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5])
+def test_a_bad_budget_is_refused(bad):
+    d = hc.designs.load("jelenkovic2004-table1")
+    p, R = d.nominal_pose()
+    with pytest.raises(ValueError, match="pose_boxes"):
+        hc.certify_poses(d, p, R, hc.Tolerances.uniform(0.01), model="nonlinear",
+                         options=CertifyOptions(pose_boxes=bad))
+
+
+def test_targets_rows_are_the_objective():
+    """The bound of a box is the largest ``‖(J⁻¹ s)[rows]‖`` over its vertices (brute force)."""
+    rng = np.random.default_rng(0)
+    Jinv = rng.normal(size=(6, 6))
+    for target in ("position", "orientation"):
+        r0, r1, _ = TARGETS[target].rows.indices(6)
+        sc, h = rng.normal(size=6), rng.uniform(0, 1, 6)
+        V = np.array([sc + h * np.where(np.array(c) > 0, 1, -1) for c in np.ndindex(*(2,) * 6)])
+        best = np.linalg.norm((V @ Jinv.T)[:, r0:r1], axis=1).max()
+        assert best <= BK._objective(Jinv, r0, r1, sc, h) <= best * (1 + 1e-11)
