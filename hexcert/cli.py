@@ -316,7 +316,7 @@ def cmd_certify(args) -> int:
     with run_lock(parts):  # one run per output, from its chunks to its table
         table = certify_workspace(d, tol, args.spacing, args.cone_deg, args.target,
                                   args.method, _ws_options(args), jobs=args.jobs,
-                                  model=args.model,
+                                  model=args.model, pose_boxes=args.pose_boxes,
                                   scheduler=args.scheduler, parts=parts, resume=args.resume,
                                   quiet=args.quiet, timings=timings,
                                   statistics=args.distribution, spec=stats_spec,
@@ -855,6 +855,11 @@ def _parser() -> argparse.ArgumentParser:
                    f"{DaskOptions.worker_timeout:g}; finished chunks are kept for --resume)")
     p.add_argument("--resume", action="store_true", help="keep chunks finished by an earlier "
                    "run of the same configuration")
+    p.add_argument("--pose-boxes", type=_count(0), default=0, metavar="N",
+                   help="with --model nonlinear: where the enclosure leaves a pose unproved or "
+                   "its gap above 10 %%, a branch and bound over boxes of the pose space with "
+                   "up to N box tests a pose (about 10 µs each; 20000 proves most Table 1 "
+                   "poses at t/size 3.5e-3; default 0: off)")
     p.add_argument("--out", required=True, metavar="FILE", help="result table (.parquet or "
                    ".csv); errors in the design's length unit or radians, configuration and "
                    "units in its metadata")

@@ -1479,9 +1479,9 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     N, n = p.shape[0], t_sources.size
     pm = PartsMap.of(design, t_sources)
     own = OwnColumns.of(pm)
-    if int(boxes) != boxes or boxes < 0:
-        raise InputError(f"pose_boxes: expected a count of box tests (0 turns the branch and "
-                         f"bound off), got {boxes!r}")
+    from .pose_boxes import check_pose_boxes
+
+    check_pose_boxes(boxes, "nonlinear")
     out = NonlinearBounds(np.zeros(N), np.full(N, np.inf), np.zeros(N, dtype=bool),
                           np.zeros((N, n)), np.full(N, np.inf), np.full(N, np.inf),
                           np.zeros(N, dtype=np.int64))

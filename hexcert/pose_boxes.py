@@ -42,6 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .exceptions import InputError
+
 FloatArray = NDArray[np.float64]
 
 START_BOX = (2.5, 1.3)
@@ -68,6 +70,18 @@ class BoxBounds:
     """Box tests taken."""
     code: NDArray[np.int_]
     """0: proved; 1: out of boxes on the faces; 2: out of boxes before the regular cover."""
+
+
+def check_pose_boxes(pose_boxes, model: str) -> None:
+    """``pose_boxes`` is a budget of box tests (a non-negative integer; 0 turns the branch and
+    bound off), used only with ``model="nonlinear"``; else ``InputError``."""
+    if isinstance(pose_boxes, bool) or not isinstance(pose_boxes, (int, np.integer)) \
+            or pose_boxes < 0:
+        raise InputError(f"pose_boxes: expected a count of box tests (a non-negative integer; "
+                         f"0 turns the branch and bound off), got {pose_boxes!r}")
+    if pose_boxes and model != "nonlinear":
+        raise InputError(f"pose_boxes: the branch and bound over pose boxes bounds the real "
+                         f"robot: it needs model='nonlinear', got model={model!r}")
 
 
 def strut_columns(Pq: FloatArray, PB: FloatArray, Pa: FloatArray

@@ -28,6 +28,7 @@ from .bounds.presolve import merge_parallel_batch
 from .errors import Tolerances, check_target, inverse_jacobian, reduced_from_legs, source_widths
 from .kinematics import Legs, legs
 from .nonlinear import MODELS, UNBOUNDED, certify_nonlinear
+from .pose_boxes import check_pose_boxes
 from .sources import FIELDS
 
 if TYPE_CHECKING:
@@ -176,9 +177,10 @@ def certify_poses(design: Design, positions, rotations, tolerances: Tolerances,
     check_option(method, "method", METHODS)
     check_option(model, "model", MODELS)
     rows = check_target(target)
+    opts = options or CertifyOptions()
+    check_pose_boxes(opts.pose_boxes, model)
     check_instance(tolerances, "tolerances", Tolerances)
     p, R, _ = as_poses(positions, rotations)
-    opts = options or CertifyOptions()
     t_sources = source_widths(design, tolerances)
     scale = Scale.of(t_sources)
     tolerances = Tolerances(**{k: scale.down(getattr(tolerances, k)) for k in FIELDS})

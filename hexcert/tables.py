@@ -25,11 +25,12 @@ import numpy as np
 import pandas as pd
 
 from ._checks import check_instance, check_option
-from .bounds.core import METHODS
+from .bounds.core import METHODS, CertifyOptions
 from .budget import SHARE_COLUMNS, share_columns
 from .errors import TARGETS, Tolerances
 from .exceptions import ClusterLostError, InputError
 from .nonlinear import MODELS
+from .pose_boxes import check_pose_boxes
 from .poses import CHUNK as POSE_BATCH
 from .poses import certify_poses
 from .runs import DaskOptions, LocalPool, Progress, close_client, dask_client, run_chunks
@@ -60,28 +61,29 @@ _ROWS_DONE: Callable[[int], None] | None = None
 :data:`PROGRESS_ROWS` piece as it finishes (None in workers and on other backends)."""
 
 
-def _chunk_table(design, tolerances, target, method, stats, model, points, R, pi, oi, tilt, az,
-                 spin):
+def _chunk_table(design, tolerances, target, method, stats, model, pose_boxes, points, R, pi, oi,
+                 tilt, az, spin):
     """Certify one chunk of poses and return its rows (runs in a worker); ``stats`` (a dict of
     :func:`hexcert.statistics.pose_statistics` arguments) adds the statistical columns. In
     this process, with :data:`_ROWS_DONE` set, in pieces of :data:`PROGRESS_ROWS` rows, each
     reported when done."""
     n, step = points.shape[0], PROGRESS_ROWS
     if _ROWS_DONE is not None and n > step:
-        parts = [_chunk_table(design, tolerances, target, method, stats, model,
+        parts = [_chunk_table(design, tolerances, target, method, stats, model, pose_boxes,
                               *(v[a:a + step] for v in (points, R, pi, oi, tilt, az, spin)))
                  for a in range(0, n, step)]
         return pd.concat(parts, ignore_index=True)
-    df = _chunk_rows(design, tolerances, target, method, stats, model, points, R, pi, oi, tilt,
-                     az, spin)
+    df = _chunk_rows(design, tolerances, target, method, stats, model, pose_boxes, points, R, pi,
+                     oi, tilt, az, spin)
     if _ROWS_DONE is not None:
         _ROWS_DONE(n)
     return df
 
 
-def _chunk_rows(design, tolerances, target, method, stats, model, points, R, pi, oi, tilt, az,
-                spin):
-    pc = certify_poses(design, points, R, tolerances, target, method, model=model)
+def _chunk_rows(design, tolerances, target, method, stats, model, pose_boxes, points, R, pi, oi,
+                tilt, az, spin):
+    options = CertifyOptions(pose_boxes=pose_boxes) if pose_boxes else None
+    pc = certify_poses(design, points, R, tolerances, target, method, options, model=model)
     df = pd.DataFrame({
         "x": points[:, 0], "y": points[:, 1], "z": points[:, 2],
         "point": pi, "orientation": oi,
@@ -106,12 +108,14 @@ def _chunk_rows(design, tolerances, target, method, stats, model, points, R, pi,
 
 def run_config(design: Design, tolerances: Tolerances, spacing: float, cone_deg: float,
                target: str, method: str, ws_options: WorkspaceOptions,
-               model: str = "first-order") -> dict:
-    """Everything that determines a result, for resumption checks and reports."""
+               model: str = "first-order", pose_boxes: int = 0) -> dict:
+    """Everything that determines a result, for resumption checks and reports (the budget of
+    the branch and bound over pose boxes only where it is used)."""
     from . import __version__
     from .designs.files import toml_text
 
-    return {"hexcert": __version__, "design": design.name, "design_toml": toml_text(design),
+    extra = {"pose_boxes": int(pose_boxes)} if pose_boxes else {}
+    return {**extra, "hexcert": __version__, "design": design.name, "design_toml": toml_text(design),
             "tolerances": tolerances.to_dict(), "spacing": float(spacing),
             "cone_deg": float(cone_deg), "target": target, "method": method, "model": model,
             "workspace_options": {k: (list(v) if isinstance(v, tuple) else v)
@@ -161,7 +165,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
                       quiet: bool = True, timings: dict | None = None,
                       statistics: str | None = None, spec: float | None = None,
                       statistics_options=None, dask_options: DaskOptions | None = None,
-                      model: str = "first-order") -> pd.DataFrame:
+                      model: str = "first-order", pose_boxes: int = 0) -> pd.DataFrame:
     """One row per (workspace point, orientation) with the certified interval.
 
     Parameters
@@ -213,6 +217,10 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
         What the intervals hold for: the first-order model ``G x``, or the real robot
         (:mod:`hexcert.nonlinear`; ``status`` ``"nonlinear-unbounded"`` and ``upper = inf``
         where no proof is possible). ``upper_first_order`` is the first-order bound either way.
+    pose_boxes : int
+        With ``model="nonlinear"``: the budget of box tests a pose of the branch and bound
+        over pose boxes (:mod:`hexcert.pose_boxes`, ``CertifyOptions.pose_boxes``) where the
+        enclosure leaves a pose unproved or its gap above 10 %; 0 (default) leaves it off.
 
     Returns
     -------
@@ -241,11 +249,13 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     check_option(target, "target", TARGETS)
     check_option(method, "method", METHODS)
     check_option(model, "model", MODELS)
+    check_pose_boxes(pose_boxes, model)
     if int(jobs) != jobs or jobs < 1:
         raise InputError(f"jobs: expected a positive integer, got {jobs}")
     ws_opts = workspace_options or WorkspaceOptions()
     timings = {} if timings is None else timings
-    config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts, model)
+    config = run_config(design, tolerances, spacing, cone_deg, target, method, ws_opts, model,
+                        pose_boxes)
     stats = None
     if statistics is not None:
         from .statistics import DISTRIBUTIONS, StatisticsOptions
@@ -260,7 +270,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
 
     # the workers start (and receive the design once) while the workspace is computed; a
     # scheduler is reached (or refused) before it
-    shared = (design, tolerances, target, method, stats, model)
+    shared = (design, tolerances, target, method, stats, model, int(pose_boxes))
     pool = client = None
     try:
         if jobs > 1 and scheduler is None:
@@ -300,7 +310,8 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
 def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
                     timings, dask_options=None) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
-    workers get ``shared`` (design, tolerances, target, method, statistics, model) once and each
+    workers get ``shared`` (design, tolerances, target, method, statistics, model, pose boxes)
+    once and each
     chunk's poses."""
     global _ROWS_DONE
     bounds = poses.chunks()

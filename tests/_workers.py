@@ -12,8 +12,9 @@ def dying_chunk(*args):
     """Kill the worker process on chunks from point 40 on while the flag file exists, after
     ``HEXCERT_TEST_KILL_DELAY`` seconds (default 0: at once)."""
     flag = os.environ.get("HEXCERT_TEST_KILL_FLAG", "")
-    # args: design, tolerances, target, method, statistics, model, points, R, point index, ...
-    if flag and os.path.exists(flag) and int(args[8][0]) >= 40:
+    # args: design, tolerances, target, method, statistics, model, pose boxes, points, R,
+    # point index, ...
+    if flag and os.path.exists(flag) and int(args[9][0]) >= 40:
         time.sleep(float(os.environ.get("HEXCERT_TEST_KILL_DELAY", "0")))
         os._exit(1)
     return REAL_CHUNK(*args)

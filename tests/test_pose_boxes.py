@@ -331,3 +331,33 @@ def test_targets_rows_are_the_objective():
         V = np.array([sc + h * np.where(np.array(c) > 0, 1, -1) for c in np.ndindex(*(2,) * 6)])
         best = np.linalg.norm((V @ Jinv.T)[:, r0:r1], axis=1).max()
         assert best <= BK._objective(Jinv, r0, r1, sc, h) <= best * (1 + 1e-11)
+
+
+def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
+    """``certify_workspace(..., pose_boxes=N)`` proves at least the poses the enclosure proves,
+    keeps the budget in the run's configuration (so chunks of another budget do not mix), and
+    refuses it for the first-order model; the CLI's ``--pose-boxes`` likewise (exit 2, one
+    line)."""
+    from hexcert.cli import main
+
+    d = hc.designs.load("jelenkovic2004-table1")
+    tol = hc.Tolerances.uniform(3.5e-3 * d.size)
+    kw = dict(spacing=16.0, cone_deg=10.0, model="nonlinear",
+              workspace_options=hc.WorkspaceOptions(rings=1, azimuths=2))
+    plain = hc.certify_workspace(d, tol, **kw)
+    boxed = hc.certify_workspace(d, tol, pose_boxes=20_000, **kw)
+    a, b = np.isfinite(plain["upper"]), np.isfinite(boxed["upper"])
+    assert (b >= a).all() and b.sum() > a.sum()
+    assert (boxed["upper"][a] <= plain["upper"][a]).all()
+    assert boxed.attrs["config"]["pose_boxes"] == 20_000
+    assert "pose_boxes" not in plain.attrs["config"]
+    with pytest.raises(ValueError, match="pose_boxes"):
+        hc.certify_workspace(d, tol, spacing=16.0, pose_boxes=10)
+    with pytest.raises(ValueError, match="pose_boxes"):
+        hc.certify_workspace(d, tol, pose_boxes=-2, **kw)
+    out = tmp_path / "m.csv"
+    code = main(["certify", d.name, "--tolerance", "0.175", "--spacing", "16", "--rings", "1",
+                 "--azimuths", "2", "--cone-deg", "10", "--pose-boxes", "10", "--quiet",
+                 "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "model='nonlinear'" in err

@@ -97,7 +97,7 @@ def test_a_chunk_in_this_process_reports_its_pieces_and_gives_the_same_rows(monk
     assert n > 2 * tables.PROGRESS_ROWS
     args = (d, hc.Tolerances.uniform(0.01), "position", "auto",
             {"distribution": "uniform", "spec": 0.3, "options": StatisticsOptions()},
-            "first-order", *poses.chunk(0, n))
+            "first-order", 0, *poses.chunk(0, n))
     whole = tables._chunk_table(*args)
     pieces = []
     monkeypatch.setattr(tables, "_ROWS_DONE", pieces.append)
