@@ -217,7 +217,13 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             result = -1
         if stop and (lo[i] > 0.0 or hi[i] < 0.0):
             return i
-        # how much halving the box could do for this strut's test (kk's row is its terms)
+        # how much halving the box could do for this strut's test: kk's row is its terms, the
+        # linear ones and each coordinate's share of the rotation's rest (of d_ω² = Σ_j h_j
+        # Σ_k rw_k |J⁻¹_ω,kj|)
+        if dw > 0.0:
+            for j in range(6):
+                kk[i, j] += rem * h[j] * (rw[0] * abs(Jinv[3, j]) + rw[1] * abs(Jinv[4, j])
+                                          + rw[2] * abs(Jinv[5, j])) / (dw * dw)
         pe = abar[i] + bbar[i]
         up = (mu - own) / (lin + rem + 1e-300)
         dn = (-mu - own - pe * pe / (2.0 * max(ell - rho_leg, 1e-300))) / (lin + rem + perp
@@ -571,7 +577,10 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
                 stack[ns] = nb
                 ns += 1
                 nb += 1
-    # 2. the start box, until every box left is regular
+    # 2. the start box, until every box left is regular (the faces' tests, a tenth of the cost
+    # of one with the regularity test, are not counted against the budget of 2 and 3)
+    on_faces = tests
+    tests = 0
     for j in range(6):
         SC[0, j] = mid[j]
         SH[0, j] = c[j]
@@ -586,7 +595,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
         b = stack[ns]
         tests += 1
         if tests > max_boxes:
-            return np.inf, tests, COVER
+            return np.inf, on_faces + tests, COVER
         ex, reg, split = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
                                          bbar, SC[b], SH[b], True, info)
         if ex:
@@ -609,7 +618,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
     while nh > 0:
         top, b = key[0], heap[0]
         if top <= lower * (1.0 + gap) or tests + 2 > max_boxes or nb + 2 > cap:
-            return top, tests, 0
+            return top, on_faces + tests, 0
         nh = _heap_pop(key, heap, nh)
         jm = 0
         best = -1.0
@@ -632,7 +641,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             if not ex:      # a part of a regular box: regular
                 nh = _heap_push(key, heap, nh, _objective(Jinv, r0, r1, SC[nb], SH[nb]), nb)
             nb += 1
-    return np.inf, tests, EMPTY
+    return np.inf, on_faces + tests, EMPTY
 
 
 @njit(cache=True)

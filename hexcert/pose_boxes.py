@@ -49,15 +49,16 @@ FloatArray = NDArray[np.float64]
 START_BOX = (2.5, 1.3)
 """``(c⁻, c⁺)``: the start box ``[−c⁻ τ_i, c⁺ τ_i]`` in each strut coordinate. The leg grows
 with the displacement normal to it (``‖Δ_⊥‖²/2ℓ ≥ 0``), so the solutions lie further out on
-the shortening side; measured on 40 Table 1 map poses at t/size 3.5e-3: (1.6, 1.6) proved 78 %,
-(2.0, 1.4) 88 %, (2.5, 1.3) 93 % within 20,000 boxes."""
+the shortening side; measured on 40 Table 1 map poses at t/size 3.5e-3 (a first version of
+the kernel): (1.6, 1.6) proved 78 %, (2.0, 1.4) 88 %, (2.5, 1.3) 93 % within 20,000 boxes."""
 
 GAP = 0.1
 """The refinement (3) stops where the largest bound is within this share above the lower
 bound (the true error at the witness)."""
 
 MAX_BOXES = 20_000
-"""Box tests a pose may take (all three steps); about 20 µs each."""
+"""Box tests a pose may take on the faces (1), and as many again for the cover and the
+refinement (2, 3); a face's test costs about 2 µs, one with the regularity test 10-40 µs."""
 
 
 @dataclass(frozen=True)
