@@ -200,7 +200,9 @@ def along_values_kernel(ell, pts, sig, Q, quad, qabs, w_up, w_lo, V, basis, cons
             kt[i] = ks
             tau_rest[i] = max(tau[p, i] - ks, 0.0) + pad[p] * tau[p, i]
             for o in range(n_own):
-                if abs(k_own[p, i, o]) * t_own[i, o] >= dual_share * tau[p, i]:
+                # (a strut without tolerance has k = 0 and τ_i = 0: no breakpoint)
+                if k_own[p, i, o] != 0.0 and \
+                        abs(k_own[p, i, o]) * t_own[i, o] >= dual_share * tau[p, i]:
                     cand[i, o] = at_star[i, o] / k_own[p, i, o]
                 else:
                     cand[i, o] = 0.0

@@ -62,3 +62,29 @@ def test_shared_joint_widths_match_the_sources_with_per_strut_tolerances():
     c = hc.certify(hc.error_problem(d, p[0], R, tol))
     assert abs(pc.upper[0] - c.upper) <= 1e-12 * c.upper
     assert abs(pc.lower[0] - c.lower) <= 1e-12 * c.lower
+
+
+def test_nonlinear_certificate_with_a_strut_without_tolerance():
+    # a strut whose every source has width 0 has τ_i = 0 and no own variables: the bound along
+    # the worst direction divided by its k = 0 (ZeroDivisionError). Both paths (the enclosure,
+    # and the pose boxes after it) must bound it, and hold at all 32 corners of the box.
+    from hexcert import nonlinear as nl
+    from hexcert.bounds.core import CertifyOptions
+    from hexcert.errors import source_widths
+
+    d = hc.designs.load("jelenkovic2004-table1")
+    p = np.array([[0.0, 0.0, 66.66666666666666], [4.0, -6.0, 70.0]])
+    R = np.stack([np.eye(3), tilt_azimuth(np.radians(10.0), np.radians(30.0), 0.0)])
+    tol = hc.Tolerances(strut_length=[0.3, 0.3, 0.3, 0.3, 0.3, 0.0])
+    ts = source_widths(d, tol)
+    on = np.flatnonzero(ts > 0)
+    assert on.size == 5
+    worst = np.zeros(len(p))
+    for c in np.ndindex(*(2,) * 5):
+        x = np.zeros((len(p), ts.size))
+        x[:, on] = np.where(np.array(c) > 0, 1.0, -1.0) * ts[on]
+        worst = np.maximum(worst, nl.continued_errors(d, p, R, x))
+    for opts in (None, CertifyOptions(pose_boxes=5_000)):
+        pc = hc.certify_poses(d, p, R, tol, model="nonlinear", options=opts)
+        assert np.isfinite(pc.upper).all()
+        assert (worst <= pc.upper).all() and (pc.lower <= worst * (1 + 1e-12)).all()
