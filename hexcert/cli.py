@@ -6,6 +6,7 @@
     hexcert workspace DESIGN [--spacing H] [--cone-deg C]
     hexcert certify DESIGN [--tolerance T | --tolerances FILE.toml] [--spacing H] [--cone-deg C]
                     [--target position|orientation] [--method auto|relaxation|exact]
+                    [--model first-order|nonlinear [--pose-boxes N]]
                     [--jobs N] [--scheduler ADDRESS] [--resume] --out FILE.parquet|FILE.csv
                     [--report report.html [--pdf [FILE.pdf]]] [--spec E]
                     [--angle-unit deg|urad] [--json]

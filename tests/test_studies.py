@@ -23,3 +23,12 @@ def test_quick_studies_run_and_write_results(tmp_path):
         assert "Produced by `python studies/" in text and "nan" not in text.split("|")[0]
     # the four studies of the paper reproduction together, as promised in the README
     assert time.perf_counter() - start < 240
+
+
+@pytest.mark.slow
+def test_quick_fold_census_runs(tmp_path):
+    """``folds.py --quick`` (every 20th pose of the main job's map at t/size 1e-2)."""
+    subprocess.run([sys.executable, str(ROOT / "studies" / "nonlinear_validation" / "folds.py"),
+                    "--quick", "--out", str(tmp_path)], check=True, capture_output=True)
+    text = (tmp_path / "results-folds-quick.md").read_text()
+    assert "can carry a finite bound" in text and "among those with a fold: 0 " in text

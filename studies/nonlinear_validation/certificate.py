@@ -131,6 +131,45 @@ def singular_paths(s, n_poses, corners=20):
     return rows
 
 
+BOX_FRACTIONS = (2e-3, 3.5e-3, 5e-3, 7e-3, 1e-2)
+BOX_BUDGET = 20_000
+
+
+def pose_boxes(s, n_poses, budget=BOX_BUDGET):
+    """Rows: design, target, t/size, the share proved and the median relative gap without and
+    with the branch and bound over pose boxes (``CertifyOptions(pose_boxes=budget)``), its
+    seconds a pose, and the adversarial search against its bound at the poses it proves."""
+    import time
+
+    from hexcert.bounds.core import CertifyOptions
+
+    rows = []
+    for name in DESIGNS:
+        d = hc.designs.load(name)
+        p, R = map_poses(d, n_poses, s.rng)
+        for target in ("position", "orientation"):
+            for f in BOX_FRACTIONS:
+                tol = hc.Tolerances.uniform(f * d.size)
+                plain = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear")
+                t0 = time.perf_counter()
+                boxed = hc.certify_poses(d, p, R, tol, target=target, model="nonlinear",
+                                         options=CertifyOptions(pose_boxes=budget))
+                secs = time.perf_counter() - t0
+                a, b = np.isfinite(plain.upper), np.isfinite(boxed.upper)
+                found = adversarial(d, p[b], R[b], tol, target, boxed.witness[b], s.rng) \
+                    if b.any() else np.zeros(0)
+                rows.append({"design": name, "target": target, "t/size": f, "poses": len(p),
+                             "proved": a.mean(), "proved_boxes": b.mean(),
+                             "gap_med": np.median(plain.relative_gap[a]) if a.any() else np.nan,
+                             "gap_med_boxes": np.median(boxed.relative_gap[b]) if b.any()
+                             else np.nan,
+                             "found/upper max": float(np.max(found / boxed.upper[b]))
+                             if b.any() else np.nan,
+                             "violations": int((found > boxed.upper[b]).sum()),
+                             "s/pose": secs / len(p)})
+    return rows
+
+
 def stop_fraction(rows, design, target, level=0.5):
     """The smallest t/size of the sweep at which fewer than ``level`` of the poses are proved."""
     for r in rows:

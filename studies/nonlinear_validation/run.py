@@ -285,7 +285,50 @@ def certificate_section(s: Setup) -> list[str]:
                            for r in rates]))
     lines.append("")
     lines += certificate_figure(s, rows)
+    lines += pose_boxes_section(s)
     return lines
+
+
+def pose_boxes_section(s: Setup) -> list[str]:
+    """The branch and bound over pose boxes (opt-in) next to the certificate alone."""
+    n = 8 if s.quick else 40
+    rows = cert.pose_boxes(s, n)
+
+    def f(v, spec=".3f"):
+        return "–" if not np.isfinite(v) else format(v, spec)
+
+    lines = ["### Boxes of the pose space", "",
+             f"{n} map poses a design: the certificate alone against the same with the branch "
+             "and bound over pose boxes (`CertifyOptions(pose_boxes="
+             f"{cert.BOX_BUDGET:_})`, docs/nonlinear.md §4b), which runs where the enclosure "
+             "leaves a pose unproved or with a gap above 10 % and keeps the smaller bound. "
+             "*gap*: the median relative gap `(upper − lower)/upper` over the poses proved; "
+             "*s a pose*: the time of the certificate with the boxes over the poses; "
+             "*found/upper*: the adversarial search of the soundness table against the "
+             "bound, at the poses proved with the boxes (must stay ≤ 1).", ""]
+    lines.append(md_table(["design", "target", "t/size", "proved", "proved with boxes", "gap",
+                           "gap with boxes", "s a pose", "found/upper max", "violations"],
+                          [[r["design"], r["target"], f"{r['t/size']:.1e}",
+                            f"{r['proved']:.2f}", f"{r['proved_boxes']:.2f}",
+                            f(r["gap_med"]), f(r["gap_med_boxes"]), f"{r['s/pose']:.3f}",
+                            f(r["found/upper max"], ".4f"), r["violations"]] for r in rows]))
+    lines.append("")
+    plt = pyplot()
+    if plt is None:
+        return lines + [NO_FIGURES, ""]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for name in cert.DESIGNS:
+        rs = [r for r in rows if r["design"] == name and r["target"] == "position"]
+        x = [r["t/size"] for r in rs]
+        line, = ax.semilogx(x, [r["proved_boxes"] for r in rs], "-", marker="o",
+                            label=f"{name}, with boxes")
+        ax.semilogx(x, [r["proved"] for r in rs], "--", marker="x", color=line.get_color(),
+                    label=f"{name}, enclosure alone")
+    ax.set_xlabel("t / size")
+    ax.set_ylabel("poses proved (position)")
+    ax.legend(fontsize=6)
+    save_figure(fig, s.out / "pose_boxes.png")
+    return lines + ["![pose boxes](pose_boxes.png)", ""]
 
 
 def certificate_figure(s: Setup, rows) -> list[str]:
