@@ -93,30 +93,39 @@ def _rows_change(Jl, vc, u, ell, dr0, dr1, dr2, dw0, dw1, dw2, e0, e1, e2, out, 
 
 @njit(cache=True)
 def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, stop, lo, hi,
-            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo):  # pragma: no cover
+            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL):  # pragma: no cover
     """The strut test's intervals ``lo_i ≤ F̃_i ≤ hi_i`` over the box and ``Z`` (padded by the
     rounding slack), into ``lo``, ``hi``; the centre's legs ``ℓ``, ``|R a_i|``, ``u``, ``v_c``,
-    lines ``N_c`` and the linear terms ``|k_ij| h_j`` for the regularity test and the split.
-    ``geo`` gets ``(‖Δr‖ bound, ‖Δω‖ bound, e^θ̄)``. Returns ``-1`` where the box is too large
-    to bound (``θ̄`` above :data:`MAX_ANGLE`, or a leg that may vanish: ``hi = inf`` there), the
-    first strut that excludes the box when ``stop`` (it returns there), else ``6``."""
+    lines ``N_c`` and the linear terms ``|k_ij| h_j`` for the regularity test and the split;
+    ``DL`` the largest ``‖A J⁻¹ Δs‖`` over the box; ``geo[1:]`` gets ``(d_ω, e^θ̄)``. Returns
+    ``-1`` where the box is too large to bound (``θ̄`` above :data:`MAX_ANGLE`, or a leg that may
+    vanish: ``hi = inf`` there), the first strut that excludes the box when ``stop`` (it
+    returns there), else ``6``."""
     yc = np.zeros(6)
     for k in range(6):
         acc = 0.0
         for j in range(6):
             acc += Jinv[k, j] * sc[j]
         yc[k] = acc
-    rr = np.zeros(3)        # |Δr_k| ≤ rr_k, |Δω_k| ≤ rw_k over the box
-    rw = np.zeros(3)
+    rw = np.zeros(3)        # |Δω_k| ≤ rw_k over the box (for the split's shares)
     for k in range(3):
-        a1 = 0.0
-        a2 = 0.0
+        acc = 0.0
         for j in range(6):
-            a1 += abs(Jinv[k, j]) * h[j]
-            a2 += abs(Jinv[3 + k, j]) * h[j]
-        rr[k] = a1
-        rw[k] = a2
-    dw = np.sqrt(rw[0] ** 2 + rw[1] ** 2 + rw[2] ** 2)
+            acc += abs(Jinv[3 + k, j]) * h[j]
+        rw[k] = acc
+    # ‖Δω‖ ≤ d_ω: ‖J⁻¹_ω Δs‖ is convex in Δs, its maximum at a vertex of the box
+    top = 0.0
+    for pat in range(32):
+        x0 = Jinv[3, 0] * h[0]
+        x1 = Jinv[4, 0] * h[0]
+        x2 = Jinv[5, 0] * h[0]
+        for j in range(1, 6):
+            sg = -h[j] if (pat >> (j - 1)) & 1 else h[j]
+            x0 += sg * Jinv[3, j]
+            x1 += sg * Jinv[4, j]
+            x2 += sg * Jinv[5, j]
+        top = max(top, x0 * x0 + x1 * x1 + x2 * x2)
+    dw = np.sqrt(top) * (1.0 + 1e-12)
     thb = np.sqrt(yc[3] ** 2 + yc[4] ** 2 + yc[5] ** 2) + dw
     for i in range(6):
         lo[i] = -np.inf
@@ -126,12 +135,12 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
     _exp_so3(yc[3], yc[4], yc[5], Ec)
     _left_jacobian(yc[3], yc[4], yc[5], Jl)
     eth = np.exp(thb)
-    geo[0] = np.sqrt(rr[0] ** 2 + rr[1] ** 2 + rr[2] ** 2)
     geo[1] = dw
     geo[2] = eth
     L = np.zeros(3)
     a = np.zeros(6)
-    PC = np.zeros((3, 6))
+    PC = np.zeros((3, 6))      # the columns of P⊥ A J⁻¹ times h
+    PK = np.zeros(6)           # and of u·A J⁻¹ = kᵀ
     result = 6
     for i in range(6):
         nv = np.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
@@ -160,6 +169,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
                 kj += a[l] * Jinv[l, j]
             lin += abs(kj) * h[j]
             kk[i, j] = abs(kj) * h[j]
+            PK[j] = kj * h[j]
             # dL along s_j: (J⁻¹e_j)_r + (J_l (J⁻¹e_j)_ω) × v_c, its part normal to u, × h_j
             g0 = Jl[0, 0] * Jinv[3, j] + Jl[0, 1] * Jinv[4, j] + Jl[0, 2] * Jinv[5, j]
             g1 = Jl[1, 0] * Jinv[3, j] + Jl[1, 1] * Jinv[4, j] + Jl[1, 2] * Jinv[5, j]
@@ -171,23 +181,30 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             PC[0, j] = (c0 - d * u[0]) * h[j]
             PC[1, j] = (c1 - d * u[1]) * h[j]
             PC[2, j] = (c2 - d * u[2]) * h[j]
-        # ‖P⊥ A J⁻¹ Δs‖ is convex in Δs: its maximum over the box is at a vertex
+        # ‖P⊥ A J⁻¹ Δs‖ and ‖A J⁻¹ Δs‖ are convex in Δs: their maxima at vertices of the box
         top = 0.0
+        full = 0.0
         for pat in range(32):
             x0 = PC[0, 0]
             x1 = PC[1, 0]
             x2 = PC[2, 0]
+            xp = PK[0]
             for j in range(1, 6):
                 if (pat >> (j - 1)) & 1:
                     x0 -= PC[0, j]
                     x1 -= PC[1, j]
                     x2 -= PC[2, j]
+                    xp -= PK[j]
                 else:
                     x0 += PC[0, j]
                     x1 += PC[1, j]
                     x2 += PC[2, j]
-            top = max(top, x0 * x0 + x1 * x1 + x2 * x2)
+                    xp += PK[j]
+            sq = x0 * x0 + x1 * x1 + x2 * x2
+            top = max(top, sq)
+            full = max(full, sq + xp * xp)
         perp = np.sqrt(top) * (1.0 + 1e-12)
+        DL[i] = np.sqrt(full) * (1.0 + 1e-12)
         rem = 0.5 * eth * dw * dw * nv
         own = 0.0       # max |u·(E_c R Pa − PB) z − Pq z| over Z
         own_leg = 0.0   # max |u·(E_c R Pa − PB) z| over Z
@@ -241,7 +258,7 @@ def strut_intervals_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, b
     hi = np.zeros(6)
     _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, False, lo, hi,
             np.zeros(6), np.zeros(6), np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((6, 6)),
-            np.zeros((6, 7)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3))
+            np.zeros((6, 7)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros(6))
     return lo, hi
 
 
@@ -269,8 +286,9 @@ def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc
     Ec = np.zeros((3, 3))
     Jl = np.zeros((3, 3))
     geo = np.zeros(3)
+    DL = np.zeros(6)
     r = _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, True, lo, hi,
-                ELL, NV, UC, VC, N0, kk, Ec, Jl, geo)
+                ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL)
     if 0 <= r < 6:
         return True, False, -1
     if r < 0:
@@ -288,12 +306,12 @@ def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc
                 split = j
     if not want_regular:
         return False, False, split
-    return False, _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, geo[0], geo[1], geo[2],
+    return False, _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, geo[1], geo[2],
                            Ec, Jl, ELL, NV, UC, VC, N0, info), split
 
 
 @njit(cache=True)
-def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, rn, dw, eth, Ec, Jl, ELL, NV, UC,
+def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, ELL, NV, UC,
              VC, N0, info):  # pragma: no cover
     """The regularity test of :func:`box_test_kernel`: ``‖I − C N(y, z)‖_w < 1`` for
     ``C = N_c⁻¹`` over the box and ``Z``, ``N = N_c + Σ_j D_j Δs_j + Σ_m P_m z_m + rest``."""
@@ -357,7 +375,9 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, rn, dw, eth, Ec, Jl, E
     # the second-order rest of each row along the segment from (y_c, 0): ½ max ‖n''‖, ½ max ‖r''‖
     for i in range(6):
         nv = NV[i]
-        lam1 = rn + dw * (nv + abar[i]) + abar[i] + bbar[i]       # ≥ ‖L'‖
+        # ≥ ‖L'‖: the centre's derivative at the worst vertex, its change along the segment,
+        # the joints
+        lam1 = DL[i] + eth * dw * dw * nv + dw * abar[i] + abar[i] + bbar[i]
         lmin = ELL[i] - lam1                                       # ≤ ‖L‖ on the segment
         if lmin <= 0.0:
             return False
@@ -604,7 +624,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             nh = _heap_push(key, heap, nh, _objective(Jinv, r0, r1, SC[b], SH[b]), b)
             continue
         if nb + 2 > cap:
-            return np.inf, tests, COVER
+            return np.inf, on_faces + tests, COVER
         jm = split if split >= 0 else _widest(SH[b], c, -1)
         for sgn in (-1.0, 1.0):
             SC[nb] = SC[b]
