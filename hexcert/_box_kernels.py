@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._kernels import _exp_so3, identity_plus
+
 PAD = 1e-9
 """Relative pad of every comparison of a strut's bounds (their terms are sums of a few dozen
 products of numbers within ``10³`` of the design's size, each rounded by ``u ≈ 1.1·10⁻¹⁶``)."""
@@ -29,26 +31,9 @@ SQRT_4_3 = 1.1548
 
 
 @njit(cache=True)
-def _exp_so3(w0, w1, w2, E):  # pragma: no cover
-    """Rodrigues' formula into ``E`` (as :func:`hexcert.rotations.exp_so3`)."""
-    th2 = w0 * w0 + w1 * w1 + w2 * w2
-    th = np.sqrt(th2)
-    if th < 1e-4:
-        a, b = 1.0 - th2 / 6.0 + th2 * th2 / 120.0, 0.5 - th2 / 24.0 + th2 * th2 / 720.0
-    else:
-        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
-    E[0, 0] = 1.0 + b * (w0 * w0 - th2)
-    E[1, 1] = 1.0 + b * (w1 * w1 - th2)
-    E[2, 2] = 1.0 + b * (w2 * w2 - th2)
-    E[0, 1], E[1, 0] = -a * w2 + b * w0 * w1, a * w2 + b * w0 * w1
-    E[0, 2], E[2, 0] = a * w1 + b * w0 * w2, -a * w1 + b * w0 * w2
-    E[1, 2], E[2, 1] = -a * w0 + b * w1 * w2, a * w0 + b * w1 * w2
-
-
-@njit(cache=True)
 def _left_jacobian(w0, w1, w2, Jl):  # pragma: no cover
-    """``J_l(ω) = I + β W + γ W²``, ``β = (1 − cos θ)/θ²``, ``γ = (θ − sin θ)/θ³``: the
-    derivative of ``exp`` is ``d exp([ω])[δ] = [J_l(ω) δ]× exp([ω])``."""
+    """``J_l(ω) = I + β W + γ W²``, ``β = (1 − cos θ)/θ²``, ``γ = (θ − sin θ)/θ³`` (series
+    below θ = 10⁻³): the derivative of ``exp`` is ``d exp([ω])[δ] = [J_l(ω) δ]× exp([ω])``."""
     th2 = w0 * w0 + w1 * w1 + w2 * w2
     th = np.sqrt(th2)
     if th < 1e-3:
@@ -57,12 +42,7 @@ def _left_jacobian(w0, w1, w2, Jl):  # pragma: no cover
     else:
         be = (1.0 - np.cos(th)) / th2
         ga = (th - np.sin(th)) / (th2 * th)
-    Jl[0, 0] = 1.0 + ga * (w0 * w0 - th2)
-    Jl[1, 1] = 1.0 + ga * (w1 * w1 - th2)
-    Jl[2, 2] = 1.0 + ga * (w2 * w2 - th2)
-    Jl[0, 1], Jl[1, 0] = -be * w2 + ga * w0 * w1, be * w2 + ga * w0 * w1
-    Jl[0, 2], Jl[2, 0] = be * w1 + ga * w0 * w2, -be * w1 + ga * w0 * w2
-    Jl[1, 2], Jl[2, 1] = -be * w0 + ga * w1 * w2, be * w0 + ga * w1 * w2
+    identity_plus(w0, w1, w2, th2, be, ga, Jl)
 
 
 @njit(cache=True)
@@ -412,13 +392,8 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
             w2[k] = acc
             ratio = max(ratio, acc / w[k])
         best = min(best, ratio)
-        top = 0.0
-        for k in range(6):
-            top = max(top, w2[k])
-        if not top > 0.0:
+        if not _next_weights(w, w2):
             break
-        for k in range(6):
-            w[k] = max(w2[k] / top, 1e-30)
     info[0] = best
     if best < 1.0 - PAD:
         return True
@@ -462,14 +437,23 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
         info[1] = best
         if best < 1.0 - PAD:
             return True
-        top = 0.0
-        for k in range(6):
-            top = max(top, w2[k])
-        if not top > 0.0:
+        if not _next_weights(w, w2):
             break
-        for k in range(6):
-            w[k] = max(w2[k] / top, 1e-30)
     return False
+
+
+@njit(cache=True)
+def _next_weights(w, w2):  # pragma: no cover
+    """The power iteration's next weights ``w = w2 / max(w2)`` (kept above 10⁻³⁰); false where
+    ``w2`` is 0 (the iteration stops)."""
+    top = 0.0
+    for k in range(6):
+        top = max(top, w2[k])
+    if not top > 0.0:
+        return False
+    for k in range(6):
+        w[k] = max(w2[k] / top, 1e-30)
+    return True
 
 
 @njit(cache=True)
@@ -532,6 +516,15 @@ def _heap_pop(key, idx, n):  # pragma: no cover
 
 
 @njit(cache=True)
+def _halve(SC, SH, b, j, sgn, out):  # pragma: no cover
+    """Box ``out`` := the half of box ``b`` on the side ``sgn`` of its centre along ``j``."""
+    SC[out] = SC[b]
+    SH[out] = SH[b]
+    SH[out, j] = SH[b, j] / 2
+    SC[out, j] = SC[b, j] + sgn * SH[b, j] / 2
+
+
+@njit(cache=True)
 def _widest(h, c, skip):  # pragma: no cover
     """The coordinate of the largest ``h_j / c_j`` (``skip``: a coordinate never taken)."""
     jm = 0
@@ -590,10 +583,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
                 return np.inf, tests, FACES
             jm = split if split >= 0 and split != i else _widest(SH[b], c, i)
             for sgn in (-1.0, 1.0):
-                SC[nb] = SC[b]
-                SH[nb] = SH[b]
-                SH[nb, jm] = SH[b, jm] / 2
-                SC[nb, jm] = SC[b, jm] + sgn * SH[b, jm] / 2
+                _halve(SC, SH, b, jm, sgn, nb)
                 stack[ns] = nb
                 ns += 1
                 nb += 1
@@ -627,10 +617,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             return np.inf, on_faces + tests, COVER
         jm = split if split >= 0 else _widest(SH[b], c, -1)
         for sgn in (-1.0, 1.0):
-            SC[nb] = SC[b]
-            SH[nb] = SH[b]
-            SH[nb, jm] = SH[b, jm] / 2
-            SC[nb, jm] = SC[b, jm] + sgn * SH[b, jm] / 2
+            _halve(SC, SH, b, jm, sgn, nb)
             stack[ns] = nb
             ns += 1
             nb += 1
@@ -651,10 +638,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
                 best = r
                 jm = j
         for sgn in (-1.0, 1.0):
-            SC[nb] = SC[b]
-            SH[nb] = SH[b]
-            SH[nb, jm] = SH[b, jm] / 2
-            SC[nb, jm] = SC[b, jm] + sgn * SH[b, jm] / 2
+            _halve(SC, SH, b, jm, sgn, nb)
             tests += 1
             ex, _, _ = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
                                        bbar, SC[nb], SH[nb], False, info)

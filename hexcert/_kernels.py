@@ -688,7 +688,13 @@ def _exp_so3(w0, w1, w2, E):  # pragma: no cover
         a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
         a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
-    # [w]×² = w wᵀ - θ² I
+    identity_plus(w0, w1, w2, th2, a, b, E)
+
+
+@njit(cache=True)
+def identity_plus(w0, w1, w2, th2, a, b, E):  # pragma: no cover
+    """``E = I + a W + b W²`` for ``W = [w]×`` (``th2 = ‖w‖²``; ``W² = w wᵀ − θ² I``): the
+    form of ``exp`` (Rodrigues) and of its left Jacobian."""
     E[0, 0] = 1.0 + b * (w0 * w0 - th2)
     E[1, 1] = 1.0 + b * (w1 * w1 - th2)
     E[2, 2] = 1.0 + b * (w2 * w2 - th2)
