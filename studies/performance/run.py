@@ -578,9 +578,46 @@ def nonlinear_section(quick):
                       "median gap (proved)"], rows), ""]
 
 
+def pose_boxes_section(quick):
+    """The branch and bound over pose boxes (opt-in, docs/nonlinear.md §4b) on a coarser Table 1
+    map at larger tolerances, against the nonlinear map without it in the same run."""
+    from hexcert.pose_boxes import MAX_BOXES
+
+    d = hc.designs.load("jelenkovic2004-table1")
+    h = 16.0 if quick else 8.0
+    rows = []
+    for frac in (3.5e-3, 5e-3):
+        t = hc.Tolerances.uniform(frac * d.size)
+        out = {}
+        c_plain, c_boxes = _alternating(
+            [lambda t=t, out=out: out.__setitem__("plain", hc.certify_workspace(
+                d, t, spacing=h, model="nonlinear")),
+             lambda t=t, out=out: out.__setitem__("boxes", hc.certify_workspace(
+                 d, t, spacing=h, model="nonlinear", pose_boxes=MAX_BOXES))], 1)
+        cells = []
+        for key in ("plain", "boxes"):
+            tab = out[key]
+            ok = np.isfinite(tab["upper"])
+            gap = ((tab["upper"] - tab["lower"]) / tab["upper"])[ok]
+            cells += [f"{ok.mean():.0%}", f"{np.median(gap):.1%}" if ok.any() else "–",
+                      f"{tab['upper'][ok].max():.4g}" if ok.any() else "–"]
+        rows.append([f"{frac:g} (±{frac * d.size:g})", f"{c_plain:.1f}", f"{c_boxes:.1f}",
+                     f"{c_boxes / c_plain:.0f}×", *cells])
+    poses = len(out["plain"])
+    return ["## Boxes of the pose space (`pose_boxes`, opt-in)", "",
+            f"`certify_workspace(jelenkovic2004-table1, spacing={h:g}, model=\"nonlinear\")` "
+            f"({poses:,} poses) without and with `pose_boxes={MAX_BOXES:_}` (the branch and "
+            "bound at the poses the enclosure leaves unproved or with a gap above 10 %), one "
+            "run each, wall seconds; *worst*: the largest proved `upper` of the map (mm).", "",
+            md_table(["t/size", "without (s)", "with boxes (s)", "ratio", "proved", "median gap",
+                      "worst", "proved with boxes", "median gap with boxes",
+                      "worst with boxes"], rows), ""]
+
+
 SECTIONS = {"exact-pipeline": exact_pipeline_section, "relaxation": relaxation_section,
             "main-job": main_job_section, "workspace": workspace_section,
-            "end-to-end": end_to_end_section, "nonlinear": nonlinear_section}
+            "end-to-end": end_to_end_section, "nonlinear": nonlinear_section,
+            "pose-boxes": pose_boxes_section}
 """Sections that ``--only`` runs alone."""
 
 
