@@ -1524,6 +1524,7 @@ def _by_boxes(design: Design, pm: PartsMap, p: FloatArray, R: FloatArray, rows: 
     todo, keep = todo[~singular], ~singular
     if not todo.size:
         return
+    _raise_lower(design, pm, p[todo], R[todo], lg.B[keep], lg.q[keep], rows, out, todo)
     K = loop_matrix(pm, lg.w[keep], R[todo])
     tau = np.abs(K) @ pm.t
     bb = bound_by_boxes(pm, p[todo], R[todo], lg.B[keep], lg.Ra[keep], lg.q[keep],
@@ -1535,6 +1536,36 @@ def _by_boxes(design: Design, pm: PartsMap, p: FloatArray, R: FloatArray, rows: 
         out.upper[at] = np.maximum(bb.upper[took], out.lower[at])
         out.proved[at] = True
         out.excess[at] = out.upper[at] - U1[at]     # may be negative: not raised to U₁
+
+
+BOX_ASCENT_STEPS = 4
+"""Sign-gradient steps on the true model from the witness at the poses the boxes bound
+(:func:`_raise_lower`): their refinement stops against ``lower``, which the first-order witness
+can leave well below the true maximum at large tolerances (on Table 1 at t/size 5e-3 by up to
+18 %, measured by an adversarial search)."""
+
+
+def _raise_lower(design: Design, pm: PartsMap, p: FloatArray, R: FloatArray, B: FloatArray,
+                 q: FloatArray, rows: slice, out: NonlinearBounds, idx: NDArray[np.int_]) -> None:
+    """``lower`` and ``witness`` at the poses ``idx`` raised by :data:`BOX_ASCENT_STEPS`
+    sign-gradient steps on the true model from the witness (the next corner is the sign of
+    ``G'ᵀ e``, as in :func:`_true_lower`); a corner counts where its assembly is followed from
+    the nominal pose (:func:`continuation`) and its true error is larger."""
+    z = _merged_corner(pm, out.witness[idx])
+    best = out.lower[idx].copy()
+    best_z = z.copy()
+    for _ in range(BOX_ASCENT_STEPS):
+        y, good, tp = continuation(design, p, R, B, q, pm, z)
+        val = np.where(good, np.linalg.norm(np.nan_to_num(y[:, rows]), axis=1), 0.0)
+        better = val > best
+        best[better], best_z[better] = val[better], z[better]
+        nz = np.where(tp.ascent(pm, rows) >= 0, 1.0, -1.0) * pm.t
+        if np.array_equal(nz, z):
+            break
+        z = nz
+    up = best > out.lower[idx]
+    out.lower[idx[up]] = best[up]
+    out.witness[idx[up]] = _source_corner(pm, best_z[up], out.witness[idx[up]])
 
 
 def _as_slice(idx: NDArray[np.int_]) -> NDArray[np.int_] | slice:

@@ -255,7 +255,8 @@ def _attack(d, p, R, tol, target, upper, rng, corners=40, interior=10, climbs=12
 def test_boxes_prove_where_the_enclosure_stops_and_hold_against_a_search(target):
     """Table 1 at t/size 3.5e-3 (±0.175): the branch and bound proves map poses the enclosure
     leaves unbounded, never above the enclosure's bound where both prove, and no true error an
-    adversarial search finds exceeds its bound; ``lower`` is still the witness's true error."""
+    adversarial search finds exceeds its bound; ``lower`` (raised by ascent on the true model
+    where the boxes run) is the witness's continued true error."""
     d, P, Rs = _map("jelenkovic2004-table1")
     idx = np.random.default_rng(4).choice(len(P), 10, replace=False)
     p, R = P[idx], Rs[idx]
@@ -266,7 +267,11 @@ def test_boxes_prove_where_the_enclosure_stops_and_hold_against_a_search(target)
     old, new = np.isfinite(plain.upper), np.isfinite(boxed.upper)
     assert (new & ~old).sum() >= 3 and (new >= old).all()
     assert (boxed.upper[old] <= plain.upper[old]).all()
-    assert np.array_equal(boxed.lower, plain.lower)
+    # the witness is raised by ascent on the true model where the boxes ran; lower is still the
+    # continued true error at it
+    assert (boxed.lower >= plain.lower).all() and (boxed.lower > plain.lower).any()
+    again = nl.continued_errors(d, p, R, boxed.witness, target)
+    assert np.allclose(again, boxed.lower, rtol=1e-9)
     found = _attack(d, p[new], R[new], tol, target, boxed.upper[new], np.random.default_rng(9))
     assert (found <= boxed.upper[new]).all()
     assert (boxed.lower[new] <= boxed.upper[new]).all()
