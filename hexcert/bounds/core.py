@@ -171,8 +171,8 @@ class CertifyOptions:
     pose boxes (:mod:`hexcert.pose_boxes`), run where the enclosure leaves a pose unproved or
     its gap above 10 %; 0 (the default) leaves it off. The faces of its start box may take as
     many tests again (they are cheaper); 20,000 (the module's ``MAX_BOXES``) is 0.1-0.3 s a
-    pose where it runs, and proves 93 % of 40 Table 1 map poses at t/size 3.5e-3 (the
-    enclosure alone 42 %)."""
+    pose where it runs, and proves 95 % of 40 Table 1 map poses at t/size 3.5e-3 (the
+    enclosure alone 55 %; ``studies/nonlinear_validation``)."""
     corner_stop_rtol: float = 1e-10
     """The batched corner search stops at a pose once a corner is within this of the
     relaxation's bound (:func:`~hexcert.bounds.corners.corner_search_batch`, ``upper``): no
