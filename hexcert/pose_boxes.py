@@ -12,7 +12,8 @@ closes near ``|s_i| ≤ τ_i``. A box is ``s_c ± h``. Strut *i* closes at ``(y,
 
 **The strut test** (excluded box). With the centre's leg ``L_c``, ``ℓ_c = ‖L_c‖``,
 ``u = L_c/ℓ_c``, the leg's change ``Δ`` over the box and ``Z``: ``u·Δ − δq_i ∈ [−ρ, ρ]``
-(the linear part exactly, the rotation's second-order rest ``½ e^θ̄ ‖Δω‖² ‖R a_i‖``, the joints
+(the linear part exactly, the rotation's second-order rest ``½ e^θ̄ d_ω² ‖R a_i‖`` with
+``d_ω`` the largest ``‖Δω‖`` at the box's vertices, the joints
 by their linear form at the centre plus ``‖Δω‖ ā_i``), ``‖Δ_⊥‖ ≤ π`` (the normal part's
 maximum at the box's vertices, the rest, ``ā_i + b̄_i``), so
 ``ℓ_c − q_i − ρ ≤ F̃_i ≤ ℓ_c − q_i + ρ + π²/(2(ℓ_c − ρ'))``; a box where the interval misses 0
@@ -30,9 +31,11 @@ by boxes that are excluded or regular; then the solutions inside it, ``M = {(y, 
 project onto ``Z`` as a covering map (a local homeomorphism by the implicit function theorem,
 proper since ``M`` is compact and off the boundary), ``Z`` is convex, so the assembly continued
 from ``(0, 0)`` along any path in ``Z`` exists, meets no singularity, and stays in the regular
-boxes: ``‖e(z)‖ ≤`` the largest ``max ‖(J⁻¹ s)[rows]‖`` over them (3) refined by halving the
-box of the largest bound until it is within :data:`GAP` of the lower bound or the budget is
-spent. A pose whose budget runs out in (1) or (2) keeps no bound.
+boxes: ``‖e(z)‖ ≤`` the largest ``max ‖(J⁻¹ s)[rows]‖`` over them; (3) that bound is refined
+by halving the box of the largest bound until it is within :data:`GAP` of the lower bound (the
+witness's true error, first raised by a few ascent steps on the true model:
+:func:`hexcert.nonlinear._raise_lower`) or the budget is spent. A pose whose budget runs out in
+(1) or (2) keeps no bound.
 """
 
 from __future__ import annotations
