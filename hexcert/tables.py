@@ -51,6 +51,15 @@ columns of :data:`hexcert.statistics.STAT_COLUMNS`). ``lower``, ``upper``, ``sta
 the table's ``model``; ``upper_first_order`` is the first-order bound beside them."""
 CHUNK_ROWS = 8192
 """Rows of one chunk: the unit of parallel work and of resumption."""
+BOX_CHUNK_ROWS = 256
+"""Rows of one chunk where the branch and bound over pose boxes runs (``pose_boxes > 0``): at
+0.1-0.3 s a pose there, an interrupted run loses at most about a minute of work."""
+
+
+def chunk_rows(pose_boxes: int = 0) -> int:
+    """The rows of one chunk of a run (:data:`CHUNK_ROWS`, or :data:`BOX_CHUNK_ROWS` with the
+    branch and bound over pose boxes)."""
+    return min(CHUNK_ROWS, BOX_CHUNK_ROWS) if pose_boxes else CHUNK_ROWS
 PROGRESS_ROWS = POSE_BATCH
 """Rows after which a chunk computed in this process reports progress: the batch
 :func:`hexcert.poses.certify_poses` cuts its poses into anyway, so that cutting a chunk there
@@ -120,7 +129,7 @@ def run_config(design: Design, tolerances: Tolerances, spacing: float, cone_deg:
             "cone_deg": float(cone_deg), "target": target, "method": method, "model": model,
             "workspace_options": {k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in asdict(ws_options).items()},
-            "chunk_rows": CHUNK_ROWS}
+            "chunk_rows": chunk_rows(pose_boxes)}
 
 
 def units_of(design: Design, target: str) -> dict:
@@ -149,9 +158,9 @@ class _Poses:
         return cls(p, R, pi, oi, ws.orientations[oi, 0], ws.orientations[oi, 1],
                    ws.spins[pi, oi])
 
-    def chunks(self) -> list[tuple[int, int]]:
+    def chunks(self, rows: int) -> list[tuple[int, int]]:
         n = self.p.shape[0]
-        return [(a, min(a + CHUNK_ROWS, n)) for a in range(0, n, CHUNK_ROWS)]
+        return [(a, min(a + rows, n)) for a in range(0, n, rows)]
 
     def chunk(self, a: int, b: int) -> tuple:
         return (self.p[a:b], self.R[a:b], self.point[a:b], self.orientation[a:b],
@@ -311,10 +320,9 @@ def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
                     timings, dask_options=None) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
     workers get ``shared`` (design, tolerances, target, method, statistics, model, pose boxes)
-    once and each
-    chunk's poses."""
+    once and each chunk's poses (chunks of :func:`chunk_rows` for the pose boxes)."""
     global _ROWS_DONE
-    bounds = poses.chunks()
+    bounds = poses.chunks(chunk_rows(shared[6]))
     todo = [k for k, (a, b) in enumerate(bounds) if store is None or not store.has(k, b - a)]
     pending = set(todo)
     kept = sum(b - a for k, (a, b) in enumerate(bounds) if k not in pending)

@@ -356,6 +356,11 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
     assert (boxed["upper"][a] <= plain["upper"][a]).all()
     assert boxed.attrs["config"]["pose_boxes"] == 20_000
     assert "pose_boxes" not in plain.attrs["config"]
+    # short chunks where the boxes run: an interrupted run keeps all but the last minute
+    from hexcert import tables
+
+    assert boxed.attrs["config"]["chunk_rows"] == tables.BOX_CHUNK_ROWS
+    assert plain.attrs["config"]["chunk_rows"] == tables.CHUNK_ROWS
     with pytest.raises(ValueError, match="pose_boxes"):
         hc.certify_workspace(d, tol, spacing=16.0, pose_boxes=10)
     with pytest.raises(ValueError, match="pose_boxes"):
@@ -366,3 +371,12 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
                  "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "model='nonlinear'" in err
+    code = main(["certify", d.name, "--tolerance", "0.175", "--spacing", "16", "--rings", "1",
+                 "--azimuths", "2", "--cone-deg", "10", "--model", "nonlinear",
+                 "--pose-boxes", "2000", "--quiet", "--out", str(out)])
+    capsys.readouterr()
+    from hexcert.store import read_table
+
+    table = read_table(out)
+    assert code == 0 and table.attrs["config"]["pose_boxes"] == 2000
+    assert (table["model"] == "nonlinear").all()
