@@ -166,6 +166,11 @@ class CertifyOptions:
     (rank above ``ZONOTOPE_MAX_RANK``): ``2^(m-1)`` corners."""
     exact_rtol: float = 1e-9
     """``upper - lower ≤ exact_rtol · upper`` is reported as ``"exact"``."""
+    corner_stop_rtol: float = 1e-10
+    """The batched corner search stops at a pose once a corner is within this of the
+    relaxation's bound (:func:`~hexcert.bounds.corners.corner_search_batch`, ``upper``): no
+    further search can raise the lower bound by more. Above the SDP's own gap (the batched
+    method stops at ``tol_gap = 1e-10`` on the squared bound), below ``exact_rtol``."""
     pose_boxes: int = 0
     """``model="nonlinear"`` only: the budget of box tests a pose of the branch and bound over
     pose boxes (:mod:`hexcert.pose_boxes`), run where the enclosure leaves a pose unproved or
@@ -173,11 +178,6 @@ class CertifyOptions:
     many tests again (they are cheaper); 20,000 (the module's ``MAX_BOXES``) is 0.1-0.3 s a
     pose where it runs, and proves 95 % of 40 Table 1 map poses at t/size 3.5e-3 (the
     enclosure alone 55 %; ``studies/nonlinear_validation``)."""
-    corner_stop_rtol: float = 1e-10
-    """The batched corner search stops at a pose once a corner is within this of the
-    relaxation's bound (:func:`~hexcert.bounds.corners.corner_search_batch`, ``upper``): no
-    further search can raise the lower bound by more. Above the SDP's own gap (the batched
-    method stops at ``tol_gap = 1e-10`` on the squared bound), below ``exact_rtol``."""
 
 
 @dataclass(frozen=True)
