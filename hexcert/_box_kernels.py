@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._kernels import _exp_so3, identity_plus
+from ._kernels import _exp_so3, _rotate_columns, identity_plus
 
 PAD = 1e-9
 """Relative pad of every comparison of a strut's bounds (their terms are sums of a few dozen
@@ -93,19 +93,8 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         for j in range(6):
             acc += abs(Jinv[3 + k, j]) * h[j]
         rw[k] = acc
-    # ‖Δω‖ ≤ d_ω: ‖J⁻¹_ω Δs‖ is convex in Δs, its maximum at a vertex of the box
-    top = 0.0
-    for pat in range(32):
-        x0 = Jinv[3, 0] * h[0]
-        x1 = Jinv[4, 0] * h[0]
-        x2 = Jinv[5, 0] * h[0]
-        for j in range(1, 6):
-            sg = -h[j] if (pat >> (j - 1)) & 1 else h[j]
-            x0 += sg * Jinv[3, j]
-            x1 += sg * Jinv[4, j]
-            x2 += sg * Jinv[5, j]
-        top = max(top, x0 * x0 + x1 * x1 + x2 * x2)
-    dw = np.sqrt(top) * (1.0 + 1e-12)
+    # ‖Δω‖ ≤ d_ω: the largest ‖J⁻¹_ω Δs‖ over the box (centred at 0)
+    dw = _box_norm(Jinv, 3, 6, np.zeros(6), h)
     thb = np.sqrt(yc[3] ** 2 + yc[4] ** 2 + yc[5] ** 2) + dw
     for i in range(6):
         lo[i] = -np.inf
@@ -323,35 +312,21 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
                     acc += C[k, i] * D[i, l]
                 AR[j, k, l] = acc
         WR[j] = h[j]
-    for m in range(m_all):
-        if t[m] == 0.0:
-            continue
-        for i in range(6):
-            for l in range(6):
-                D[i, l] = 0.0
-        hit = False
-        for i in range(6):
-            mine = False
-            for c in range(ncol[i]):
-                if cols[i, c] == m:
-                    mine = True
-            if not mine:
+    # P_m has a row only for the struts that z_m moves: C P_m, strut by strut
+    for i in range(6):
+        for c in range(ncol[i]):
+            m = cols[i, c]
+            if t[m] == 0.0:
                 continue
-            hit = True
             e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m]
             e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m]
             e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m]
             _rows_change(Jl, VC[i], UC[i], ELL[i], -PB[i, 0, m], -PB[i, 1, m], -PB[i, 2, m],
                          0.0, 0.0, 0.0, e0, e1, e2, D, i)
-        if not hit:
-            continue
-        for k in range(6):
-            for l in range(6):
-                acc = 0.0
-                for i in range(6):
-                    acc += C[k, i] * D[i, l]
-                AR[6 + m, k, l] = acc
-        WR[6 + m] = t[m]
+            for k in range(6):
+                for l in range(6):
+                    AR[6 + m, k, l] += C[k, i] * D[i, l]
+            WR[6 + m] = t[m]
     # the second-order rest of each row along the segment from (y_c, 0): ½ max ‖n''‖, ½ max ‖r''‖
     for i in range(6):
         nv = NV[i]
@@ -457,8 +432,9 @@ def _next_weights(w, w2):  # pragma: no cover
 
 
 @njit(cache=True)
-def _objective(Jinv, r0, r1, sc, h):  # pragma: no cover
-    """``max ‖(J⁻¹ s)[rows]‖`` over the box (convex: at one of its 64 vertices), padded."""
+def _box_norm(Jinv, r0, r1, sc, h):  # pragma: no cover
+    """``max ‖(J⁻¹ s)[r0:r1]‖`` over the box ``s_c ± h`` (convex: at one of its 64 vertices),
+    padded: a box's bound on the target, and ``d_ω`` (rows 3-5, ``s_c = 0``)."""
     yc = np.zeros(3)
     M = np.zeros((3, 6))
     for k in range(r0, r1):
@@ -611,7 +587,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
         if ex:
             continue
         if reg:
-            nh = _heap_push(key, heap, nh, _objective(Jinv, r0, r1, SC[b], SH[b]), b)
+            nh = _heap_push(key, heap, nh, _box_norm(Jinv, r0, r1, SC[b], SH[b]), b)
             continue
         if nb + 2 > cap:
             return np.inf, on_faces + tests, COVER
@@ -621,7 +597,12 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             stack[ns] = nb
             ns += 1
             nb += 1
-    # 3. the largest bound of the regular boxes, refined where it is above (1 + gap) lower
+    # 3. the largest bound of the regular boxes, refined where it is above (1 + gap) lower,
+    # each split along the coordinate that moves the target most (Σ_rows |J⁻¹_kj| h_j)
+    weight = np.zeros(6)
+    for j in range(6):
+        for k in range(r0, r1):
+            weight[j] += abs(Jinv[k, j])
     while nh > 0:
         top, b = key[0], heap[0]
         if top <= lower * (1.0 + gap) or tests + 2 > max_boxes or nb + 2 > cap:
@@ -630,10 +611,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
         jm = 0
         best = -1.0
         for j in range(6):
-            r = 0.0
-            for k in range(r0, r1):
-                r += abs(Jinv[k, j])
-            r *= SH[b, j]
+            r = weight[j] * SH[b, j]
             if r > best:
                 best = r
                 jm = j
@@ -643,7 +621,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             ex, _, _ = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
                                        bbar, SC[nb], SH[nb], False, info)
             if not ex:      # a part of a regular box: regular
-                nh = _heap_push(key, heap, nh, _objective(Jinv, r0, r1, SC[nb], SH[nb]), nb)
+                nh = _heap_push(key, heap, nh, _box_norm(Jinv, r0, r1, SC[nb], SH[nb]), nb)
             nb += 1
     return np.inf, on_faces + tests, EMPTY
 
@@ -660,10 +638,7 @@ def pose_boxes_kernel(Jinv, p, R, B, v, q, Pa, PB, Pq, t, cols, ncol, abar, bbar
     RPa = np.zeros((6, 3, m))
     for n in range(N):
         for i in range(6):
-            for k in range(3):
-                for c in range(m):
-                    RPa[i, k, c] = (R[n, k, 0] * Pa[i, 0, c] + R[n, k, 1] * Pa[i, 1, c]
-                                    + R[n, k, 2] * Pa[i, 2, c])
+            _rotate_columns(R[n], Pa[i], RPa[i])
         upper[n], boxes[n], code[n] = _bound_pose(
             Jinv[n], p[n], B[n], v[n], q[n], RPa, PB, Pq, t, cols, ncol, abar, bbar, lo[n],
             hi[n], r0, r1, lower[n], gap, max_boxes)

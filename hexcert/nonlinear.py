@@ -72,6 +72,7 @@ from threadpoolctl import ThreadpoolController
 from .errors import TARGETS, inverse_jacobian
 from .exceptions import InputError
 from .kinematics import SINGULAR_COND, Legs, legs
+from .pose_boxes import GAP, bound_by_boxes, check_pose_boxes
 from .rotations import SMALL_ANGLE, log_so3, skew
 from .sources import RobotParts
 
@@ -1263,6 +1264,11 @@ class TruePoses:
         return (v @ pm.Pq + np.einsum("nik,ikm->nm", vu, pm.PB)
                 - np.einsum("nik,ikm->nm", vh, pm.Pa))
 
+    def ascent_corner(self, pm: PartsMap, rows: slice) -> FloatArray:
+        """``(N, m)`` the next merged corner of a sign-gradient step: the sign of
+        :meth:`ascent` (``+`` where it is 0) at the half-widths."""
+        return np.where(self.ascent(pm, rows) >= 0, 1.0, -1.0) * pm.t
+
 
 def true_errors(design: Design, p: FloatArray, R: FloatArray, B: FloatArray, q: FloatArray,
                 pm: PartsMap, z: FloatArray, y0: FloatArray | None = None,
@@ -1479,8 +1485,6 @@ def certify_nonlinear(design: Design, p: FloatArray, R: FloatArray, t_sources: F
     N, n = p.shape[0], t_sources.size
     pm = PartsMap.of(design, t_sources)
     own = OwnColumns.of(pm)
-    from .pose_boxes import check_pose_boxes
-
     check_pose_boxes(boxes, "nonlinear")
     out = NonlinearBounds(np.zeros(N), np.full(N, np.inf), np.zeros(N, dtype=bool),
                           np.zeros((N, n)), np.full(N, np.inf), np.full(N, np.inf),
@@ -1511,8 +1515,6 @@ def _by_boxes(design: Design, pm: PartsMap, p: FloatArray, R: FloatArray, rows: 
     """The branch and bound over pose boxes (:func:`hexcert.pose_boxes.bound_by_boxes`) at the
     poses of ``idx_all`` the enclosure leaves unproved or with a relative gap above
     :data:`hexcert.pose_boxes.GAP`; where it proves a bound, the smaller one is kept."""
-    from .pose_boxes import GAP, bound_by_boxes
-
     with np.errstate(invalid="ignore", divide="ignore"):
         wide = ~out.proved[idx_all] | (out.upper[idx_all] - out.lower[idx_all]
                                        > GAP * out.upper[idx_all])
@@ -1559,7 +1561,7 @@ def _raise_lower(design: Design, pm: PartsMap, p: FloatArray, R: FloatArray, B: 
         val = np.where(good, np.linalg.norm(np.nan_to_num(y[:, rows]), axis=1), 0.0)
         better = val > best
         best[better], best_z[better] = val[better], z[better]
-        nz = np.where(tp.ascent(pm, rows) >= 0, 1.0, -1.0) * pm.t
+        nz = tp.ascent_corner(pm, rows)
         if np.array_equal(nz, z):
             break
         z = nz
@@ -1777,7 +1779,7 @@ def _true_lower(design, pm, lg, p, R, G, Jinv, rows, z_fo, proved, delta):
                          for f in ("y", "converged", "residual", "Jinv", "u", "rotation")))
     z = np.where((best == 0)[:, None], z, best_z)
     for step in range(ASCENT_STEPS - 1):
-        nz = np.where(tp.ascent(pm, rows) >= 0, 1.0, -1.0) * pm.t
+        nz = tp.ascent_corner(pm, rows)
         if np.array_equal(nz, z):
             break
         z = nz

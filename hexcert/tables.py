@@ -291,7 +291,8 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
         poses = _Poses.of(ws)
         timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
                        points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
-        frames = _certify_chunks(shared, poses, store, jobs, client, pool, quiet, timings,
+        frames = _certify_chunks(shared, poses, chunk_rows(pose_boxes), store, jobs, client,
+                                 pool, quiet, timings,
                                  dask_options)
     except ClusterLostError as exc:
         if store is None:
@@ -316,13 +317,13 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     return table
 
 
-def _certify_chunks(shared, poses: _Poses, store, jobs, scheduler, pool, quiet,
+def _certify_chunks(shared, poses: _Poses, rows: int, store, jobs, scheduler, pool, quiet,
                     timings, dask_options=None) -> list[pd.DataFrame]:
     """Every chunk's rows, computed on the chosen backend (or read back from the store): the
     workers get ``shared`` (design, tolerances, target, method, statistics, model, pose boxes)
-    once and each chunk's poses (chunks of :func:`chunk_rows` for the pose boxes)."""
+    once and each chunk's poses, in chunks of ``rows`` (:func:`chunk_rows`)."""
     global _ROWS_DONE
-    bounds = poses.chunks(chunk_rows(shared[6]))
+    bounds = poses.chunks(rows)
     todo = [k for k, (a, b) in enumerate(bounds) if store is None or not store.has(k, b - a)]
     pending = set(todo)
     kept = sum(b - a for k, (a, b) in enumerate(bounds) if k not in pending)

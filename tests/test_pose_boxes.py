@@ -335,7 +335,7 @@ def test_targets_rows_are_the_objective():
         sc, h = rng.normal(size=6), rng.uniform(0, 1, 6)
         V = np.array([sc + h * np.where(np.array(c) > 0, 1, -1) for c in np.ndindex(*(2,) * 6)])
         best = np.linalg.norm((V @ Jinv.T)[:, r0:r1], axis=1).max()
-        assert best <= BK._objective(Jinv, r0, r1, sc, h) <= best * (1 + 1e-11)
+        assert best <= BK._box_norm(Jinv, r0, r1, sc, h) <= best * (1 + 1e-11)
 
 
 def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
