@@ -26,6 +26,15 @@ SHARP_BELOW = 1.5
 boxes at t/size 3.5e-3 and 1e-2 it was 3-18 % below the entrywise one; above, the box is
 split at once: a matter of time, not of soundness)."""
 
+MAX_JOINT_COLS = 10
+"""The strut test takes the normal part of a strut's joints exactly (at the vertices of ``Z``)
+where at most this many variables move them (2⁹ sign patterns), else by ``ā_i + b̄_i``."""
+
+MAX_VERTEX_COLS = 8
+"""Where the strut test's upper end misses an exclusion by its normal term, the strut's joints
+are taken at the vertices of ``Z`` (:func:`_vertex_high`) when at most this many variables
+move the strut (2⁸ vertices)."""
+
 SQRT_4_3 = 1.1548
 """Above ``2/√3 = 1.15470…``: ``‖D²n[a, a]‖ ≤ (2/√3) ‖a‖²/ℓ²`` for the unit vector ``n = L/ℓ``."""
 
@@ -110,6 +119,8 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
     a = np.zeros(6)
     PC = np.zeros((3, 6))      # the columns of P⊥ A J⁻¹ times h
     PK = np.zeros(6)           # and of u·A J⁻¹ = kᵀ
+    JC = np.zeros((3, MAX_JOINT_COLS))
+    CF = np.zeros((3, 6))      # the columns of A J⁻¹ times h
     result = 6
     for i in range(6):
         nv = np.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
@@ -150,6 +161,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             PC[0, j] = (c0 - d * u[0]) * h[j]
             PC[1, j] = (c1 - d * u[1]) * h[j]
             PC[2, j] = (c2 - d * u[2]) * h[j]
+            CF[0, j], CF[1, j], CF[2, j] = c0 * h[j], c1 * h[j], c2 * h[j]
         # ‖P⊥ A J⁻¹ Δs‖ and ‖A J⁻¹ Δs‖ are convex in Δs: their maxima at vertices of the box
         top = 0.0
         full = 0.0
@@ -177,14 +189,46 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         rem = 0.5 * eth * dw * dw * nv
         own = 0.0       # max |u·(E_c R Pa − PB) z − Pq z| over Z
         own_leg = 0.0   # max |u·(E_c R Pa − PB) z| over Z
+        nj = 0          # the joints' columns P⊥ (E_c R Pa_m − PB_m) t_m (the first MAX_JOINT_COLS)
         for c in range(ncol[i]):
             m = cols[i, c]
-            x = 0.0
-            for k in range(3):
-                ek = Ec[k, 0] * RPa[i, 0, m] + Ec[k, 1] * RPa[i, 1, m] + Ec[k, 2] * RPa[i, 2, m]
-                x += u[k] * (ek - PB[i, k, m])
+            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m] \
+                - PB[i, 0, m]
+            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m] \
+                - PB[i, 1, m]
+            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m] \
+                - PB[i, 2, m]
+            x = u[0] * e0 + u[1] * e1 + u[2] * e2
             own += abs(x - Pq[i, m]) * t[m]
             own_leg += abs(x) * t[m]
+            if (e0 != 0.0 or e1 != 0.0 or e2 != 0.0) and t[m] != 0.0:
+                if nj < MAX_JOINT_COLS:
+                    JC[0, nj] = (e0 - x * u[0]) * t[m]
+                    JC[1, nj] = (e1 - x * u[1]) * t[m]
+                    JC[2, nj] = (e2 - x * u[2]) * t[m]
+                nj += 1
+        # ‖P⊥ D_i(y) z‖ ≤ max_Z ‖P⊥ (E_c R Pa − PB) z‖ + d_ω ā_i (a convex function of z: at a
+        # vertex of Z), or ≤ ā_i + b̄_i
+        joints = abar[i] + bbar[i]
+        if 0 < nj <= MAX_JOINT_COLS:
+            top = 0.0
+            for pat in range(1 << (nj - 1)):
+                x0 = JC[0, 0]
+                x1 = JC[1, 0]
+                x2 = JC[2, 0]
+                for c in range(1, nj):
+                    if (pat >> (c - 1)) & 1:
+                        x0 -= JC[0, c]
+                        x1 -= JC[1, c]
+                        x2 -= JC[2, c]
+                    else:
+                        x0 += JC[0, c]
+                        x1 += JC[1, c]
+                        x2 += JC[2, c]
+                top = max(top, x0 * x0 + x1 * x1 + x2 * x2)
+            joints = min(joints, np.sqrt(top) * (1.0 + 1e-12) + dw * abar[i])
+        elif nj == 0:
+            joints = min(joints, dw * abar[i])
         own += dw * abar[i]
         own_leg += dw * abar[i]
         mu = ell - q[i]
@@ -197,8 +241,16 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         N0[i, 0], N0[i, 1], N0[i, 2] = u[0], u[1], u[2]
         N0[i, 3], N0[i, 4], N0[i, 5] = cx, cy, cz
         if ell - rho_leg > 0.0:
-            pi_ = perp + rem + abar[i] + bbar[i]
-            hi[i] = mu + rho + pi_ * pi_ / (2.0 * (ell - rho_leg)) + slack
+            pi_ = perp + rem + joints
+            quad = pi_ * pi_ / (2.0 * (ell - rho_leg))
+            hi[i] = mu + rho + quad + slack
+            if hi[i] >= 0.0 and hi[i] - quad < 0.0 and ncol[i] <= MAX_VERTEX_COLS:
+                hi[i] = min(hi[i], _vertex_high(L, u, ell, q[i], RPa, PB, Pq, t, cols, ncol[i],
+                                                Ec, i, DL[i], lin + rem + dw * abar[i])
+                        + slack)
+            if lo[i] <= 0.0 <= hi[i] and lo[i] + quad > 0.0:
+                lo[i] = max(lo[i], _dual_low(L, u, q[i], RPa, PB, Pq, t, cols, ncol[i], Ec, i,
+                                             CF, rem + dw * abar[i]) - slack)
         else:
             result = -1
         if stop and (lo[i] > 0.0 or hi[i] < 0.0):
@@ -216,6 +268,81 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
                                                                             + 1e-300)
         kk[i, 6] = max(up, dn)
     return result
+
+
+@njit(cache=True)
+def _vertex_high(L, u, ell, q, RPa, PB, Pq, t, cols, nc, Ec, i, A, rest):  # pragma: no cover
+    """A second upper end of strut ``i``'s ``F̃_i`` over the box and ``Z``, with its joints at
+    the vertices of ``Z``: ``F̃_i = ‖X_z + a + ε‖ − q_i − (P_q z)_i``, ``X_z = L_c + (E_c R Pa −
+    PB) z``, ``a = A J⁻¹ Δs`` (``u·a ≤ Σ_j |k_j| h_j``, ``‖a‖ ≤ A``), ``‖ε‖`` ≤ the rotation's
+    rest and ``d_ω ā_i``; ``‖X + a‖ ≤ ‖X‖ + n_X·a + ‖a‖²/(2‖X‖)`` (``√(x² + b) ≤ x + b/2x``) and
+    ``n_X·a ≤ u·a + ‖n_X − u‖ ‖a‖``, so ``F̃_i ≤ max_z [‖X_z‖ − (P_q z)_i + ‖n_z − u‖ A +
+    A²/(2‖X_z‖)] + Σ_j |k_j| h_j + ‖ε‖ − q_i``, the bracket convex-free but taken at every vertex
+    of the strut's variables (``rest`` = the last three terms' bounds but ``q_i``). ``inf`` where
+    some ``‖X_z‖ ≤ A``."""
+    top = -np.inf
+    for pat in range(1 << nc):
+        x0, x1, x2 = L[0], L[1], L[2]
+        pz = 0.0
+        for c in range(nc):
+            m = cols[i, c]
+            sg = t[m] if (pat >> c) & 1 else -t[m]
+            x0 += sg * (Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m]
+                        + Ec[0, 2] * RPa[i, 2, m] - PB[i, 0, m])
+            x1 += sg * (Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m]
+                        + Ec[1, 2] * RPa[i, 2, m] - PB[i, 1, m])
+            x2 += sg * (Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m]
+                        + Ec[2, 2] * RPa[i, 2, m] - PB[i, 2, m])
+            pz += sg * Pq[i, m]
+        nx = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if not nx > A:
+            return np.inf
+        d0, d1, d2 = x0 / nx - u[0], x1 / nx - u[1], x2 / nx - u[2]
+        g = nx - pz + np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * A + A * A / (2.0 * nx)
+        top = max(top, g)
+    return top * (1.0 + 1e-12) + rest - q
+
+
+@njit(cache=True)
+def _dual_low(L, u, q, RPa, PB, Pq, t, cols, nc, Ec, i, CF, rest):  # pragma: no cover
+    """A second lower end of strut ``i``'s ``F̃_i`` over the box and ``Z``: for every unit
+    ``w``, ``‖L_c + a + ε + D z‖ ≥ w·(L_c + a + D_c z) − ‖ε‖`` (``D(y) z = D_c z + (E − E_c) R α``,
+    ``|w·(E − E_c) R α| ≤ d_ω ā_i``), so ``F̃_i ≥ w·L_c − Σ_j |w·(A J⁻¹)_j| h_j − Σ_m
+    |w·D_c,m − (P_q)_im| t_m − rest − q_i`` (``rest`` the rotation's rest and ``d_ω ā_i``), exact
+    at ``w = u`` (the first lower end) and larger at the direction of the leg where that bound
+    is reached; two such steps from ``u``, the largest kept."""
+    w0, w1, w2 = u[0], u[1], u[2]
+    best = -np.inf
+    for _ in range(3):
+        val = w0 * L[0] + w1 * L[1] + w2 * L[2]
+        x0, x1, x2 = L[0], L[1], L[2]
+        for j in range(6):
+            d = w0 * CF[0, j] + w1 * CF[1, j] + w2 * CF[2, j]
+            val -= abs(d)
+            sg = -1.0 if d > 0.0 else 1.0
+            x0 += sg * CF[0, j]
+            x1 += sg * CF[1, j]
+            x2 += sg * CF[2, j]
+        for c in range(nc):
+            m = cols[i, c]
+            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m] \
+                - PB[i, 0, m]
+            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m] \
+                - PB[i, 1, m]
+            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m] \
+                - PB[i, 2, m]
+            d = w0 * e0 + w1 * e1 + w2 * e2 - Pq[i, m]
+            val -= abs(d) * t[m]
+            sg = -t[m] if d > 0.0 else t[m]
+            x0 += sg * e0
+            x1 += sg * e1
+            x2 += sg * e2
+        best = max(best, val * (1.0 - 1e-12 * np.sign(val)) - rest - q)
+        nx = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if not nx > 0.0:
+            break
+        w0, w1, w2 = x0 / nx, x1 / nx, x2 / nx
+    return best
 
 
 @njit(cache=True)
@@ -282,52 +409,16 @@ def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc
 @njit(cache=True)
 def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, ELL, NV, UC,
              VC, N0, info):  # pragma: no cover
-    """The regularity test of :func:`box_test_kernel`: ``‖I − C N(y, z)‖_w < 1`` for
-    ``C = N_c⁻¹`` over the box and ``Z``, ``N = N_c + Σ_j D_j Δs_j + Σ_m P_m z_m + rest``."""
+    """The regularity test of :func:`box_test_kernel`: a weighted row-sum norm of
+    ``I − N(y, z) C`` or of ``I − C N(y, z)`` below 1 over the box and ``Z`` (``C = N_c⁻¹``,
+    ``N = N_c + Σ_j D_j Δs_j + Σ_m P_m z_m + rest``). Row ``i`` of ``(N − N_c) C`` is strut
+    ``i``'s own change: its bound takes the worst ``z`` of that strut alone, where a row of
+    ``C (N − N_c)`` adds the six struts' worst cases (tried second)."""
     C = np.linalg.inv(N0)
     m_all = t.size
-    nr = 6 + m_all
-    AR = np.zeros((nr, 6, 6))    # C D_j, C P_m
-    WR = np.zeros(nr)            # h_j, t_m
-    E = np.zeros((6, 6))         # entrywise bound of |I − C N|
-    ER = np.zeros((6, 6))        # the rest's and the rounding's part of it
-    for k in range(6):
-        for l in range(6):
-            acc = 0.0
-            for i in range(6):
-                acc += C[k, i] * N0[i, l]
-            r = abs(acc - (1.0 if k == l else 0.0))
-            ER[k, l] = 2.0 * r + 1e-12
-    D = np.zeros((6, 6))
-    for j in range(6):
-        if h[j] == 0.0:
-            continue
-        for i in range(6):
-            _rows_change(Jl, VC[i], UC[i], ELL[i], Jinv[0, j], Jinv[1, j], Jinv[2, j],
-                         Jinv[3, j], Jinv[4, j], Jinv[5, j], 0.0, 0.0, 0.0, D, i)
-        for k in range(6):
-            for l in range(6):
-                acc = 0.0
-                for i in range(6):
-                    acc += C[k, i] * D[i, l]
-                AR[j, k, l] = acc
-        WR[j] = h[j]
-    # P_m has a row only for the struts that z_m moves: C P_m, strut by strut
-    for i in range(6):
-        for c in range(ncol[i]):
-            m = cols[i, c]
-            if t[m] == 0.0:
-                continue
-            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m]
-            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m]
-            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m]
-            _rows_change(Jl, VC[i], UC[i], ELL[i], -PB[i, 0, m], -PB[i, 1, m], -PB[i, 2, m],
-                         0.0, 0.0, 0.0, e0, e1, e2, D, i)
-            for k in range(6):
-                for l in range(6):
-                    AR[6 + m, k, l] += C[k, i] * D[i, l]
-            WR[6 + m] = t[m]
     # the second-order rest of each row along the segment from (y_c, 0): ½ max ‖n''‖, ½ max ‖r''‖
+    rest_n = np.zeros(6)
+    rest_r = np.zeros(6)
     for i in range(6):
         nv = NV[i]
         # ≥ ‖L'‖: the centre's derivative at the worst vertex, its change along the segment,
@@ -339,22 +430,111 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
         lam2 = eth * dw * dw * (nv + abar[i]) + 2.0 * dw * abar[i]  # ≥ ‖L''‖ = ‖v''_tt‖
         nu2 = SQRT_4_3 * lam1 * lam1 / (lmin * lmin) + lam2 / lmin    # ≥ ‖n''‖
         mu1 = dw * (nv + abar[i]) + abar[i]                        # ≥ ‖v''_t‖
-        rest_n = 0.5 * nu2
-        rest_r = 0.5 * (lam2 + 2.0 * mu1 * lam1 / lmin + (nv + abar[i]) * nu2)
+        rest_n[i] = 0.5 * nu2
+        rest_r[i] = 0.5 * (lam2 + 2.0 * mu1 * lam1 / lmin + (nv + abar[i]) * nu2)
+    # the rows' changes D_j (columns s_j of the box) and P_m (z_m), one strut at a time
+    kmax = 6 + cols.shape[1]
+    DR = np.zeros((6, kmax, 6))       # row i of D_j, of P_m
+    WD = np.zeros((6, kmax))          # h_j, t_m
+    VAR = np.zeros((6, kmax), dtype=np.int64)   # j, or 6 + m
+    nd = np.zeros(6, dtype=np.int64)
+    D = np.zeros((6, 6))
+    for j in range(6):
+        if h[j] == 0.0:
+            continue
+        for i in range(6):
+            _rows_change(Jl, VC[i], UC[i], ELL[i], Jinv[0, j], Jinv[1, j], Jinv[2, j],
+                         Jinv[3, j], Jinv[4, j], Jinv[5, j], 0.0, 0.0, 0.0, D, i)
+            r = nd[i]
+            for l in range(6):
+                DR[i, r, l] = D[i, l]
+            WD[i, r] = h[j]
+            VAR[i, r] = j
+            nd[i] += 1
+    for i in range(6):
+        for c in range(ncol[i]):
+            m = cols[i, c]
+            if t[m] == 0.0:
+                continue
+            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m]
+            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m]
+            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m]
+            _rows_change(Jl, VC[i], UC[i], ELL[i], -PB[i, 0, m], -PB[i, 1, m], -PB[i, 2, m],
+                         0.0, 0.0, 0.0, e0, e1, e2, D, i)
+            r = nd[i]
+            for l in range(6):
+                DR[i, r, l] = D[i, l]
+            WD[i, r] = t[m]
+            VAR[i, r] = 6 + m
+            nd[i] += 1
+    # I − N C: row i's terms (D_j or P_m)[i, :] C, its rest (rn, rr)·C with ‖rn‖ ≤ rest_n,
+    # ‖rr‖ ≤ rest_r, and the rounding of N_c C
+    T = np.zeros((6, kmax, 6))
+    ER = np.zeros((6, 6))
+    cn = np.zeros(6)
+    cr = np.zeros(6)
+    for l in range(6):
+        cn[l] = np.sqrt(C[0, l] ** 2 + C[1, l] ** 2 + C[2, l] ** 2)
+        cr[l] = np.sqrt(C[3, l] ** 2 + C[4, l] ** 2 + C[5, l] ** 2)
+    for i in range(6):
+        for l in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += N0[i, k] * C[k, l]
+            ER[i, l] = (2.0 * abs(acc - (1.0 if i == l else 0.0)) + 1e-12
+                        + rest_n[i] * cn[l] + rest_r[i] * cr[l])
+        for r in range(nd[i]):
+            for l in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += DR[i, r, k] * C[k, l]
+                T[i, r, l] = acc
+    if _contracts(T, WD, nd, ER, info):
+        return True
+    # I − C N: row k's terms C D_j, C P_m (every variable), C·rest, and the rounding of C N_c
+    nr = 6 + m_all
+    T = np.zeros((6, nr, 6))
+    WR = np.zeros((6, nr))
+    for k in range(6):
+        for l in range(6):
+            acc = 0.0
+            for i in range(6):
+                acc += C[k, i] * N0[i, l]
+            ER[k, l] = 2.0 * abs(acc - (1.0 if k == l else 0.0)) + 1e-12
+    for i in range(6):
+        for r in range(nd[i]):
+            v_ = VAR[i, r]
+            for k in range(6):
+                c_ = C[k, i]
+                WR[k, v_] = WD[i, r]
+                for l in range(6):
+                    T[k, v_, l] += c_ * DR[i, r, l]
         for k in range(6):
             c_ = abs(C[k, i])
             for l in range(3):
-                ER[k, l] += c_ * rest_n
+                ER[k, l] += c_ * rest_n[i]
             for l in range(3, 6):
-                ER[k, l] += c_ * rest_r
+                ER[k, l] += c_ * rest_r[i]
+    nt = np.full(6, nr, dtype=np.int64)
+    return _contracts(T, WR, nt, ER, info)
+
+
+@njit(cache=True)
+def _contracts(T, WT, nt, ER, info):  # pragma: no cover
+    """Whether ``max_k (Σ_l |M_kl| w_l)/w_k < 1`` for every ``M = Σ_r T[k, r, :] δ_r + R``,
+    ``|δ_r| ≤ WT[k, r]``, ``|R| ≤ ER`` (row ``k``'s terms ``r < nt[k]``): first with the
+    entrywise bound ``E = Σ_r |T| WT + ER`` (weights ``w`` from its power iteration), then, where
+    that is below :data:`SHARP_BELOW`, with the linear part's weighted row sums exactly, the
+    largest over the signs of the columns (ε₀ = +1; the sums of columns 0-2 and 3-5 apart,
+    4 × 8 patterns). ``info[0]``, ``info[1]`` keep the smallest entrywise and sharp bounds
+    reached (0: none yet)."""
+    E = np.zeros((6, 6))
     for k in range(6):
         for l in range(6):
             acc = ER[k, l]
-            for r in range(nr):
-                acc += abs(AR[r, k, l]) * WR[r]
+            for r in range(nt[k]):
+                acc += abs(T[k, r, l]) * WT[k, r]
             E[k, l] = acc
-
-    # entrywise: max_k (E w)_k / w_k along the power iteration
     w = np.ones(6)
     w2 = np.zeros(6)
     best = 1e300
@@ -369,13 +549,12 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
         best = min(best, ratio)
         if not _next_weights(w, w2):
             break
-    info[0] = best
+    if info[0] == 0.0 or best < info[0]:
+        info[0] = best
     if best < 1.0 - PAD:
         return True
     if best > SHARP_BELOW:
         return False
-    # sharp: the linear part's weighted row sums exactly, max over the signs of the columns
-    # (ε₀ = +1; the sums of columns 0-2 and 3-5 apart, 4 × 8 patterns)
     fa = np.zeros(4)
     fb = np.zeros(8)
     acc = np.zeros(32)
@@ -384,16 +563,16 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
         for k in range(6):
             for c in range(32):
                 acc[c] = 0.0
-            for r in range(nr):
-                wr = WR[r]
+            for r in range(nt[k]):
+                wr = WT[k, r]
                 if wr == 0.0:
                     continue
-                x0 = AR[r, k, 0] * w[0]
-                x1 = AR[r, k, 1] * w[1]
-                x2 = AR[r, k, 2] * w[2]
-                x3 = AR[r, k, 3] * w[3]
-                x4 = AR[r, k, 4] * w[4]
-                x5 = AR[r, k, 5] * w[5]
+                x0 = T[k, r, 0] * w[0]
+                x1 = T[k, r, 1] * w[1]
+                x2 = T[k, r, 2] * w[2]
+                x3 = T[k, r, 3] * w[3]
+                x4 = T[k, r, 4] * w[4]
+                x5 = T[k, r, 5] * w[5]
                 fa[0], fa[1], fa[2], fa[3] = x0 + x1 + x2, x0 + x1 - x2, x0 - x1 + x2, x0 - x1 - x2
                 for c in range(8):
                     fb[c] = (x3 if c & 1 else -x3) + (x4 if c & 2 else -x4) + (x5 if c & 4
@@ -409,7 +588,8 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
             w2[k] = sup * (1.0 + 1e-12)
             ratio = max(ratio, w2[k] / w[k])
         best = min(best, ratio)
-        info[1] = best
+        if info[1] == 0.0 or best < info[1]:
+            info[1] = best
         if best < 1.0 - PAD:
             return True
         if not _next_weights(w, w2):
