@@ -189,6 +189,116 @@ def test_unit_vector_and_rotation_rests():
     assert np.allclose(dE, skew(g[None])[0] @ exp_so3(wc[None])[0], atol=1e-8)
 
 
+def _point_ends(P, y):
+    """``_vertex_high`` and ``_dual_low`` of every strut at the point ``y`` (a box with
+    ``h = 0``: no pose part, no rotation rest) and the strut's ``F̃_i`` at the vertices of its
+    variables (brute force, numpy)."""
+    Ec = np.zeros((3, 3))
+    BK._exp_so3(*y[3:], Ec)
+    cols, ncol = pb.strut_columns(P.pm.Pq, P.pm.PB, P.pm.Pa)
+    RPa = P.args[5]
+    L = P.p + y[:3] + P.v @ Ec.T - P.B
+    hi, lo, top = np.zeros(6), np.zeros(6), np.zeros(6)
+    for i in range(6):
+        ell = np.linalg.norm(L[i])
+        u = L[i] / ell
+        hi[i] = BK._vertex_high(L[i], u, ell, P.q[i], RPa, P.pm.PB, P.pm.Pq, P.pm.t, cols,
+                                ncol[i], Ec, i, 0.0, 0.0)
+        lo[i] = BK._dual_low(L[i], u, P.q[i], RPa, P.pm.PB, P.pm.Pq, P.pm.t, cols, ncol[i], Ec,
+                             i, np.zeros((3, 6)), 0.0)
+        c = cols[i, :ncol[i]]
+        V = np.array([np.where(np.array(b) > 0, 1.0, -1.0) for b in np.ndindex(*(2,) * c.size)])
+        D = Ec @ RPa[i][:, c] - P.pm.PB[i][:, c]
+        X = L[i] + (V * P.pm.t[c]) @ D.T
+        top[i] = (np.linalg.norm(X, axis=1) - (V * P.pm.t[c]) @ P.pm.Pq[i, c]).max() - P.q[i]
+    return hi, lo, top
+
+
+@pytest.mark.parametrize("name", ["jelenkovic2004-table1", "wang-xu-6-3"])
+def test_vertex_and_dual_ends_at_a_point(name):
+    """At a point (``h = 0``) the vertex upper end is the exact maximum of ``F̃_i`` over ``Z``
+    (convex in ``z``: at a vertex, brute force over them) and the dual lower end lies below
+    every sampled value and within 1 % of ``τ`` of the smallest found by a local search."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(13)
+    P = Pose(name, 1e-2, 3)
+    for _ in range(8):
+        y = P.Jinv @ (rng.uniform(-1.5, 1.0, 6) * P.tau)
+        hi, lo, top = _point_ends(P, y)
+        assert np.allclose(hi, top, rtol=0, atol=1e-11 * P.q.max())
+        ys, z = P.sample(np.zeros(6), np.zeros(6), 400, rng)
+        F, _ = P.closure(y + 0 * ys, z)
+        assert (F <= hi + 1e-12).all() and (F >= lo - 1e-12).all()
+        for i in range(6):
+            res = minimize(lambda x: P.closure(y[None], (x * P.pm.t)[None])[0][0, i],
+                           np.zeros(P.pm.m), bounds=[(-1, 1)] * P.pm.m, method="L-BFGS-B")
+            assert lo[i] <= res.fun + 1e-12
+            assert res.fun - lo[i] <= 1e-2 * P.tau[i]
+
+
+def _marginal_boxes(P, rng, count):
+    """Boxes the strut test keeps that are close to exclusion: a depth-first split of random
+    face boxes of the start box, the kept boxes after a few levels (where the new ends act)."""
+    lo, hi = -2.5 * P.tau, 1.3 * P.tau
+    mid, c = (hi + lo) / 2, (hi - lo) / 2
+    info = np.zeros(2)
+    out = []
+    while len(out) < count:
+        f = int(rng.integers(12))
+        i = f // 2
+        sc, h = mid.copy(), c.copy()
+        sc[i], h[i] = (hi[i] if f % 2 else lo[i]), 0.0
+        stack, tests = [(sc, h)], 0
+        while stack and tests < 400 and len(out) < count:
+            sc, h = stack.pop()
+            tests += 1
+            ex, _, split = BK.box_test_kernel(*P.args, sc, h, False, info)
+            if ex:
+                continue
+            if tests > 30:
+                out.append((sc.copy(), h.copy()))
+            j = split if split >= 0 and split != i else int(np.argmax(np.where(
+                np.arange(6) == i, -1.0, h / c)))
+            for sg in (-1.0, 1.0):
+                s2, h2 = sc.copy(), h.copy()
+                h2[j] /= 2
+                s2[j] += sg * h2[j]
+                stack.append((s2, h2))
+    return out
+
+
+@pytest.mark.parametrize("name,frac", [("jelenkovic2004-table1", 1e-2),
+                                       ("jelenkovic2004-table1", 7e-3),
+                                       ("wang-xu-6-3", 5e-3)])
+def test_strut_intervals_hold_on_marginal_boxes(name, frac):
+    """On boxes close to exclusion (where the vertex upper end and the dual lower end replace
+    the first ones) the intervals hold at sampled points of box × ``Z`` and at the ends of a
+    local search for the extremes of each ``F̃_i``."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(17)
+    P = Pose(name, frac, 1)
+    for sc, h in _marginal_boxes(P, rng, 12):
+        lo, hi = BK.strut_intervals_kernel(*P.args, sc, h)
+        y, z = P.sample(sc, h, 300, rng)
+        F, _ = P.closure(y, z)
+        assert (F >= lo - 1e-12).all() and (F <= hi + 1e-12).all()
+        n = P.pm.m
+
+        def f(x, i, sign):
+            yy = P.Jinv @ (sc + x[:6] * h)
+            return sign * P.closure(yy[None], (x[6:] * P.pm.t)[None])[0][0, i]
+
+        for i in rng.choice(6, 2, replace=False):
+            for sign in (-1.0, 1.0):
+                x0 = np.concatenate([np.sign(rng.normal(size=6)), np.sign(rng.normal(size=n))])
+                res = minimize(f, x0, args=(i, sign), bounds=[(-1, 1)] * (6 + n),
+                               method="L-BFGS-B")
+                val = sign * res.fun
+                assert lo[i] - 1e-12 <= val <= hi[i] + 1e-12
+
+
 @pytest.mark.parametrize("name", DESIGNS)
 def test_regular_boxes_have_regular_lines(name):
     """Where the regularity test holds, ``ρ(I − C N(y, z))`` at sampled points of the box ×
@@ -197,8 +307,8 @@ def test_regular_boxes_have_regular_lines(name):
     rng = np.random.default_rng(7)
     info = np.zeros(3)
     checked = 0
-    for seed in range(12):
-        P = Pose(name, 1e-3 if seed % 2 else 2e-3, seed)
+    for seed in range(18):
+        P = Pose(name, (1e-3, 2e-3, 5e-3)[seed % 3], seed)
         for _ in range(4):
             sc, h = _box(P, rng, 0.4)
             h = np.maximum(h, 1e-3 * P.tau)
