@@ -17,13 +17,16 @@ closes near ``|s_i| ≤ τ_i``. A box is ``s_c ± h``. Strut *i* closes at ``(y,
 by their linear form at the centre plus ``‖Δω‖ ā_i``), ``‖Δ_⊥‖ ≤ π`` (the normal part's
 maximum at the box's vertices, the rest, ``ā_i + b̄_i``), so
 ``ℓ_c − q_i − ρ ≤ F̃_i ≤ ℓ_c − q_i + ρ + π²/(2(ℓ_c − ρ'))``; a box where the interval misses 0
-holds no solution for any ``z``.
+holds no solution for any ``z``. Where only the normal term keeps a box in, the upper end is
+taken again with the strut's variables at the vertices of ``Z`` (``‖X + a‖ ≤ ‖X‖ + n_X·a +
+‖a‖²/2‖X‖``) and the lower one by duality (``‖x‖ ≥ w·x`` for unit ``w`` near the leg).
 
 **The regularity test.** ``∂F̃/∂y = N(y, z) diag(I, J_l(ω))``, ``N``'s rows the perturbed
 struts' lines ``(n_i, v''_i × n_i)``. With ``C = N_c⁻¹`` at the centre,
-``I − C N = −Σ_j C D_j Δs_j − Σ_m C P_m z_m − C·rest`` (the derivatives at the centre, the
+``I − N C = −Σ_j D_j C Δs_j − Σ_m P_m C z_m − rest·C`` (the derivatives at the centre, the
 rest of second order along the segment from ``(y_c, 0)``: ``‖n''‖ ≤ (2/√3) ‖L'‖²/ℓ² +
-‖L''‖/ℓ``); a weighted row-sum norm below 1 makes ``N`` regular on the box for every ``z``.
+‖L''‖/ℓ``), whose row ``i`` is strut ``i``'s own change, or failing that ``I − C N``; a
+weighted row-sum norm below 1 makes ``N`` regular on the box for every ``z``.
 
 **The certificate.** Start box ``[−c⁻ τ, c⁺ τ]`` (:data:`START_BOX`): (1) its 12 faces are
 covered by excluded boxes — no solution on its boundary for any ``z``; (2) the box is covered

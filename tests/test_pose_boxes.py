@@ -231,7 +231,7 @@ def test_vertex_and_dual_ends_at_a_point(name):
         F, _ = P.closure(y + 0 * ys, z)
         assert (F <= hi + 1e-12).all() and (F >= lo - 1e-12).all()
         for i in range(6):
-            res = minimize(lambda x: P.closure(y[None], (x * P.pm.t)[None])[0][0, i],
+            res = minimize(lambda x, y=y, i=i: P.closure(y[None], (x * P.pm.t)[None])[0][0, i],
                            np.zeros(P.pm.m), bounds=[(-1, 1)] * P.pm.m, method="L-BFGS-B")
             assert lo[i] <= res.fun + 1e-12
             assert res.fun - lo[i] <= 1e-2 * P.tau[i]
@@ -286,7 +286,7 @@ def test_strut_intervals_hold_on_marginal_boxes(name, frac):
         assert (F >= lo - 1e-12).all() and (F <= hi + 1e-12).all()
         n = P.pm.m
 
-        def f(x, i, sign):
+        def f(x, i, sign, sc=sc, h=h):
             yy = P.Jinv @ (sc + x[:6] * h)
             return sign * P.closure(yy[None], (x[6:] * P.pm.t)[None])[0][0, i]
 

@@ -133,20 +133,30 @@ def singular_paths(s, n_poses, corners=20):
 
 BOX_FRACTIONS = (2e-3, 3.5e-3, 5e-3, 7e-3, 1e-2)
 BOX_BUDGET = 20_000
+BOX_SEED = 2024
+"""The boxes' rows draw their poses and searches from ``default_rng([BOX_SEED, k])``, design
+``k``."""
 
 
 def pose_boxes(s, n_poses, budget=BOX_BUDGET):
     """Rows: design, target, t/size, the share proved and the median relative gap without and
     with the branch and bound over pose boxes (``CertifyOptions(pose_boxes=budget)``), its
-    seconds a pose, and the adversarial search against its bound at the poses it proves."""
+    seconds a pose (compiled before), and the adversarial search against its bound at the
+    poses it proves; each design draws from its own generator."""
     import time
 
     from hexcert.bounds.core import CertifyOptions
 
     rows = []
-    for name in DESIGNS:
+    for k, name in enumerate(DESIGNS):
+        # a generator of its own a design: the rows do not move with what the sections before
+        # drew (nor with how many poses another design proved)
+        rng = np.random.default_rng([BOX_SEED, k])
         d = hc.designs.load(name)
-        p, R = map_poses(d, n_poses, s.rng)
+        p, R = map_poses(d, n_poses, rng)
+        # compiled once before the clock starts
+        hc.certify_poses(d, p[:1], R[:1], hc.Tolerances.uniform(BOX_FRACTIONS[-1] * d.size),
+                         model="nonlinear", options=CertifyOptions(pose_boxes=10))
         for target in ("position", "orientation"):
             for f in BOX_FRACTIONS:
                 tol = hc.Tolerances.uniform(f * d.size)
@@ -156,7 +166,7 @@ def pose_boxes(s, n_poses, budget=BOX_BUDGET):
                                          options=CertifyOptions(pose_boxes=budget))
                 secs = time.perf_counter() - t0
                 a, b = np.isfinite(plain.upper), np.isfinite(boxed.upper)
-                found = adversarial(d, p[b], R[b], tol, target, boxed.witness[b], s.rng) \
+                found = adversarial(d, p[b], R[b], tol, target, boxed.witness[b], rng) \
                     if b.any() else np.zeros(0)
                 rows.append({"design": name, "target": target, "t/size": f, "poses": len(p),
                              "proved": a.mean(), "proved_boxes": b.mean(),
