@@ -35,6 +35,11 @@ MAX_VERTEX_COLS = 8
 are taken at the vertices of ``Z`` (:func:`_vertex_high`) when at most this many variables
 move the strut (2⁸ vertices)."""
 
+LEFT_BELOW = 1.25
+"""``I − C N`` is tried only where the bound of ``I − N C`` stayed below this (on Table 1 boxes
+the first is 20-40 % above the second, on the 6-3 design up to 20 % below: a matter of time,
+not of soundness)."""
+
 SQRT_4_3 = 1.1548
 """Above ``2/√3 = 1.15470…``: ``‖D²n[a, a]‖ ≤ (2/√3) ‖a‖²/ℓ²`` for the unit vector ``n = L/ℓ``."""
 
@@ -121,6 +126,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
     PK = np.zeros(6)           # and of u·A J⁻¹ = kᵀ
     JC = np.zeros((3, MAX_JOINT_COLS))
     CF = np.zeros((3, 6))      # the columns of A J⁻¹ times h
+    EC = np.zeros((3, cols.shape[1]))   # a strut's joint columns E_c R Pa_m − PB_m
     result = 6
     for i in range(6):
         nv = np.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
@@ -198,6 +204,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
                 - PB[i, 1, m]
             e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m] \
                 - PB[i, 2, m]
+            EC[0, c], EC[1, c], EC[2, c] = e0, e1, e2
             x = u[0] * e0 + u[1] * e1 + u[2] * e2
             own += abs(x - Pq[i, m]) * t[m]
             own_leg += abs(x) * t[m]
@@ -245,12 +252,11 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             quad = pi_ * pi_ / (2.0 * (ell - rho_leg))
             hi[i] = mu + rho + quad + slack
             if hi[i] >= 0.0 and hi[i] - quad < 0.0 and ncol[i] <= MAX_VERTEX_COLS:
-                hi[i] = min(hi[i], _vertex_high(L, u, ell, q[i], RPa, PB, Pq, t, cols, ncol[i],
-                                                Ec, i, DL[i], lin + rem + dw * abar[i])
-                        + slack)
+                hi[i] = min(hi[i], _vertex_high(L, u, q[i], EC, Pq, t, cols, ncol[i], i, DL[i],
+                                                lin + rem + dw * abar[i]) + slack)
             if lo[i] <= 0.0 <= hi[i] and lo[i] + quad > 0.0:
-                lo[i] = max(lo[i], _dual_low(L, u, q[i], RPa, PB, Pq, t, cols, ncol[i], Ec, i,
-                                             CF, rem + dw * abar[i]) - slack)
+                lo[i] = max(lo[i], _dual_low(L, u, q[i], EC, Pq, t, cols, ncol[i], i, CF,
+                                             rem + dw * abar[i]) - slack)
         else:
             result = -1
         if stop and (lo[i] > 0.0 or hi[i] < 0.0):
@@ -271,28 +277,36 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
 
 
 @njit(cache=True)
-def _vertex_high(L, u, ell, q, RPa, PB, Pq, t, cols, nc, Ec, i, A, rest):  # pragma: no cover
+def _vertex_high(L, u, q, EC, Pq, t, cols, nc, i, A, rest):  # pragma: no cover
     """A second upper end of strut ``i``'s ``F̃_i`` over the box and ``Z``, with its joints at
-    the vertices of ``Z``: ``F̃_i = ‖X_z + a + ε‖ − q_i − (P_q z)_i``, ``X_z = L_c + (E_c R Pa −
-    PB) z``, ``a = A J⁻¹ Δs`` (``u·a ≤ Σ_j |k_j| h_j``, ``‖a‖ ≤ A``), ``‖ε‖`` ≤ the rotation's
-    rest and ``d_ω ā_i``; ``‖X + a‖ ≤ ‖X‖ + n_X·a + ‖a‖²/(2‖X‖)`` (``√(x² + b) ≤ x + b/2x``) and
-    ``n_X·a ≤ u·a + ‖n_X − u‖ ‖a‖``, so ``F̃_i ≤ max_z [‖X_z‖ − (P_q z)_i + ‖n_z − u‖ A +
-    A²/(2‖X_z‖)] + Σ_j |k_j| h_j + ‖ε‖ − q_i``, the bracket convex-free but taken at every vertex
-    of the strut's variables (``rest`` = the last three terms' bounds but ``q_i``). ``inf`` where
-    some ``‖X_z‖ ≤ A``."""
+    the vertices of ``Z``: ``F̃_i = ‖X_z + a + ε‖ − q_i − (P_q z)_i``, ``X_z = L_c + D_c z``
+    (``D_c = E_c R Pa − PB``, its columns ``EC``), ``a = A J⁻¹ Δs`` (``u·a ≤ Σ_j |k_j| h_j``,
+    ``‖a‖ ≤ A``), ``‖ε‖`` ≤ the rotation's rest and ``d_ω ā_i``; ``‖X + a‖ ≤ ‖X‖ + n_X·a +
+    ‖a‖²/(2‖X‖)`` (``√(x² + b) ≤ x + b/2x``) and ``n_X·a ≤ u·a + ‖n_X − u‖ ‖a‖``, so ``F̃_i ≤
+    max_z [‖X_z‖ − (P_q z)_i + ‖n_z − u‖ A + A²/(2‖X_z‖)] + Σ_j |k_j| h_j + ‖ε‖ − q_i``, the
+    bracket taken at every vertex of the strut's variables (a Gray-code walk: one column changes
+    a step), ``rest`` the last two terms' bounds. ``inf`` where some ``‖X_z‖ ≤ A``."""
+    x0, x1, x2 = L[0], L[1], L[2]
+    pz = 0.0
+    for c in range(nc):
+        m = cols[i, c]
+        x0 -= t[m] * EC[0, c]
+        x1 -= t[m] * EC[1, c]
+        x2 -= t[m] * EC[2, c]
+        pz -= t[m] * Pq[i, m]
+    up = np.zeros(nc, dtype=np.bool_)
     top = -np.inf
-    for pat in range(1 << nc):
-        x0, x1, x2 = L[0], L[1], L[2]
-        pz = 0.0
-        for c in range(nc):
+    for k in range(1 << nc):
+        if k > 0:
+            c = 0
+            while not (k >> c) & 1:
+                c += 1
             m = cols[i, c]
-            sg = t[m] if (pat >> c) & 1 else -t[m]
-            x0 += sg * (Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m]
-                        + Ec[0, 2] * RPa[i, 2, m] - PB[i, 0, m])
-            x1 += sg * (Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m]
-                        + Ec[1, 2] * RPa[i, 2, m] - PB[i, 1, m])
-            x2 += sg * (Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m]
-                        + Ec[2, 2] * RPa[i, 2, m] - PB[i, 2, m])
+            sg = -2.0 * t[m] if up[c] else 2.0 * t[m]
+            up[c] = not up[c]
+            x0 += sg * EC[0, c]
+            x1 += sg * EC[1, c]
+            x2 += sg * EC[2, c]
             pz += sg * Pq[i, m]
         nx = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         if not nx > A:
@@ -304,9 +318,10 @@ def _vertex_high(L, u, ell, q, RPa, PB, Pq, t, cols, nc, Ec, i, A, rest):  # pra
 
 
 @njit(cache=True)
-def _dual_low(L, u, q, RPa, PB, Pq, t, cols, nc, Ec, i, CF, rest):  # pragma: no cover
+def _dual_low(L, u, q, EC, Pq, t, cols, nc, i, CF, rest):  # pragma: no cover
     """A second lower end of strut ``i``'s ``F̃_i`` over the box and ``Z``: for every unit
     ``w``, ``‖L_c + a + ε + D z‖ ≥ w·(L_c + a + D_c z) − ‖ε‖`` (``D(y) z = D_c z + (E − E_c) R α``,
+    ``D_c``'s columns ``EC``,
     ``|w·(E − E_c) R α| ≤ d_ω ā_i``), so ``F̃_i ≥ w·L_c − Σ_j |w·(A J⁻¹)_j| h_j − Σ_m
     |w·D_c,m − (P_q)_im| t_m − rest − q_i`` (``rest`` the rotation's rest and ``d_ω ā_i``), exact
     at ``w = u`` (the first lower end) and larger at the direction of the leg where that bound
@@ -325,12 +340,7 @@ def _dual_low(L, u, q, RPa, PB, Pq, t, cols, nc, Ec, i, CF, rest):  # pragma: no
             x2 += sg * CF[2, j]
         for c in range(nc):
             m = cols[i, c]
-            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m] \
-                - PB[i, 0, m]
-            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m] \
-                - PB[i, 1, m]
-            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m] \
-                - PB[i, 2, m]
+            e0, e1, e2 = EC[0, c], EC[1, c], EC[2, c]
             d = w0 * e0 + w1 * e1 + w2 * e2 - Pq[i, m]
             val -= abs(d) * t[m]
             sg = -t[m] if d > 0.0 else t[m]
@@ -491,6 +501,8 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
                 T[i, r, l] = acc
     if _contracts(T, WD, nd, ER, info):
         return True
+    if min(info[0], info[1] if info[1] > 0.0 else np.inf) > LEFT_BELOW:
+        return False
     # I − C N: row k's terms C D_j, C P_m (every variable), C·rest, and the rounding of C N_c
     nr = 6 + m_all
     T = np.zeros((6, nr, 6))
@@ -686,7 +698,7 @@ def _widest(h, c, skip):  # pragma: no cover
     jm = 0
     top = -1.0
     for j in range(6):
-        if j == skip:
+        if j == skip or not c[j] > 0.0:
             continue
         r = h[j] / c[j]
         if r > top:

@@ -58,6 +58,11 @@ with the displacement normal to it (``‖Δ_⊥‖²/2ℓ ≥ 0``), so the solut
 the shortening side; measured on 40 Table 1 map poses at t/size 3.5e-3 (a first version of
 the kernel): (1.6, 1.6) proved 78 %, (2.0, 1.4) 88 %, (2.5, 1.3) 93 % within 20,000 boxes."""
 
+START_FLOOR = 0.1
+"""The start box's half-widths are at least this share of the pose's widest strut's: a strut
+whose own parts have no tolerance (``τ_i = 0``) still moves in ``s_i`` by the others' second
+order, so a start box of width 0 there would hold solutions on its faces."""
+
 GAP = 0.1
 """The refinement (3) stops where the largest bound is within this share above the lower
 bound (the true error at the witness)."""
@@ -117,7 +122,10 @@ def bound_by_boxes(pm, p: FloatArray, R: FloatArray, B: FloatArray, Ra: FloatArr
     c = np.ascontiguousarray
     cols, ncol = strut_columns(pm.Pq, pm.PB, pm.Pa)
     abar, bbar, _ = pm.part_radii
+    # a strut none of whose parts may vary still moves in these coordinates (by second order):
+    # its start box keeps a width
     tau = np.asarray(tau, float)
+    tau = np.maximum(tau, START_FLOOR * tau.max(axis=1, keepdims=True, initial=0.0))
     r0, r1, _ = rows.indices(6)
     upper, boxes, code = pose_boxes_kernel(
         c(Jinv, dtype=float), c(p, dtype=float), c(R, dtype=float), c(B, dtype=float),

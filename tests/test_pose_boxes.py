@@ -200,15 +200,15 @@ def _point_ends(P, y):
     L = P.p + y[:3] + P.v @ Ec.T - P.B
     hi, lo, top = np.zeros(6), np.zeros(6), np.zeros(6)
     for i in range(6):
-        ell = np.linalg.norm(L[i])
-        u = L[i] / ell
-        hi[i] = BK._vertex_high(L[i], u, ell, P.q[i], RPa, P.pm.PB, P.pm.Pq, P.pm.t, cols,
-                                ncol[i], Ec, i, 0.0, 0.0)
-        lo[i] = BK._dual_low(L[i], u, P.q[i], RPa, P.pm.PB, P.pm.Pq, P.pm.t, cols, ncol[i], Ec,
-                             i, np.zeros((3, 6)), 0.0)
+        u = L[i] / np.linalg.norm(L[i])
         c = cols[i, :ncol[i]]
+        D = Ec @ RPa[i][:, c] - P.pm.PB[i][:, c]            # the joints' columns E_c R Pa − PB
+        EC = np.ascontiguousarray(np.pad(D, ((0, 0), (0, cols.shape[1] - c.size))))
+        hi[i] = BK._vertex_high(L[i], u, P.q[i], EC, P.pm.Pq, P.pm.t, cols, ncol[i], i, 0.0,
+                                0.0)
+        lo[i] = BK._dual_low(L[i], u, P.q[i], EC, P.pm.Pq, P.pm.t, cols, ncol[i], i,
+                             np.zeros((3, 6)), 0.0)
         V = np.array([np.where(np.array(b) > 0, 1.0, -1.0) for b in np.ndindex(*(2,) * c.size)])
-        D = Ec @ RPa[i][:, c] - P.pm.PB[i][:, c]
         X = L[i] + (V * P.pm.t[c]) @ D.T
         top[i] = (np.linalg.norm(X, axis=1) - (V * P.pm.t[c]) @ P.pm.Pq[i, c]).max() - P.q[i]
     return hi, lo, top
@@ -315,7 +315,7 @@ def test_regular_boxes_have_regular_lines(name):
             ex, reg, _ = BK.box_test_kernel(*P.args, sc, h, True, info)
             if ex or not reg:
                 continue
-            bound = info[1] if info[1] > 0 else info[0]
+            bound = min(b for b in info[:2] if b > 0)     # the one that proved
             _, N0 = P.closure((P.Jinv @ sc)[None], np.zeros((1, P.pm.m)))
             C = np.linalg.inv(N0[0])
             y, z = P.sample(sc, h, 200, rng)

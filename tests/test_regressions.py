@@ -88,3 +88,36 @@ def test_nonlinear_certificate_with_a_strut_without_tolerance():
         pc = hc.certify_poses(d, p, R, tol, model="nonlinear", options=opts)
         assert np.isfinite(pc.upper).all()
         assert (worst <= pc.upper).all() and (pc.lower <= worst * (1 + 1e-12)).all()
+
+
+def test_pose_boxes_with_a_strut_without_tolerance():
+    # every part of strut 2 at width 0 (τ_2 = 0): the start box had width 0 in s_2 and the
+    # split divided by it (ZeroDivisionError in the kernel). Now its start box keeps a width
+    # (pose_boxes.START_FLOOR), the boxes tighten the enclosure's bounds (gaps above 10 % at
+    # t/size 5e-3), and no corner tried exceeds the bound.
+    from hexcert import nonlinear as nl
+    from hexcert.bounds.core import CertifyOptions
+    from hexcert.errors import source_widths
+    from hexcert.workspace import workspace
+
+    d = hc.designs.load("jelenkovic2004-table1")
+    P, Rs, *_ = workspace(d, d.size / 75 * 4, 20.0).poses()
+    idx = np.random.default_rng(0).choice(len(P), 6, replace=False)
+    p, R = P[idx], Rs[idx]
+    s = 5e-3 * d.size
+    sl, bj, pj = np.full(6, s), np.full((6, 3), s), np.full((6, 3), s)
+    sl[2], bj[2], pj[2] = 0.0, 0.0, 0.0
+    tol = hc.Tolerances(strut_length=sl, base_joint=bj, platform_joint=pj)
+    plain = hc.certify_poses(d, p, R, tol, model="nonlinear")
+    boxed = hc.certify_poses(d, p, R, tol, model="nonlinear",
+                             options=CertifyOptions(pose_boxes=20_000))
+    ok = np.isfinite(boxed.upper)
+    assert ok.all() and (boxed.upper <= plain.upper).all()
+    assert (boxed.upper < 0.95 * plain.upper).any()
+    ts = source_widths(d, tol)
+    rng = np.random.default_rng(3)
+    cands = [boxed.witness, -boxed.witness]
+    cands += [np.where(rng.random(boxed.witness.shape) < 0.5, -1.0, 1.0) * ts for _ in range(20)]
+    for x in cands:
+        e = np.nan_to_num(nl.continued_errors(d, p[ok], R[ok], x[ok]), nan=0.0)
+        assert (e <= boxed.upper[ok]).all()
