@@ -35,10 +35,13 @@ MAX_VERTEX_COLS = 8
 are taken at the vertices of ``Z`` (:func:`_vertex_high`) when at most this many variables
 move the strut (2⁸ vertices)."""
 
-LEFT_BELOW = 1.25
-"""``I − C N`` is tried only where the bound of ``I − N C`` stayed below this (on Table 1 boxes
-the first is 20-40 % above the second, on the 6-3 design up to 20 % below: a matter of time,
-not of soundness)."""
+LEFT_BELOW = 1.05
+"""``I − C N`` is tried only where the bound of ``I − N C`` stayed below this. On boxes of Table
+1 map poses the bound of ``I − N C`` is 20-40 % below that of ``I − C N``, on the 6-3 design
+sometimes above it;
+measured on 20 map poses (ad hoc): at t/size 5e-3 the sum of the bounds 133.77 with this,
+133.76 trying it always, 133.84 never (the 6-3 at 5e-3: 2.286, 2.270, 2.300), the time within
+the machine's noise of never: a matter of time, not of soundness."""
 
 SQRT_4_3 = 1.1548
 """Above ``2/√3 = 1.15470…``: ``‖D²n[a, a]‖ ≤ (2/√3) ‖a‖²/ℓ²`` for the unit vector ``n = L/ℓ``."""
