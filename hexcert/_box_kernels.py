@@ -26,14 +26,10 @@ SHARP_BELOW = 1.5
 boxes at t/size 3.5e-3 and 1e-2 it was 3-18 % below the entrywise one; above, the box is
 split at once: a matter of time, not of soundness)."""
 
-MAX_JOINT_COLS = 10
-"""The strut test takes the normal part of a strut's joints exactly (at the vertices of ``Z``)
-where at most this many variables move them (2⁹ sign patterns), else by ``ā_i + b̄_i``."""
-
 MAX_VERTEX_COLS = 8
 """Where the strut test's upper end misses an exclusion by its normal term, the strut's joints
 are taken at the vertices of ``Z`` (:func:`_vertex_high`) when at most this many variables
-move the strut (2⁸ vertices)."""
+move the strut (at most 2⁸ vertices: those moving only its length are taken apart)."""
 
 LEFT_BELOW = 1.05
 """``I − C N`` is tried only where the bound of ``I − N C`` stayed below this. On boxes of Table
@@ -127,7 +123,6 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
     a = np.zeros(6)
     PC = np.zeros((3, 6))      # the columns of P⊥ A J⁻¹ times h
     PK = np.zeros(6)           # and of u·A J⁻¹ = kᵀ
-    JC = np.zeros((3, MAX_JOINT_COLS))
     CF = np.zeros((3, 6))      # the columns of A J⁻¹ times h
     EC = np.zeros((3, cols.shape[1]))   # a strut's joint columns E_c R Pa_m − PB_m
     result = 6
@@ -198,7 +193,6 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         rem = 0.5 * eth * dw * dw * nv
         own = 0.0       # max |u·(E_c R Pa − PB) z − Pq z| over Z
         own_leg = 0.0   # max |u·(E_c R Pa − PB) z| over Z
-        nj = 0          # the joints' columns P⊥ (E_c R Pa_m − PB_m) t_m (the first MAX_JOINT_COLS)
         for c in range(ncol[i]):
             m = cols[i, c]
             e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m] \
@@ -211,34 +205,6 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             x = u[0] * e0 + u[1] * e1 + u[2] * e2
             own += abs(x - Pq[i, m]) * t[m]
             own_leg += abs(x) * t[m]
-            if (e0 != 0.0 or e1 != 0.0 or e2 != 0.0) and t[m] != 0.0:
-                if nj < MAX_JOINT_COLS:
-                    JC[0, nj] = (e0 - x * u[0]) * t[m]
-                    JC[1, nj] = (e1 - x * u[1]) * t[m]
-                    JC[2, nj] = (e2 - x * u[2]) * t[m]
-                nj += 1
-        # ‖P⊥ D_i(y) z‖ ≤ max_Z ‖P⊥ (E_c R Pa − PB) z‖ + d_ω ā_i (a convex function of z: at a
-        # vertex of Z), or ≤ ā_i + b̄_i
-        joints = abar[i] + bbar[i]
-        if 0 < nj <= MAX_JOINT_COLS:
-            top = 0.0
-            for pat in range(1 << (nj - 1)):
-                x0 = JC[0, 0]
-                x1 = JC[1, 0]
-                x2 = JC[2, 0]
-                for c in range(1, nj):
-                    if (pat >> (c - 1)) & 1:
-                        x0 -= JC[0, c]
-                        x1 -= JC[1, c]
-                        x2 -= JC[2, c]
-                    else:
-                        x0 += JC[0, c]
-                        x1 += JC[1, c]
-                        x2 += JC[2, c]
-                top = max(top, x0 * x0 + x1 * x1 + x2 * x2)
-            joints = min(joints, np.sqrt(top) * (1.0 + 1e-12) + dw * abar[i])
-        elif nj == 0:
-            joints = min(joints, dw * abar[i])
         own += dw * abar[i]
         own_leg += dw * abar[i]
         mu = ell - q[i]
@@ -251,7 +217,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         N0[i, 0], N0[i, 1], N0[i, 2] = u[0], u[1], u[2]
         N0[i, 3], N0[i, 4], N0[i, 5] = cx, cy, cz
         if ell - rho_leg > 0.0:
-            pi_ = perp + rem + joints
+            pi_ = perp + rem + abar[i] + bbar[i]
             quad = pi_ * pi_ / (2.0 * (ell - rho_leg))
             hi[i] = mu + rho + quad + slack
             if hi[i] >= 0.0 and hi[i] - quad < 0.0 and ncol[i] <= MAX_VERTEX_COLS:
@@ -287,26 +253,36 @@ def _vertex_high(L, u, q, EC, Pq, t, cols, nc, i, A, rest):  # pragma: no cover
     ``‖a‖ ≤ A``), ``‖ε‖`` ≤ the rotation's rest and ``d_ω ā_i``; ``‖X + a‖ ≤ ‖X‖ + n_X·a +
     ‖a‖²/(2‖X‖)`` (``√(x² + b) ≤ x + b/2x``) and ``n_X·a ≤ u·a + ‖n_X − u‖ ‖a‖``, so ``F̃_i ≤
     max_z [‖X_z‖ − (P_q z)_i + ‖n_z − u‖ A + A²/(2‖X_z‖)] + Σ_j |k_j| h_j + ‖ε‖ − q_i``, the
-    bracket taken at every vertex of the strut's variables (a Gray-code walk: one column changes
-    a step), ``rest`` the last two terms' bounds. ``inf`` where some ``‖X_z‖ ≤ A``."""
+    bracket taken at every vertex of the variables that move the strut's joints (a Gray-code
+    walk: one column changes a step), those that move only its length by ``|P_q| t``, ``rest``
+    the last two terms' bounds. ``inf`` where some ``‖X_z‖ ≤ A``."""
     x0, x1, x2 = L[0], L[1], L[2]
     pz = 0.0
+    free = 0.0          # the variables that move no joint: their −(P_q z)_i at its largest
+    act = np.zeros(nc, dtype=np.int64)
+    na = 0
     for c in range(nc):
         m = cols[i, c]
+        if EC[0, c] == 0.0 and EC[1, c] == 0.0 and EC[2, c] == 0.0:
+            free += abs(Pq[i, m]) * t[m]
+            continue
+        act[na] = c
+        na += 1
         x0 -= t[m] * EC[0, c]
         x1 -= t[m] * EC[1, c]
         x2 -= t[m] * EC[2, c]
         pz -= t[m] * Pq[i, m]
     up = np.zeros(nc, dtype=np.bool_)
     top = -np.inf
-    for k in range(1 << nc):
+    for k in range(1 << na):
         if k > 0:
-            c = 0
-            while not (k >> c) & 1:
-                c += 1
+            b = 0
+            while not (k >> b) & 1:
+                b += 1
+            c = act[b]
             m = cols[i, c]
-            sg = -2.0 * t[m] if up[c] else 2.0 * t[m]
-            up[c] = not up[c]
+            sg = -2.0 * t[m] if up[b] else 2.0 * t[m]
+            up[b] = not up[b]
             x0 += sg * EC[0, c]
             x1 += sg * EC[1, c]
             x2 += sg * EC[2, c]
@@ -317,7 +293,7 @@ def _vertex_high(L, u, q, EC, Pq, t, cols, nc, i, A, rest):  # pragma: no cover
         d0, d1, d2 = x0 / nx - u[0], x1 / nx - u[1], x2 / nx - u[2]
         g = nx - pz + np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * A + A * A / (2.0 * nx)
         top = max(top, g)
-    return top * (1.0 + 1e-12) + rest - q
+    return top * (1.0 + 1e-12) + free + rest - q
 
 
 @njit(cache=True)
