@@ -34,10 +34,9 @@ move the strut (at most 2⁸ vertices: those moving only its length are taken ap
 LEFT_BELOW = 1.05
 """``I − C N`` is tried only where the bound of ``I − N C`` stayed below this. On boxes of Table
 1 map poses the bound of ``I − N C`` is 20-40 % below that of ``I − C N``, on the 6-3 design
-sometimes above it;
-measured on 20 map poses (ad hoc): at t/size 5e-3 the sum of the bounds 133.77 with this,
-133.76 trying it always, 133.84 never (the 6-3 at 5e-3: 2.286, 2.270, 2.300), the time within
-the machine's noise of never: a matter of time, not of soundness."""
+sometimes above it; measured on 20 map poses (ad hoc): at t/size 5e-3 the sum of the bounds
+133.77 with this, 133.76 trying it always, 133.84 never (the 6-3 at 5e-3: 2.286, 2.270,
+2.300), the time within the machine's noise of never: a matter of time, not of soundness."""
 
 SQRT_4_3 = 1.1548
 """Above ``2/√3 = 1.15470…``: ``‖D²n[a, a]‖ ≤ (2/√3) ‖a‖²/ℓ²`` for the unit vector ``n = L/ℓ``."""
@@ -300,8 +299,7 @@ def _vertex_high(L, u, q, EC, Pq, t, cols, nc, i, A, rest):  # pragma: no cover
 def _dual_low(L, u, q, EC, Pq, t, cols, nc, i, CF, rest):  # pragma: no cover
     """A second lower end of strut ``i``'s ``F̃_i`` over the box and ``Z``: for every unit
     ``w``, ``‖L_c + a + ε + D z‖ ≥ w·(L_c + a + D_c z) − ‖ε‖`` (``D(y) z = D_c z + (E − E_c) R α``,
-    ``D_c``'s columns ``EC``,
-    ``|w·(E − E_c) R α| ≤ d_ω ā_i``), so ``F̃_i ≥ w·L_c − Σ_j |w·(A J⁻¹)_j| h_j − Σ_m
+    ``D_c``'s columns ``EC``, ``|w·(E − E_c) R α| ≤ d_ω ā_i``), so ``F̃_i ≥ w·L_c − Σ_j |w·(A J⁻¹)_j| h_j − Σ_m
     |w·D_c,m − (P_q)_im| t_m − rest − q_i`` (``rest`` the rotation's rest and ``d_ω ā_i``), exact
     at ``w = u`` (the first lower end) and larger at the direction of the leg where that bound
     is reached; two such steps from ``u``, the largest kept."""
