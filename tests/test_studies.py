@@ -32,3 +32,13 @@ def test_quick_fold_census_runs(tmp_path):
                     "--quick", "--out", str(tmp_path)], check=True, capture_output=True)
     text = (tmp_path / "results-folds-quick.md").read_text()
     assert "can carry a finite bound" in text and "among those with a fold: 0 " in text
+
+
+@pytest.mark.slow
+def test_quick_start_boxes_run(tmp_path):
+    """``start_boxes.py --quick`` (three map poses at t/size 1e-2, where the pose boxes stop)."""
+    subprocess.run([sys.executable, str(ROOT / "studies" / "nonlinear_validation" /
+                                        "start_boxes.py"), "--quick", "--out", str(tmp_path)],
+                   check=True, capture_output=True)
+    text = (tmp_path / "results-start-boxes-quick.md").read_text()
+    assert "out of tests on the faces" in text and "(2.5, 1.3)" in text

@@ -1,0 +1,76 @@
+"""Where the branch and bound over pose boxes stops at t/size 1e-2: faces or cover.
+
+    python studies/nonlinear_validation/start_boxes.py [--quick] [--out DIR]
+
+Ten map poses of ``jelenkovic2004-table1`` (spacing size/75·4, 20° cone, seed 0) at t/size
+1e-2 (±0.5 on every source), the position target, 100,000 box tests a pose, for several start
+boxes ``[−c⁻ τ, c⁺ τ]`` (docs/nonlinear.md §4b): how many poses are proved, and where the
+others run out of tests — on the faces of the start box (step 1: a face holds solutions, or
+boxes that cannot be told from them) or before a regular cover (step 2). The refinement
+(step 3) is not run (the lower bound passed is 0, so a proof ends it at the budget).
+``--quick``: three poses, 20,000 tests. Writes ``results-start-boxes.md``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import command_line, md_table, parse_args, write  # noqa: E402, I001
+
+import hexcert as hc  # noqa: E402
+from hexcert import nonlinear as nl  # noqa: E402
+from hexcert import pose_boxes as pb  # noqa: E402
+from hexcert._box_kernels import COVER, FACES  # noqa: E402
+from hexcert.errors import source_widths  # noqa: E402
+from hexcert.kinematics import legs  # noqa: E402
+from hexcert.workspace import workspace  # noqa: E402
+
+FRACTION = 1e-2
+STARTS = ((2.0, 1.2), (2.5, 1.3), (3.0, 1.3))
+
+
+def main() -> None:
+    args = parse_args(__doc__, Path(__file__).parent)
+    n, budget = (3, 20_000) if args.quick else (10, 100_000)
+    d = hc.designs.load("jelenkovic2004-table1")
+    P, Rs, *_ = workspace(d, d.size / 75 * 4, 20.0).poses()
+    idx = np.random.default_rng(0).choice(len(P), n, replace=False)
+    p, R = P[idx], Rs[idx]
+    pm = nl.PartsMap.of(d, source_widths(d, hc.Tolerances.uniform(FRACTION * d.size)))
+    lg = legs(d, p, R)
+    Jinv = np.linalg.inv(lg.J)
+    tau = np.abs(nl.loop_matrix(pm, lg.w, R)) @ pm.t
+    rows = []
+    t0 = time.perf_counter()
+    for start in STARTS:
+        bb = pb.bound_by_boxes(pm, p, R, lg.B, lg.Ra, lg.q, Jinv, tau, slice(0, 3),
+                               np.zeros(n), budget, start=start)
+        rows.append([f"({start[0]}, {start[1]})", str(int((bb.code == 0).sum())),
+                     str(int((bb.code == FACES).sum())), str(int((bb.code == COVER).sum()))])
+        print(f"start {start}: codes {np.bincount(bb.code, minlength=4)}", file=sys.stderr)
+    secs = time.perf_counter() - t0
+    text = f"""# Where the pose boxes stop at t/size = 1e-2
+
+`{command_line("nonlinear_validation/start_boxes.py", args.quick)}` ({secs:.0f} s)
+
+`jelenkovic2004-table1`, {n} map poses (spacing {d.size / 75 * 4:.3g}, 20° cone, seed 0),
+±{FRACTION * d.size:g} on every source, position target, {budget:,} box tests a pose.
+
+{md_table(["start box (c⁻, c⁺)", "proved", "out of tests on the faces",
+           "out of tests before a regular cover"], rows)}
+
+A face that stays unexcluded holds solutions of some perturbed robot, or boxes too close to them
+to tell apart; the start box must then grow on that side, and beyond about (3.5, 1.5) its
+corners rotate the platform past 1 rad (docs/nonlinear.md §4b, *Why not 1e-2*).
+"""
+    write(args.out / ("results-start-boxes-quick.md" if args.quick else
+                      "results-start-boxes.md"), text)
+
+
+if __name__ == "__main__":
+    main()
