@@ -58,6 +58,15 @@ def _left_jacobian(w0, w1, w2, Jl):  # pragma: no cover
 
 
 @njit(cache=True)
+def _rotated_joint(Ec, RPa, i, m):  # pragma: no cover
+    """``E_c (R Pa)_m`` of strut ``i``: how variable ``m`` moves its platform joint (base
+    frame, at the box centre's rotation)."""
+    return (Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m],
+            Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m],
+            Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m])
+
+
+@njit(cache=True)
 def _rows_change(Jl, vc, u, ell, dr0, dr1, dr2, dw0, dw1, dw2, e0, e1, e2, out, i):  # pragma: no cover
     """Row ``i`` of ``dN`` (``N``'s rows ``(n, v'' × n)``) for a move ``(dr, dω)`` of the pose
     and ``e`` of the platform joint (base frame; the leg moves by ``dL = dr + (J_l dω) × v_c +
@@ -194,12 +203,8 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         own_leg = 0.0   # max |u·(E_c R Pa − PB) z| over Z
         for c in range(ncol[i]):
             m = cols[i, c]
-            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m] \
-                - PB[i, 0, m]
-            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m] \
-                - PB[i, 1, m]
-            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m] \
-                - PB[i, 2, m]
+            e0, e1, e2 = _rotated_joint(Ec, RPa, i, m)
+            e0, e1, e2 = e0 - PB[i, 0, m], e1 - PB[i, 1, m], e2 - PB[i, 2, m]
             EC[0, c], EC[1, c], EC[2, c] = e0, e1, e2
             x = u[0] * e0 + u[1] * e1 + u[2] * e2
             own += abs(x - Pq[i, m]) * t[m]
@@ -298,11 +303,12 @@ def _vertex_high(L, u, q, EC, Pq, t, cols, nc, i, A, rest):  # pragma: no cover
 @njit(cache=True)
 def _dual_low(L, u, q, EC, Pq, t, cols, nc, i, CF, rest):  # pragma: no cover
     """A second lower end of strut ``i``'s ``F̃_i`` over the box and ``Z``: for every unit
-    ``w``, ``‖L_c + a + ε + D z‖ ≥ w·(L_c + a + D_c z) − ‖ε‖`` (``D(y) z = D_c z + (E − E_c) R α``,
-    ``D_c``'s columns ``EC``, ``|w·(E − E_c) R α| ≤ d_ω ā_i``), so ``F̃_i ≥ w·L_c − Σ_j |w·(A J⁻¹)_j| h_j − Σ_m
-    |w·D_c,m − (P_q)_im| t_m − rest − q_i`` (``rest`` the rotation's rest and ``d_ω ā_i``), exact
-    at ``w = u`` (the first lower end) and larger at the direction of the leg where that bound
-    is reached; two such steps from ``u``, the largest kept."""
+    ``w``, ``‖L_c + a + ε + D z‖ ≥ w·(L_c + a + D_c z) − ‖ε‖`` (``D(y) z = D_c z +
+    (E − E_c) R α``, ``D_c``'s columns ``EC``, ``|w·(E − E_c) R α| ≤ d_ω ā_i``), so
+    ``F̃_i ≥ w·L_c − Σ_j |w·(A J⁻¹)_j| h_j − Σ_m |w·D_c,m − (P_q)_im| t_m − rest − q_i``
+    (``rest`` the rotation's rest and ``d_ω ā_i``), exact at ``w = u`` (the first lower end)
+    and larger at the direction of the leg where that bound is reached; two such steps from
+    ``u``, the largest kept."""
     w0, w1, w2 = u[0], u[1], u[2]
     best = -np.inf
     for _ in range(3):
@@ -443,9 +449,7 @@ def _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, dw, eth, Ec, Jl, E
             m = cols[i, c]
             if t[m] == 0.0:
                 continue
-            e0 = Ec[0, 0] * RPa[i, 0, m] + Ec[0, 1] * RPa[i, 1, m] + Ec[0, 2] * RPa[i, 2, m]
-            e1 = Ec[1, 0] * RPa[i, 0, m] + Ec[1, 1] * RPa[i, 1, m] + Ec[1, 2] * RPa[i, 2, m]
-            e2 = Ec[2, 0] * RPa[i, 0, m] + Ec[2, 1] * RPa[i, 1, m] + Ec[2, 2] * RPa[i, 2, m]
+            e0, e1, e2 = _rotated_joint(Ec, RPa, i, m)
             _rows_change(Jl, VC[i], UC[i], ELL[i], -PB[i, 0, m], -PB[i, 1, m], -PB[i, 2, m],
                          0.0, 0.0, 0.0, e0, e1, e2, D, i)
             r = nd[i]

@@ -59,7 +59,9 @@ BOX_CHUNK_ROWS = 256
 def chunk_rows(pose_boxes: int = 0) -> int:
     """The rows of one chunk of a run (:data:`CHUNK_ROWS`, or :data:`BOX_CHUNK_ROWS` with the
     branch and bound over pose boxes)."""
-    return min(CHUNK_ROWS, BOX_CHUNK_ROWS) if pose_boxes else CHUNK_ROWS
+    return BOX_CHUNK_ROWS if pose_boxes else CHUNK_ROWS
+
+
 PROGRESS_ROWS = POSE_BATCH
 """Rows after which a chunk computed in this process reports progress: the batch
 :func:`hexcert.poses.certify_poses` cuts its poses into anyway, so that cutting a chunk there
@@ -292,8 +294,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
         timings.update(workspace=time.perf_counter() - t0, volume=ws.volume,
                        points=int(ws.points.shape[0]), poses=int(poses.p.shape[0]))
         frames = _certify_chunks(shared, poses, chunk_rows(pose_boxes), store, jobs, client,
-                                 pool, quiet, timings,
-                                 dask_options)
+                                 pool, quiet, timings, dask_options)
     except ClusterLostError as exc:
         if store is None:
             raise
