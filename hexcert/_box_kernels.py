@@ -94,11 +94,14 @@ def _rows_change(Jl, vc, u, ell, dr0, dr1, dr2, dw0, dw1, dw2, e0, e1, e2, out, 
 
 @njit(cache=True)
 def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, stop, lo, hi,
-            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL):  # pragma: no cover
+            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL, KS, AB):  # pragma: no cover
     """The strut test's intervals ``lo_i ≤ F̃_i ≤ hi_i`` over the box and ``Z`` (padded by the
     rounding slack), into ``lo``, ``hi``; the centre's legs ``ℓ``, ``|R a_i|``, ``u``, ``v_c``,
     lines ``N_c`` and the linear terms ``|k_ij| h_j`` for the regularity test and the split;
-    ``DL`` the largest ``‖A J⁻¹ Δs‖`` over the box; ``geo[1:]`` gets ``(d_ω, e^θ̄)``. Returns
+    ``DL`` the largest ``‖A J⁻¹ Δs‖`` over the box; ``geo[1:]`` gets ``(d_ω, e^θ̄)``; ``KS``
+    the linear terms ``k_ij`` themselves and ``AB`` the ends without them, ``a_i + k_i·Δs ≤
+    F̃_i ≤ b_i + k_i·Δs`` at every point (for :func:`_contract`; ``b_i = inf`` where the upper
+    end is not bounded). Returns
     ``-1`` where the box is too large to bound (``θ̄`` above :data:`MAX_ANGLE`, or a leg that may
     vanish: ``hi = inf`` there), the first strut that excludes the box when ``stop`` (it
     returns there), else ``6``."""
@@ -161,6 +164,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
                 kj += a[l] * Jinv[l, j]
             lin += abs(kj) * h[j]
             kk[i, j] = abs(kj) * h[j]
+            KS[i, j] = kj
             PK[j] = kj * h[j]
             # dL along s_j: (J⁻¹e_j)_r + (J_l (J⁻¹e_j)_ω) × v_c, its part normal to u, × h_j
             g0 = Jl[0, 0] * Jinv[3, j] + Jl[0, 1] * Jinv[4, j] + Jl[0, 2] * Jinv[5, j]
@@ -216,6 +220,8 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
         rho_leg = lin + rem + own_leg
         slack = PAD * (ell + q[i] + rho)
         lo[i] = mu - rho - slack                                  # ‖L'‖ ≥ ℓ_c + u·Δ
+        AB[i, 0] = lo[i] + lin
+        AB[i, 1] = np.inf
         ELL[i] = ell
         NV[i] = nv
         N0[i, 0], N0[i, 1], N0[i, 2] = u[0], u[1], u[2]
@@ -224,6 +230,7 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             pi_ = perp + rem + abar[i] + bbar[i]
             quad = pi_ * pi_ / (2.0 * (ell - rho_leg))
             hi[i] = mu + rho + quad + slack
+            AB[i, 1] = hi[i] - lin
             if hi[i] >= 0.0 and hi[i] - quad < 0.0 and ncol[i] <= MAX_VERTEX_COLS:
                 hi[i] = min(hi[i], _vertex_high(L, u, q[i], EC, Pq, t, cols, ncol[i], i, DL[i],
                                                 lin + rem + dw * abar[i]) + slack)
@@ -347,13 +354,22 @@ def strut_intervals_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, b
     hi = np.zeros(6)
     _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, False, lo, hi,
             np.zeros(6), np.zeros(6), np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((6, 6)),
-            np.zeros((6, 7)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros(6))
+            np.zeros((6, 7)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros(6),
+            np.zeros((6, 6)), np.zeros((6, 2)))
     return lo, hi
 
 
 @njit(cache=True)
 def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h,
                     want_regular, info):  # pragma: no cover
+    """:func:`_box_test` without the contraction (the box is left as it is)."""
+    return _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h,
+                     want_regular, False, info)
+
+
+@njit(cache=True)
+def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, want_regular,
+              contract, info):  # pragma: no cover
     """One box ``s_c ± h`` at one pose: ``(excluded, regular, split)``.
 
     ``excluded``: some strut cannot close anywhere in the box for any ``z`` (the strut test:
@@ -361,7 +377,9 @@ def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc
     on the box for every ``z`` (:func:`_regular`; only when ``want_regular`` and the box is not
     excluded); ``split``: the coordinate whose halving shrinks the most promising strut test
     the most (``-1``: none). ``info[0]``, ``info[1]``: the entrywise and the sharp contraction
-    bounds reached (0 where not computed)."""
+    bounds reached (0 where not computed). ``contract``: ``sc``, ``h`` become the part of the
+    box that can hold solutions (:func:`_contract`; ``regular`` then holds of the box given,
+    so of that part)."""
     info[0] = 0.0
     info[1] = 0.0
     lo = np.zeros(6)
@@ -376,12 +394,25 @@ def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc
     Jl = np.zeros((3, 3))
     geo = np.zeros(3)
     DL = np.zeros(6)
-    r = _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, True, lo, hi,
-                ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL)
-    if 0 <= r < 6:
-        return True, False, -1
-    if r < 0:
-        return False, False, -1
+    KS = np.zeros((6, 6))
+    AB = np.zeros((6, 2))
+    hb = h.copy()       # the box the terms of the last _struts call are for
+    for _ in range(CONTRACT_ROUNDS):
+        for j in range(6):
+            hb[j] = h[j]
+        r = _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, True, lo,
+                    hi, ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL, KS, AB)
+        if 0 <= r < 6:
+            return True, False, -1
+        if r < 0:
+            return False, False, -1
+        if not contract:
+            break
+        cut = _contract(KS, AB, sc, h)
+        if cut > 1.0:
+            return True, False, -1
+        if cut < RETEST_CUT:
+            break
     best, strut = -1e300, 0
     for i in range(6):
         if kk[i, 6] > best:
@@ -395,8 +426,81 @@ def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc
                 split = j
     if not want_regular:
         return False, False, split
-    return False, _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, h, DL, geo[1], geo[2],
+    return False, _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, hb, DL, geo[1], geo[2],
                            Ec, Jl, ELL, NV, UC, VC, N0, info), split
+
+
+CONTRACT_SWEEPS = 2
+"""Sweeps of :func:`_contract` over the six struts."""
+
+CONTRACT_ROUNDS = 3
+"""Strut tests of one box in :func:`_box_test` at most: each after a contraction that cut at
+least :data:`RETEST_CUT` of a half-width (the terms of the test shrink with the box)."""
+
+RETEST_CUT = 0.2
+"""See :data:`CONTRACT_ROUNDS`."""
+
+
+@njit(cache=True)
+def _contract(KS, AB, sc, h):  # pragma: no cover
+    """Shrink the box ``s_c ± h`` (in place) to the part that can hold solutions: a solution
+    has ``F̃_i = 0``, so ``−b_i ≤ k_i·Δs ≤ −a_i`` (:func:`_struts`' ``KS``, ``AB``: these hold
+    at every point of the box, ``Δs = s − s_c``), and strut ``i`` bounds ``k_ii Δs_i`` by the
+    others' ranges (a Gauss-Seidel sweep of interval arithmetic; ``k ≈ I`` near the nominal
+    pose). Returns the largest share of a half-width cut (0 to 1), or 2 where some ``Δs_i`` has
+    no value left: no solution in the box. The new box lies in the old one up to ``10⁻¹⁵`` of
+    its size (the rounding of its centre and half-widths is taken outward)."""
+    dl = np.empty(6)
+    dh = np.empty(6)
+    for j in range(6):
+        dl[j] = -h[j]
+        dh[j] = h[j]
+    moved = False
+    for _ in range(CONTRACT_SWEEPS):
+        for i in range(6):
+            k = KS[i, i]
+            if not (AB[i, 1] < np.inf and abs(k) > 0.0 and h[i] > 0.0):
+                continue
+            # Σ_{j≠i} k_ij Δs_j ∈ [smin, smax]
+            smin = 0.0
+            smax = 0.0
+            for j in range(6):
+                if j == i:
+                    continue
+                x = KS[i, j]
+                if x >= 0.0:
+                    smin += x * dl[j]
+                    smax += x * dh[j]
+                else:
+                    smin += x * dh[j]
+                    smax += x * dl[j]
+            # k Δs_i ∈ [−b − smax, −a − smin], widened by the rounding of these sums
+            pad = 1e-14 * (abs(AB[i, 0]) + abs(AB[i, 1]) + abs(smin) + abs(smax))
+            lo_ = -AB[i, 1] - smax - pad
+            hi_ = -AB[i, 0] - smin + pad
+            if k > 0.0:
+                a, b = lo_ / k, hi_ / k
+            else:
+                a, b = hi_ / k, lo_ / k
+            if a > dl[i]:
+                dl[i] = a
+                moved = True
+            if b < dh[i]:
+                dh[i] = b
+                moved = True
+            if dl[i] > dh[i]:
+                return 2.0
+    cut = 0.0
+    if moved:
+        for j in range(6):
+            c = sc[j] + 0.5 * (dl[j] + dh[j])
+            w = 0.5 * (dh[j] - dl[j])
+            e = 1e-15 * (abs(sc[j]) + h[j])
+            if h[j] > 0.0:
+                cut = max(cut, 1.0 - w / h[j])
+            sc[j] = c
+            h[j] = min(w + e, h[j])
+    return cut
 
 
 @njit(cache=True)
@@ -724,8 +828,8 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             tests += 1
             if tests > max_boxes:
                 return np.inf, tests, FACES
-            ex, _, split = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
-                                           bbar, SC[b], SH[b], False, info)
+            ex, _, split = _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar,
+                                     SC[b], SH[b], False, True, info)
             if ex:
                 continue
             if nb + 2 > cap:
@@ -755,8 +859,8 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
         tests += 1
         if tests > max_boxes:
             return np.inf, on_faces + tests, COVER
-        ex, reg, split = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
-                                         bbar, SC[b], SH[b], True, info)
+        ex, reg, split = _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar,
+                                   SC[b], SH[b], True, True, info)
         if ex:
             continue
         if reg:
@@ -791,8 +895,8 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
         for sgn in (-1.0, 1.0):
             _halve(SC, SH, b, jm, sgn, nb)
             tests += 1
-            ex, _, _ = box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar,
-                                       bbar, SC[nb], SH[nb], False, info)
+            ex, _, _ = _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar,
+                                 SC[nb], SH[nb], False, True, info)
             if not ex:      # a part of a regular box: regular
                 nh = _heap_push(key, heap, nh, _box_norm(Jinv, r0, r1, SC[nb], SH[nb]), nb)
             nb += 1

@@ -858,9 +858,9 @@ def _parser() -> argparse.ArgumentParser:
                    "run of the same configuration")
     p.add_argument("--pose-boxes", type=_count(0), default=0, metavar="N",
                    help="with --model nonlinear: where the enclosure leaves a pose unproved or "
-                   "its gap above 10 %%, a branch and bound over boxes of the pose space with "
+                   "its gap above 5 %%, a branch and bound over boxes of the pose space with "
                    "up to N box tests a pose (and N more on its start box's faces; 20000, "
-                   "0.1-0.3 s a pose, proves most Table 1 poses at t/size 3.5e-3; default 0: "
+                   "0.02-0.2 s a pose, proves most Table 1 poses at t/size 3.5e-3; default 0: "
                    "off)")
     p.add_argument("--out", required=True, metavar="FILE", help="result table (.parquet or "
                    ".csv); errors in the design's length unit or radians, configuration and "

@@ -21,6 +21,12 @@ holds no solution for any ``z``. Where only the normal term keeps a box in, the 
 taken again with the strut's variables at the vertices of ``Z`` (``‖X + a‖ ≤ ‖X‖ + n_X·a +
 ‖a‖²/2‖X‖``) and the lower one by duality (``‖x‖ ≥ w·x`` for unit ``w`` near the leg).
 
+**The contraction.** The same ends hold at every point with the linear part apart,
+``a_i + k_i·Δs ≤ F̃_i ≤ b_i + k_i·Δs``; a solution has ``F̃_i = 0``, so ``k_i·Δs ∈ [−b_i, −a_i]``
+and strut ``i`` bounds ``Δs_i`` by the others' ranges (interval Gauss-Seidel, ``k ≈ I``): the
+box shrinks to a box holding all its solutions (or none is left: excluded). Every box below
+is contracted as it is tested; the part cut off holds no solution.
+
 **The regularity test.** ``∂F̃/∂y = N(y, z) diag(I, J_l(ω))``, ``N``'s rows the perturbed
 struts' lines ``(n_i, v''_i × n_i)``. With ``C = N_c⁻¹`` at the centre,
 ``I − N C = −Σ_j D_j C Δs_j − Σ_m P_m C z_m − rest·C`` (the derivatives at the centre, the
@@ -63,13 +69,17 @@ START_FLOOR = 0.1
 whose own parts have no tolerance (``τ_i = 0``) still moves in ``s_i`` by the others' second
 order, so a start box of width 0 there would hold solutions on its faces."""
 
-GAP = 0.1
+GAP = 0.05
 """The refinement (3) stops where the largest bound is within this share above the lower
-bound (the true error at the witness)."""
+bound (the true error at the witness). On the Table 1 map at spacing 8 (ad hoc, with the
+contraction): at t/size 3.5e-3, 0.05 gave a median gap of 4.7 % in 15.8 s, 0.1 one of 9.0 %
+in 9.2 s; at 5e-3, 4.8 % in 55 s against 9.1 % in 44 s."""
 
 MAX_BOXES = 20_000
 """Box tests a pose may take on the faces (1), and as many again for the cover and the
-refinement (2, 3); a face's test costs about 2 µs, one with the regularity test 10-40 µs."""
+refinement (2, 3); a face's test costs about 4 µs (with its contraction), one with the
+regularity test 20 µs, one of the refinement 5-7 µs (measured on the Table 1 map at t/size
+3.5e-3 and 5e-3)."""
 
 
 @dataclass(frozen=True)

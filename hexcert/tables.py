@@ -231,7 +231,7 @@ def certify_workspace(design: Design, tolerances: Tolerances, spacing: float = 2
     pose_boxes : int
         With ``model="nonlinear"``: the budget of box tests a pose of the branch and bound
         over pose boxes (:mod:`hexcert.pose_boxes`, ``CertifyOptions.pose_boxes``) where the
-        enclosure leaves a pose unproved or its gap above 10 %; 0 (default) leaves it off.
+        enclosure leaves a pose unproved or its gap above 5 %; 0 (default) leaves it off.
 
     Returns
     -------

@@ -326,6 +326,70 @@ def test_regular_boxes_have_regular_lines(name):
     assert checked >= 10
 
 
+def _solutions(P, rng, k):
+    """``k`` solutions ``(s, z)`` of the perturbed closure (``F̃ = 0``): the assembly continued
+    from the nominal pose at points ``z`` of ``Z`` (half at corners), in strut coordinates."""
+    z = rng.uniform(-1, 1, (k, P.pm.m))
+    z[: k // 2] = np.sign(z[: k // 2])
+    z *= P.pm.t
+    lg = legs(P.d, np.repeat(P.p[None], k, 0), np.repeat(P.R[None], k, 0))
+    y, good, _ = nl.continuation(P.d, np.repeat(P.p[None], k, 0), np.repeat(P.R[None], k, 0),
+                                 lg.B, lg.q, P.pm, z)
+    y, z = y[good], z[good]
+    F, _ = P.closure(y, z)
+    assert np.abs(F).max() <= 1e-9 * P.q.max()
+    return y @ np.linalg.inv(P.Jinv).T, z
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_contraction_keeps_every_solution(seed):
+    """The contracted box (:func:`_contract`) holds every solution of the box it came from: boxes
+    drawn around solutions of the perturbed robot (one a vertex, one on a face of the box, the
+    rest inside; half-widths up to 0.6 τ, face boxes too), the three designs, t/size 2e-3 to
+    1e-2. None is excluded and each solution stays in its contracted box."""
+    rng = np.random.default_rng(seed)
+    P = Pose(DESIGNS[seed % 3], float(rng.choice([2e-3, 5e-3, 1e-2])), seed)
+    S, _ = _solutions(P, rng, 40)
+    info = np.zeros(2)
+    for n, s in enumerate(S):
+        h = rng.uniform(0.0, 0.6, 6) * P.tau
+        u = rng.uniform(-1, 1, 6)
+        if n % 3 == 0:
+            u = np.sign(u)                  # the solution at a vertex of the box
+        elif n % 3 == 1:
+            u[rng.integers(6)] = 1.0        # on a face
+        if n % 4 == 0:
+            j = rng.integers(6)             # a face box through the solution
+            h[j], u[j] = 0.0, 0.0
+        sc, hc_ = s - u * h, h.copy()
+        ex, _, _ = BK._box_test(*P.args, sc, hc_, False, True, info)
+        assert not ex
+        slack = 1e-12 * P.tau.max() + 1e-14 * np.abs(sc)
+        assert (np.abs(s - sc) <= hc_ + slack).all()
+        assert (hc_ <= h).all()
+
+
+def test_contraction_is_the_interval_hull_on_one_strut():
+    """On strut-length errors alone at a point in the other coordinates (``h_j = 0`` but for
+    one), the contracted interval of ``s_i`` is within 1 % of ``τ`` of the range the solutions
+    take there: the sweep loses little where ``k ≈ I``."""
+    d, P_, R_ = _map("jelenkovic2004-table1")
+    P = Pose("jelenkovic2004-table1", 0.0, 6, tolerances=hc.Tolerances(strut_length=0.2))
+    info = np.zeros(2)
+    sc = np.zeros(6)
+    for i in range(6):
+        h = np.zeros(6)
+        h[i] = 3.0 * P.tau[i]
+        s2, h2 = sc.copy(), h.copy()
+        ex, _, _ = BK._box_test(*P.args, s2, h2, False, True, info)
+        assert not ex
+        # at Δs = 0 but s_i, strut i closes where s_i − δq_i ≈ 0: |s_i| ≤ τ_i to second order
+        lo, hi = s2[i] - h2[i], s2[i] + h2[i]
+        assert lo <= -P.tau[i] * (1 - 1e-3) and hi >= P.tau[i] * (1 - 1e-3)
+        assert hi - lo <= 2 * P.tau[i] * 1.01 + 0.02 * P.tau[i]
+
+
 def test_heap_gives_the_largest_first():
     rng = np.random.default_rng(1)
     keys = rng.normal(size=500)

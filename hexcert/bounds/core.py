@@ -174,8 +174,8 @@ class CertifyOptions:
     pose_boxes: int = 0
     """``model="nonlinear"`` only: the budget of box tests a pose of the branch and bound over
     pose boxes (:mod:`hexcert.pose_boxes`), run where the enclosure leaves a pose unproved or
-    its gap above 10 %; 0 (the default) leaves it off. The faces of its start box may take as
-    many tests again (they are cheaper); 20,000 (the module's ``MAX_BOXES``) is 0.05-0.25 s a
+    its gap above 5 %; 0 (the default) leaves it off. The faces of its start box may take as
+    many tests again (they are cheaper); 20,000 (the module's ``MAX_BOXES``) is 0.02-0.2 s a
     pose where it runs, and proves all of 40 Table 1 map poses at t/size 3.5e-3 (the
     enclosure alone 35 %; ``studies/nonlinear_validation``)."""
 

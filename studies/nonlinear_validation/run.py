@@ -301,7 +301,7 @@ def pose_boxes_section(s: Setup) -> list[str]:
              f"{n} map poses a design: the certificate alone against the same with the branch "
              "and bound over pose boxes (`CertifyOptions(pose_boxes="
              f"{cert.BOX_BUDGET:_})`, docs/nonlinear.md §4b), which runs where the enclosure "
-             "leaves a pose unproved or with a gap above 10 % and keeps the smaller bound. "
+             "leaves a pose unproved or with a gap above 5 % and keeps the smaller bound. "
              "*gap*: the median relative gap `(upper − lower)/upper` over the poses proved; "
              "*s a pose*: the time of the certificate with the boxes over the poses; "
              "*found/upper*: the adversarial search of the soundness table against the "

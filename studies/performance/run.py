@@ -607,7 +607,7 @@ def pose_boxes_section(quick):
     return ["## Boxes of the pose space (`pose_boxes`, opt-in)", "",
             f"`certify_workspace(jelenkovic2004-table1, spacing={h:g}, model=\"nonlinear\")` "
             f"({poses:,} poses) without and with `pose_boxes={MAX_BOXES:_}` (the branch and "
-            "bound at the poses the enclosure leaves unproved or with a gap above 10 %), one "
+            "bound at the poses the enclosure leaves unproved or with a gap above 5 %), one "
             "run each, wall seconds; *worst*: the largest proved `upper` of the map (mm).", "",
             md_table(["t/size", "without (s)", "with boxes (s)", "ratio", "proved", "median gap",
                       "worst", "proved with boxes", "median gap with boxes",
