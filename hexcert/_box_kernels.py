@@ -378,8 +378,8 @@ def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, w
     excluded); ``split``: the coordinate whose halving shrinks the most promising strut test
     the most (``-1``: none). ``info[0]``, ``info[1]``: the entrywise and the sharp contraction
     bounds reached (0 where not computed). ``contract``: ``sc``, ``h`` become the part of the
-    box that can hold solutions (:func:`_contract`; ``regular`` then holds of the box given,
-    so of that part)."""
+    box that can hold solutions (:func:`_contract`; ``regular`` then holds of the box of the
+    last strut test, which holds that part)."""
     info[0] = 0.0
     info[1] = 0.0
     lo = np.zeros(6)

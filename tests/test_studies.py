@@ -42,3 +42,4 @@ def test_quick_start_boxes_run(tmp_path):
                    check=True, capture_output=True)
     text = (tmp_path / "results-start-boxes-quick.md").read_text()
     assert "out of tests on the faces" in text and "(2.5, 1.3)" in text
+    assert "| wang-xu-6-3 | orientation |" in text
