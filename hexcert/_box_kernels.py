@@ -94,14 +94,16 @@ def _rows_change(Jl, vc, u, ell, dr0, dr1, dr2, dw0, dw1, dw2, e0, e1, e2, out, 
 
 @njit(cache=True)
 def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, stop, lo, hi,
-            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL, KS, AB):  # pragma: no cover
+            ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL, KS, AB, GZ, OWN):  # pragma: no cover
     """The strut test's intervals ``lo_i ≤ F̃_i ≤ hi_i`` over the box and ``Z`` (padded by the
     rounding slack), into ``lo``, ``hi``; the centre's legs ``ℓ``, ``|R a_i|``, ``u``, ``v_c``,
     lines ``N_c`` and the linear terms ``|k_ij| h_j`` for the regularity test and the split;
     ``DL`` the largest ``‖A J⁻¹ Δs‖`` over the box; ``geo[1:]`` gets ``(d_ω, e^θ̄)``; ``KS``
     the linear terms ``k_ij`` themselves and ``AB`` the ends without them, ``a_i + k_i·Δs ≤
     F̃_i ≤ b_i + k_i·Δs`` at every point (for :func:`_contract`; ``b_i = inf`` where the upper
-    end is not bounded). Returns
+    end is not bounded); ``GZ[i, c]`` the joints' linear form ``g_i`` in ``z`` (column ``c`` of
+    the strut's variables) and ``OWN[i] = Σ |g_i| t`` its range (for :func:`_pairs_exclude`).
+    Returns
     ``-1`` where the box is too large to bound (``θ̄`` above :data:`MAX_ANGLE`, or a leg that may
     vanish: ``hi = inf`` there), the first strut that excludes the box when ``stop`` (it
     returns there), else ``6``."""
@@ -211,8 +213,10 @@ def _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, sto
             e0, e1, e2 = e0 - PB[i, 0, m], e1 - PB[i, 1, m], e2 - PB[i, 2, m]
             EC[0, c], EC[1, c], EC[2, c] = e0, e1, e2
             x = u[0] * e0 + u[1] * e1 + u[2] * e2
+            GZ[i, c] = x - Pq[i, m]
             own += abs(x - Pq[i, m]) * t[m]
             own_leg += abs(x) * t[m]
+        OWN[i] = own
         own += dw * abar[i]
         own_leg += dw * abar[i]
         mu = ell - q[i]
@@ -355,31 +359,33 @@ def strut_intervals_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, b
     _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, False, lo, hi,
             np.zeros(6), np.zeros(6), np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((6, 6)),
             np.zeros((6, 7)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros(6),
-            np.zeros((6, 6)), np.zeros((6, 2)))
+            np.zeros((6, 6)), np.zeros((6, 2)), np.zeros((6, cols.shape[1])), np.zeros(6))
     return lo, hi
 
 
 @njit(cache=True)
-def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h,
+def box_test_kernel(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, pairs, sc, h,
                     want_regular, info):  # pragma: no cover
     """:func:`_box_test` without the contraction (the box is left as it is)."""
-    return _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h,
+    return _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, pairs, sc, h,
                      want_regular, False, info)
 
 
 @njit(cache=True)
-def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, want_regular,
-              contract, info):  # pragma: no cover
+def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, pairs, sc, h,
+              want_regular, contract, info):  # pragma: no cover
     """One box ``s_c ± h`` at one pose: ``(excluded, regular, split)``.
 
     ``excluded``: some strut cannot close anywhere in the box for any ``z`` (the strut test:
-    its interval from :func:`_struts` misses 0); ``regular``: the perturbed Jacobian is regular
-    on the box for every ``z`` (:func:`_regular`; only when ``want_regular`` and the box is not
-    excluded); ``split``: the coordinate whose halving shrinks the most promising strut test
-    the most (``-1``: none). ``info[0]``, ``info[1]``: the entrywise and the sharp contraction
-    bounds reached (0 where not computed). ``contract``: ``sc``, ``h`` become the part of the
-    box that can hold solutions (:func:`_contract`; ``regular`` then holds of the box of the
-    last strut test, which holds that part)."""
+    its interval from :func:`_struts` misses 0), or two struts that share variables (``pairs``
+    ``(P, 2)``) cannot close at the same ``z`` (:func:`_pairs_exclude`); ``regular``: the
+    perturbed Jacobian is regular on the box for every ``z`` (:func:`_regular`; only when
+    ``want_regular`` and the box is not excluded); ``split``: the coordinate whose halving
+    shrinks the most promising strut test the most (``-1``: none). ``info[0]``, ``info[1]``:
+    the entrywise and the sharp contraction bounds reached (0 where not computed).
+    ``contract``: ``sc``, ``h`` become the part of the box that can hold solutions
+    (:func:`_contract`; ``regular`` then holds of the box of the last strut test, which holds
+    that part)."""
     info[0] = 0.0
     info[1] = 0.0
     lo = np.zeros(6)
@@ -396,16 +402,20 @@ def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, w
     DL = np.zeros(6)
     KS = np.zeros((6, 6))
     AB = np.zeros((6, 2))
+    GZ = np.zeros((6, cols.shape[1]))
+    OWN = np.zeros(6)
     hb = h.copy()       # the box the terms of the last _struts call are for
     for _ in range(CONTRACT_ROUNDS):
         for j in range(6):
             hb[j] = h[j]
         r = _struts(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, True, lo,
-                    hi, ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL, KS, AB)
+                    hi, ELL, NV, UC, VC, N0, kk, Ec, Jl, geo, DL, KS, AB, GZ, OWN)
         if 0 <= r < 6:
             return True, False, -1
         if r < 0:
             return False, False, -1
+        if pairs.shape[0] and _pairs_exclude(pairs, cols, ncol, t, KS, AB, GZ, OWN, hb):
+            return True, False, -1
         if not contract:
             break
         cut = _contract(KS, AB, sc, h)
@@ -428,6 +438,68 @@ def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, sc, h, w
         return False, False, split
     return False, _regular(Jinv, RPa, PB, t, cols, ncol, abar, bbar, hb, DL, geo[1], geo[2],
                            Ec, Jl, ELL, NV, UC, VC, N0, info), split
+
+
+@njit(cache=True)
+def _pairs_exclude(pairs, cols, ncol, t, KS, AB, GZ, OWN, h):  # pragma: no cover
+    """Whether two struts ``(i, l)`` of ``pairs`` that share variables cannot close at one
+    ``z``. Without the joints' linear form, the ends of :func:`_struts` give ``F̃_i = 0 ⇒
+    g_i·z ∈ I_i = [−(b_i − o_i) − λ_i, −(a_i + o_i) + λ_i]`` (``o_i = Σ |g_i| t``, ``λ_i =
+    Σ_j |k_ij| h_j``); the pair needs ``(g_i·z, g_l·z) ∈ I_i × I_l`` for one ``z ∈ Z``. The
+    image of ``Z`` is a zonotope of the plane (generators ``(g_im, g_lm) t_m``), the
+    rectangle and it are convex: they miss each other iff an edge normal of one separates them
+    (the rectangle's axes are the strut tests; the zonotope's edges lie along its
+    generators), each side padded by ``10⁻¹²`` of its terms."""
+    for q_ in range(pairs.shape[0]):
+        i, l = pairs[q_, 0], pairs[q_, 1]
+        if not (AB[i, 1] < np.inf and AB[l, 1] < np.inf):
+            continue
+        lam_i = 0.0
+        lam_l = 0.0
+        for j in range(6):
+            lam_i += abs(KS[i, j]) * h[j]
+            lam_l += abs(KS[l, j]) * h[j]
+        xl = -(AB[i, 1] - OWN[i]) - lam_i
+        xh = -(AB[i, 0] + OWN[i]) + lam_i
+        yl = -(AB[l, 1] - OWN[l]) - lam_l
+        yh = -(AB[l, 0] + OWN[l]) + lam_l
+        cx, rx = 0.5 * (xl + xh), 0.5 * (xh - xl)
+        cy, ry = 0.5 * (yl + yh), 0.5 * (yh - yl)
+        # the generators: strut i's columns (with l's coefficient where l shares the variable),
+        # then l's columns not in i's
+        n = ncol[i] + ncol[l]
+        gx = np.zeros(n)
+        gy = np.zeros(n)
+        k = 0
+        for c in range(ncol[i]):
+            m = cols[i, c]
+            gx[k] = GZ[i, c] * t[m]
+            for c2 in range(ncol[l]):
+                if cols[l, c2] == m:
+                    gy[k] = GZ[l, c2] * t[m]
+            k += 1
+        for c2 in range(ncol[l]):
+            m = cols[l, c2]
+            shared = False
+            for c in range(ncol[i]):
+                if cols[i, c] == m:
+                    shared = True
+            if not shared:
+                gx[k] = 0.0
+                gy[k] = GZ[l, c2] * t[m]
+                k += 1
+        for e in range(k):
+            nx, ny = -gy[e], gx[e]
+            if nx == 0.0 or ny == 0.0:
+                continue        # an axis: the strut test's own
+            zon = 0.0
+            for f in range(k):
+                zon += abs(nx * gx[f] + ny * gy[f])
+            rect = abs(nx) * rx + abs(ny) * ry
+            cen = abs(nx * cx + ny * cy)
+            if cen > (zon + rect) * (1.0 + 1e-12) + 1e-12 * (abs(nx * cx) + abs(ny * cy)):
+                return True
+    return False
 
 
 CONTRACT_SWEEPS = 2
@@ -799,8 +871,8 @@ at ``z = 0``; a guard). 0 marks a proof."""
 
 
 @njit(cache=True)
-def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi, r0, r1,
-                lower, gap, max_boxes):  # pragma: no cover
+def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, pairs, lo, hi, r0,
+                r1, lower, gap, max_boxes):  # pragma: no cover
     """One pose: ``(upper, boxes, code)`` (``upper = inf`` and the phase's code where the box
     budget ran out before a proof)."""
     info = np.zeros(2)
@@ -829,7 +901,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             if tests > max_boxes:
                 return np.inf, tests, FACES
             ex, _, split = _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar,
-                                     SC[b], SH[b], False, True, info)
+                                     pairs, SC[b], SH[b], False, True, info)
             if ex:
                 continue
             if nb + 2 > cap:
@@ -860,7 +932,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
         if tests > max_boxes:
             return np.inf, on_faces + tests, COVER
         ex, reg, split = _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar,
-                                   SC[b], SH[b], True, True, info)
+                                   pairs, SC[b], SH[b], True, True, info)
         if ex:
             continue
         if reg:
@@ -896,7 +968,7 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
             _halve(SC, SH, b, jm, sgn, nb)
             tests += 1
             ex, _, _ = _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar,
-                                 SC[nb], SH[nb], False, True, info)
+                                 pairs, SC[nb], SH[nb], False, True, info)
             if not ex:      # a part of a regular box: regular
                 nh = _heap_push(key, heap, nh, _box_norm(Jinv, r0, r1, SC[nb], SH[nb]), nb)
             nb += 1
@@ -904,8 +976,8 @@ def _bound_pose(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi
 
 
 @njit(cache=True)
-def pose_boxes_kernel(Jinv, p, R, B, v, q, Pa, PB, Pq, t, cols, ncol, abar, bbar, lo, hi, r0,
-                      r1, lower, gap, max_boxes):  # pragma: no cover
+def pose_boxes_kernel(Jinv, p, R, B, v, q, Pa, PB, Pq, t, cols, ncol, abar, bbar, pairs, lo, hi,
+                      r0, r1, lower, gap, max_boxes):  # pragma: no cover
     """:func:`_bound_pose` at N poses: ``(upper (N,), boxes (N,), code (N,))``."""
     N = p.shape[0]
     m = t.size
@@ -917,6 +989,6 @@ def pose_boxes_kernel(Jinv, p, R, B, v, q, Pa, PB, Pq, t, cols, ncol, abar, bbar
         for i in range(6):
             _rotate_columns(R[n], Pa[i], RPa[i])
         upper[n], boxes[n], code[n] = _bound_pose(
-            Jinv[n], p[n], B[n], v[n], q[n], RPa, PB, Pq, t, cols, ncol, abar, bbar, lo[n],
-            hi[n], r0, r1, lower[n], gap, max_boxes)
+            Jinv[n], p[n], B[n], v[n], q[n], RPa, PB, Pq, t, cols, ncol, abar, bbar, pairs,
+            lo[n], hi[n], r0, r1, lower[n], gap, max_boxes)
     return upper, boxes, code

@@ -20,6 +20,9 @@ maximum at the box's vertices, the rest, ``ā_i + b̄_i``), so
 holds no solution for any ``z``. Where only the normal term keeps a box in, the upper end is
 taken again with the strut's variables at the vertices of ``Z`` (``‖X + a‖ ≤ ‖X‖ + n_X·a +
 ‖a‖²/2‖X‖``) and the lower one by duality (``‖x‖ ≥ w·x`` for unit ``w`` near the leg).
+Two struts that share variables (a joint of the 6-3 design) must close at one ``z``: the
+image of ``Z`` under their joints' linear forms, a zonotope of the plane, must meet the
+rectangle of values their ends allow (:func:`shared_pairs`; tested by separating axes).
 
 **The contraction.** The same ends hold at every point with the linear part apart,
 ``a_i + k_i·Δs ≤ F̃_i ≤ b_i + k_i·Δs``; a solution has ``F̃_i = 0``, so ``k_i·Δs ∈ [−b_i, −a_i]``
@@ -118,6 +121,14 @@ def strut_columns(Pq: FloatArray, PB: FloatArray, Pa: FloatArray
     return cols, ncol
 
 
+def shared_pairs(cols: NDArray[np.int_], ncol: NDArray[np.int_]) -> NDArray[np.int_]:
+    """``(P, 2)`` the pairs of struts that share a variable (a joint of two struts, as on the
+    6-3 design): the strut test takes them together as well (``_pairs_exclude``)."""
+    sets = [set(cols[i, :ncol[i]].tolist()) for i in range(6)]
+    pairs = [(i, j) for i in range(6) for j in range(i + 1, 6) if sets[i] & sets[j]]
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
 def bound_by_boxes(pm, p: FloatArray, R: FloatArray, B: FloatArray, Ra: FloatArray,
                    q: FloatArray, Jinv: FloatArray, tau: FloatArray, rows: slice,
                    lower: FloatArray, max_boxes: int = MAX_BOXES, gap: float = GAP,
@@ -141,6 +152,6 @@ def bound_by_boxes(pm, p: FloatArray, R: FloatArray, B: FloatArray, Ra: FloatArr
         c(Jinv, dtype=float), c(p, dtype=float), c(R, dtype=float), c(B, dtype=float),
         c(Ra, dtype=float), c(q, dtype=float), c(pm.Pa, dtype=float), c(pm.PB, dtype=float),
         c(pm.Pq, dtype=float), c(pm.t, dtype=float), cols, ncol, c(abar, dtype=float),
-        c(bbar, dtype=float), c(-start[0] * tau), c(start[1] * tau), r0, r1,
-        c(lower, dtype=float), float(gap), int(max_boxes))
+        c(bbar, dtype=float), shared_pairs(cols, ncol), c(-start[0] * tau), c(start[1] * tau),
+        r0, r1, c(lower, dtype=float), float(gap), int(max_boxes))
     return BoxBounds(upper, boxes, code)

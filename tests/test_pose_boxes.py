@@ -49,6 +49,7 @@ class Pose:
         RPa = np.ascontiguousarray(np.einsum("ab,ibm->iam", self.R, pm.Pa))
         self.args = (self.Jinv, self.p.copy(), self.B.copy(), self.v.copy(), self.q.copy(),
                      RPa, pm.PB.copy(), pm.Pq.copy(), pm.t, cols, ncol, abar, bbar)
+        self.pairs = pb.shared_pairs(cols, ncol)
 
     def closure(self, y, z):
         """``F̃_i(y, z) = ‖L_i'‖ − q_i'`` ``(k, 6)`` and the perturbed lines ``N`` ``(k, 6, 6)``
@@ -253,7 +254,7 @@ def _marginal_boxes(P, rng, count):
         while stack and tests < 400 and len(out) < count:
             sc, h = stack.pop()
             tests += 1
-            ex, _, split = BK.box_test_kernel(*P.args, sc, h, False, info)
+            ex, _, split = BK.box_test_kernel(*P.args, P.pairs, sc, h, False, info)
             if ex:
                 continue
             if tests > 30:
@@ -312,7 +313,7 @@ def test_regular_boxes_have_regular_lines(name):
         for _ in range(4):
             sc, h = _box(P, rng, 0.4)
             h = np.maximum(h, 1e-3 * P.tau)
-            ex, reg, _ = BK.box_test_kernel(*P.args, sc, h, True, info)
+            ex, reg, _ = BK.box_test_kernel(*P.args, P.pairs, sc, h, True, info)
             if ex or not reg:
                 continue
             bound = min(b for b in info[:2] if b > 0)     # the one that proved
@@ -363,11 +364,56 @@ def test_contraction_keeps_every_solution(seed):
             j = rng.integers(6)             # a face box through the solution
             h[j], u[j] = 0.0, 0.0
         sc, hc_ = s - u * h, h.copy()
-        ex, _, _ = BK._box_test(*P.args, sc, hc_, False, True, info)
+        ex, _, _ = BK._box_test(*P.args, P.pairs, sc, hc_, False, True, info)
         assert not ex
         slack = 1e-12 * P.tau.max() + 1e-14 * np.abs(sc)
         assert (np.abs(s - sc) <= hc_ + slack).all()
         assert (hc_ <= h).all()
+
+
+@pytest.mark.parametrize("frac", [3.5e-3, 7e-3])
+def test_shared_joints_exclude_only_boxes_without_a_common_z(frac):
+    """On the 6-3 design (struts 0-1, 2-3, 4-5 share a platform joint) the pair test
+    (:func:`_pairs_exclude`) excludes boxes the strut tests keep, and on each of them a local
+    search for a common closure of the pair (``min F̃_i² + F̃_l²`` over box × ``Z``, from
+    corners and the centre) stays away from 0: the pair has no common ``z`` there."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(23)
+    P = Pose("wang-xu-6-3", frac, 4)
+    assert P.pairs.tolist() == [[0, 1], [2, 3], [4, 5]]
+    none = np.zeros((0, 2), dtype=np.int64)
+    info = np.zeros(2)
+    found = []
+    for _ in range(3000):
+        sc, h = _box(P, rng, 0.3)
+        ex0, _, _ = BK.box_test_kernel(*P.args, none, sc, h, False, info)
+        if ex0:
+            continue
+        ex, _, _ = BK.box_test_kernel(*P.args, P.pairs, sc, h, False, info)
+        if ex:
+            found.append((sc, h))
+        if len(found) == 12:
+            break
+    assert len(found) >= 8
+    m = P.pm.m
+    for sc, h in found:
+        def f(x, sc=sc, h=h, pair=(0, 1)):
+            y = P.Jinv @ (sc + x[:6] * h)
+            F, _ = P.closure(y[None], (x[6:] * P.pm.t)[None])
+            return float(F[0, pair[0]] ** 2 + F[0, pair[1]] ** 2)
+
+        for pair in P.pairs:
+            best = np.inf
+            for start in range(4):
+                x0 = np.zeros(6 + m) if start == 0 else np.sign(rng.normal(size=6 + m))
+                res = minimize(f, x0, args=(sc, h, tuple(pair)), method="L-BFGS-B",
+                               bounds=[(-1, 1)] * (6 + m))
+                best = min(best, res.fun)
+            # a pair that excludes has no common zero; others may have one
+            alone = BK.box_test_kernel(*P.args, np.array([pair]), sc, h, False, info)[0]
+            if alone:
+                assert np.sqrt(best) > 1e-9 * P.tau.max()
 
 
 def test_contraction_is_the_interval_hull_on_one_strut():
@@ -382,7 +428,7 @@ def test_contraction_is_the_interval_hull_on_one_strut():
         h = np.zeros(6)
         h[i] = 3.0 * P.tau[i]
         s2, h2 = sc.copy(), h.copy()
-        ex, _, _ = BK._box_test(*P.args, s2, h2, False, True, info)
+        ex, _, _ = BK._box_test(*P.args, P.pairs, s2, h2, False, True, info)
         assert not ex
         # at Δs = 0 but s_i, strut i closes where s_i − δq_i ≈ 0: |s_i| ≤ τ_i to second order
         lo, hi = s2[i] - h2[i], s2[i] + h2[i]

@@ -119,8 +119,8 @@ proved; *found/upper*: the adversarial search on the exact closure (corners, int
 
 At most 83.5 % of the main job's map can carry a finite bound at this tolerance
 (`folds.py`). On Table 1 the boxes prove a share of it with the gap they reach at smaller
-tolerances (the refinement's 5 %); on the 6-3 design, whose shared joints the strut test takes
-as two variables, the faces of the start box stay out of reach.
+tolerances (the refinement's 5 %); on the 6-3 design they prove none at this tolerance (its
+proofs end between 5e-3 and 7e-3 with the study's 20,000 tests, `results.md`).
 """
     write(args.out / ("results-start-boxes-quick.md" if args.quick else
                       "results-start-boxes.md"), text)
