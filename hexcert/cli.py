@@ -497,6 +497,11 @@ def _print_headline(ctx) -> None:
         print(f"no proof for the real robot at {unbounded:,} poses (nonlinear-unbounded; "
               f"witnessed up to {d(lost)} {d.unit} there): the tolerances are too large there, "
               "or a singularity is within reach")
+        if not ctx.meta.get("pose_boxes"):
+            from .pose_boxes import MAX_BOXES
+
+            print(f"--pose-boxes {MAX_BOXES} (a branch and bound over boxes of the pose space, "
+                  "opt-in, slower) may prove some of them")
     if ctx.spec is not None:
         verdict = "FAIL: may exceed it" if _failed(ctx) else "PASS"
         print(f"specification {num(ctx.spec)} {d.unit}: {verdict}")

@@ -677,6 +677,7 @@ def test_cli_unbounded_poses_are_said(capsys, tmp_path):
     assert code == 3    # no proof: the specification is not met
     assert "not certified at any" in out.splitlines()[0]
     assert "nonlinear-unbounded" in out
+    assert "--pose-boxes 20000" in out      # the branch and bound that may prove some
 
 
 def _continued_batch(design, p, R, X, target):

@@ -594,9 +594,17 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
     code = main(["certify", d.name, "--tolerance", "0.175", "--spacing", "16", "--rings", "1",
                  "--azimuths", "2", "--cone-deg", "10", "--model", "nonlinear",
                  "--pose-boxes", "2000", "--quiet", "--out", str(out)])
-    capsys.readouterr()
+    said = capsys.readouterr().out
     from hexcert.store import read_table
 
     table = read_table(out)
     assert code == 0 and table.attrs["config"]["pose_boxes"] == 2000
     assert (table["model"] == "nonlinear").all()
+    assert "may prove some of them" not in said
+    # poses left unproved with the boxes on: the headline does not suggest them again
+    code = main(["certify", d.name, "--tolerance", "0.5", "--spacing", "16", "--rings", "1",
+                 "--azimuths", "2", "--cone-deg", "10", "--model", "nonlinear",
+                 "--pose-boxes", "10", "--quiet", "--out", str(tmp_path / "big.csv")])
+    said = capsys.readouterr().out
+    assert code == 0 and "nonlinear-unbounded" in said
+    assert "may prove some of them" not in said
