@@ -503,8 +503,12 @@ def _worst_pose(ctx: ReportContext) -> str:
 
 
 def _assumptions(ctx: ReportContext) -> str:
+    from .pose_boxes import GAP
+
     return render("assumptions.html", target=ctx.meta["target"], length=ctx.units["length"],
                   nonlinear=model_of(ctx.table) == "nonlinear",
+                  pose_boxes=f"{ctx.meta['pose_boxes']:,}" if ctx.meta.get("pose_boxes") else "",
+                  box_gap=f"{GAP:.0%}",
                   linear_limit=num(2e-4 * ctx.design.size, 2), spacing=num(ctx.meta["spacing"]),
                   cone=num(ctx.meta["cone_deg"]))
 
@@ -521,6 +525,8 @@ def _provenance(ctx: ReportContext) -> str:
     if ctx.table.attrs.get("rows_sha256"):
         rows.append(("SHA-256 of the rows", ctx.table.attrs["rows_sha256"]))
     rows.append(("method", meta.get("method", "")))
+    if meta.get("pose_boxes"):
+        rows.append(("pose boxes", f"up to {meta['pose_boxes']:,} box tests a pose"))
     versions = prov.get("versions") or {}
     if versions:
         rows.append(("versions", ", ".join(f"{k} {v}" for k, v in versions.items())))

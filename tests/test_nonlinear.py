@@ -662,6 +662,7 @@ def test_cli_model_option_and_hint(capsys, tmp_path):
     assert "certified for the real robot" in out.splitlines()[0]
     html = (tmp_path / "nl.html").read_text()
     assert "certified for the real robot" in html and "nonlinear-unbounded" in html
+    assert "box tests a pose" not in html       # the pose boxes were off
     code = main(["certify", "jelenkovic2004-table1", "--model", "second-order",
                  "--out", str(tmp_path / "x.csv")])
     err = capsys.readouterr().err

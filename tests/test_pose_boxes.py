@@ -593,8 +593,11 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "model='nonlinear'" in err
     code = main(["certify", d.name, "--tolerance", "0.175", "--spacing", "16", "--rings", "1",
                  "--azimuths", "2", "--cone-deg", "10", "--model", "nonlinear",
-                 "--pose-boxes", "2000", "--quiet", "--out", str(out)])
+                 "--pose-boxes", "2000", "--quiet", "--out", str(out), "--report",
+                 str(tmp_path / "m.html")])
     said = capsys.readouterr().out
+    html = (tmp_path / "m.html").read_text()
+    assert "up to 2,000 box tests a pose" in html and "branch and" in html
     from hexcert.store import read_table
 
     table = read_table(out)
