@@ -121,11 +121,13 @@ def run_config(design: Design, tolerances: Tolerances, spacing: float, cone_deg:
                target: str, method: str, ws_options: WorkspaceOptions,
                model: str = "first-order", pose_boxes: int = 0) -> dict:
     """Everything that determines a result, for resumption checks and reports (the budget of
-    the branch and bound over pose boxes only where it is used)."""
+    the branch and bound over pose boxes and the gap its refinement stops at only where it is
+    used)."""
     from . import __version__
     from .designs.files import toml_text
+    from .pose_boxes import GAP
 
-    extra = {"pose_boxes": int(pose_boxes)} if pose_boxes else {}
+    extra = {"pose_boxes": int(pose_boxes), "pose_box_gap": GAP} if pose_boxes else {}
     return {**extra, "hexcert": __version__, "design": design.name, "design_toml": toml_text(design),
             "tolerances": tolerances.to_dict(), "spacing": float(spacing),
             "cone_deg": float(cone_deg), "target": target, "method": method, "model": model,

@@ -575,7 +575,9 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
     assert (b >= a).all() and b.sum() > a.sum()
     assert (boxed["upper"][a] <= plain["upper"][a]).all()
     assert boxed.attrs["config"]["pose_boxes"] == 20_000
+    assert boxed.attrs["config"]["pose_box_gap"] == pb.GAP
     assert "pose_boxes" not in plain.attrs["config"]
+    assert "pose_box_gap" not in plain.attrs["config"]
     # short chunks where the boxes run: an interrupted run keeps all but the last minute
     from hexcert import tables
 
@@ -611,3 +613,20 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
     said = capsys.readouterr().out
     assert code == 0 and "nonlinear-unbounded" in said
     assert "may prove some of them" not in said
+
+
+def test_a_run_resumed_with_another_refinement_gap_is_refused(tmp_path, monkeypatch):
+    """The gap the refinement stops at is part of a boxed run's identity: chunks computed with
+    another one are not mixed into a resumed run (``ValueError`` naming it)."""
+    d = hc.designs.load("jelenkovic2004-table1")
+    tol = hc.Tolerances.uniform(3.5e-3 * d.size)
+    kw = dict(spacing=24.0, cone_deg=10.0, model="nonlinear", pose_boxes=200,
+              workspace_options=hc.WorkspaceOptions(rings=1, azimuths=2))
+    parts = tmp_path / "m.parts"
+    first = hc.certify_workspace(d, tol, parts=parts, **kw)
+    again = hc.certify_workspace(d, tol, parts=parts, resume=True, **kw)
+    assert np.array_equal(first["upper"], again["upper"])
+    hc.certify_workspace(d, tol, parts=parts, **kw)      # leave the chunks of a run behind
+    monkeypatch.setattr(pb, "GAP", pb.GAP / 2)
+    with pytest.raises(ValueError, match="pose_box_gap"):
+        hc.certify_workspace(d, tol, parts=parts, resume=True, **kw)
