@@ -503,12 +503,11 @@ def _worst_pose(ctx: ReportContext) -> str:
 
 
 def _assumptions(ctx: ReportContext) -> str:
-    from .pose_boxes import GAP
-
-    return render("assumptions.html", target=ctx.meta["target"], length=ctx.units["length"],
+    meta = ctx.meta
+    return render("assumptions.html", target=meta["target"], length=ctx.units["length"],
                   nonlinear=model_of(ctx.table) == "nonlinear",
-                  pose_boxes=f"{ctx.meta['pose_boxes']:,}" if ctx.meta.get("pose_boxes") else "",
-                  box_gap=f"{GAP:.0%}",
+                  pose_boxes=f"{meta['pose_boxes']:,}" if meta.get("pose_boxes") else "",
+                  box_gap=f"{meta['pose_box_gap']:.0%}" if "pose_box_gap" in meta else "",
                   linear_limit=num(2e-4 * ctx.design.size, 2), spacing=num(ctx.meta["spacing"]),
                   cone=num(ctx.meta["cone_deg"]))
 

@@ -600,6 +600,7 @@ def test_the_map_and_the_cli_take_the_budget(tmp_path, capsys):
     said = capsys.readouterr().out
     html = (tmp_path / "m.html").read_text()
     assert "up to 2,000 box tests a pose" in html and "branch and" in html
+    assert f"gap above {pb.GAP:.0%}" in html       # the gap the run recorded
     from hexcert.store import read_table
 
     table = read_table(out)
