@@ -377,15 +377,15 @@ def _box_test(Jinv, p, B, v, q, RPa, PB, Pq, t, cols, ncol, abar, bbar, pairs, s
     """One box ``s_c ± h`` at one pose: ``(excluded, regular, split)``.
 
     ``excluded``: some strut cannot close anywhere in the box for any ``z`` (the strut test:
-    its interval from :func:`_struts` misses 0), or two struts that share variables (``pairs``
-    ``(P, 2)``) cannot close at the same ``z`` (:func:`_pairs_exclude`); ``regular``: the
-    perturbed Jacobian is regular on the box for every ``z`` (:func:`_regular`; only when
-    ``want_regular`` and the box is not excluded); ``split``: the coordinate whose halving
-    shrinks the most promising strut test the most (``-1``: none). ``info[0]``, ``info[1]``:
-    the entrywise and the sharp contraction bounds reached (0 where not computed).
-    ``contract``: ``sc``, ``h`` become the part of the box that can hold solutions
-    (:func:`_contract`; ``regular`` then holds of the box of the last strut test, which holds
-    that part)."""
+    its interval from :func:`_struts` misses 0), or two struts that share variables (``pairs``,
+    :func:`hexcert.pose_boxes.shared_pairs`) cannot close at the same ``z``
+    (:func:`_pairs_exclude`); ``regular``: the perturbed Jacobian is regular on the box for
+    every ``z`` (:func:`_regular`; only when ``want_regular`` and the box is not excluded);
+    ``split``: the coordinate whose halving shrinks the most promising strut test the most
+    (``-1``: none). ``info[0]``, ``info[1]``: the entrywise and the sharp contraction bounds
+    reached (0 where not computed). ``contract``: ``sc``, ``h`` become the part of the box
+    that can hold solutions (:func:`_contract`; ``regular`` then holds of the box of the last
+    strut test, which holds that part)."""
     info[0] = 0.0
     info[1] = 0.0
     lo = np.zeros(6)
@@ -450,8 +450,10 @@ def _pairs_exclude(pairs, cols, ncol, t, KS, AB, GZ, OWN, h):  # pragma: no cove
     rectangle and it are convex: they miss each other iff an edge normal of one separates them
     (the rectangle's axes are the strut tests; the zonotope's edges lie along its
     generators), each side padded by ``10⁻¹²`` of its terms."""
+    gx = np.zeros(pairs.shape[1])
+    gy = np.zeros(pairs.shape[1])
     for q_ in range(pairs.shape[0]):
-        i, l = pairs[q_, 0], pairs[q_, 1]
+        i, l = pairs[q_, 0, 0], pairs[q_, 0, 1]
         if not (AB[i, 1] < np.inf and AB[l, 1] < np.inf):
             continue
         lam_i = 0.0
@@ -465,29 +467,16 @@ def _pairs_exclude(pairs, cols, ncol, t, KS, AB, GZ, OWN, h):  # pragma: no cove
         yh = -(AB[l, 0] + OWN[l]) + lam_l
         cx, rx = 0.5 * (xl + xh), 0.5 * (xh - xl)
         cy, ry = 0.5 * (yl + yh), 0.5 * (yh - yl)
-        # the generators: strut i's columns (with l's coefficient where l shares the variable),
-        # then l's columns not in i's
-        n = ncol[i] + ncol[l]
-        gx = np.zeros(n)
-        gy = np.zeros(n)
+        # the generators, one a variable that moves either strut (0 for the one it does not)
         k = 0
-        for c in range(ncol[i]):
-            m = cols[i, c]
-            gx[k] = GZ[i, c] * t[m]
-            for c2 in range(ncol[l]):
-                if cols[l, c2] == m:
-                    gy[k] = GZ[l, c2] * t[m]
+        for e in range(1, pairs.shape[1]):
+            ci, cl = pairs[q_, e, 0], pairs[q_, e, 1]
+            if ci < 0 and cl < 0:
+                break
+            m = cols[i, ci] if ci >= 0 else cols[l, cl]
+            gx[k] = GZ[i, ci] * t[m] if ci >= 0 else 0.0
+            gy[k] = GZ[l, cl] * t[m] if cl >= 0 else 0.0
             k += 1
-        for c2 in range(ncol[l]):
-            m = cols[l, c2]
-            shared = False
-            for c in range(ncol[i]):
-                if cols[i, c] == m:
-                    shared = True
-            if not shared:
-                gx[k] = 0.0
-                gy[k] = GZ[l, c2] * t[m]
-                k += 1
         for e in range(k):
             nx, ny = -gy[e], gx[e]
             if nx == 0.0 or ny == 0.0:

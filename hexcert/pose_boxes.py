@@ -122,11 +122,23 @@ def strut_columns(Pq: FloatArray, PB: FloatArray, Pa: FloatArray
 
 
 def shared_pairs(cols: NDArray[np.int_], ncol: NDArray[np.int_]) -> NDArray[np.int_]:
-    """``(P, 2)`` the pairs of struts that share a variable (a joint of two struts, as on the
-    6-3 design): the strut test takes them together as well (``_pairs_exclude``)."""
-    sets = [set(cols[i, :ncol[i]].tolist()) for i in range(6)]
-    pairs = [(i, j) for i in range(6) for j in range(i + 1, 6) if sets[i] & sets[j]]
-    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    """The pairs of struts that share a variable (a joint of two struts, as on the 6-3
+    design), which the strut test takes together as well (``_pairs_exclude``): ``(P, 1 + K,
+    2)``, row 0 of pair ``p`` the struts ``(i, l)``, rows ``1..`` the variables that move
+    either, as their columns ``(c_i, c_l)`` among each strut's variables (``-1`` where the
+    strut does not move with it; ``(-1, -1)`` after the last)."""
+    pos = [{int(m): c for c, m in enumerate(cols[i, :ncol[i]])} for i in range(6)]
+    found = []
+    for i in range(6):
+        for l in range(i + 1, 6):
+            if pos[i].keys() & pos[l].keys():
+                ms = sorted(pos[i].keys() | pos[l].keys())
+                found.append([(i, l)] + [(pos[i].get(m, -1), pos[l].get(m, -1)) for m in ms])
+    K = max((len(g) for g in found), default=1)
+    out = np.full((len(found), K, 2), -1, dtype=np.int64)
+    for p, g in enumerate(found):
+        out[p, :len(g)] = g
+    return out
 
 
 def bound_by_boxes(pm, p: FloatArray, R: FloatArray, B: FloatArray, Ra: FloatArray,

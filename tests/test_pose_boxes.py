@@ -381,8 +381,8 @@ def test_shared_joints_exclude_only_boxes_without_a_common_z(frac):
 
     rng = np.random.default_rng(23)
     P = Pose("wang-xu-6-3", frac, 4)
-    assert P.pairs.tolist() == [[0, 1], [2, 3], [4, 5]]
-    none = np.zeros((0, 2), dtype=np.int64)
+    assert P.pairs[:, 0].tolist() == [[0, 1], [2, 3], [4, 5]]
+    none = P.pairs[:0]
     info = np.zeros(2)
     found = []
     for _ in range(3000):
@@ -407,7 +407,7 @@ def test_shared_joints_exclude_only_boxes_without_a_common_z(frac):
             best = np.inf
             for start in range(4):
                 x0 = np.zeros(6 + m) if start == 0 else np.sign(rng.normal(size=6 + m))
-                res = minimize(f, x0, args=(sc, h, tuple(pair)), method="L-BFGS-B",
+                res = minimize(f, x0, args=(sc, h, tuple(pair[0])), method="L-BFGS-B",
                                bounds=[(-1, 1)] * (6 + m))
                 best = min(best, res.fun)
             # a pair that excludes has no common zero; others may have one
